@@ -1,0 +1,61 @@
+# InstantXR: `make demo` runs the pipeline end to end on the built-in scene;
+# `make test` installs what the tests need and runs them. Both are idempotent:
+# every install step is skipped when its stamp is newer than what it depends on.
+SHELL := /bin/bash
+PYTHON ?= python3.11
+VENV := .venv
+PY := $(VENV)/bin/python
+IXR := $(VENV)/bin/instantxr
+APT_PACKAGES := libegl1 libgl1-mesa-dri libegl-mesa0 libgl1 g++
+STAMPS := .build/stamps
+
+.PHONY: demo test test-fast bench bench-nerf lint deps clean
+
+deps: $(STAMPS)/apt $(STAMPS)/venv $(STAMPS)/kernels
+
+$(STAMPS)/apt:
+	@mkdir -p $(STAMPS)
+	@missing=$$(for p in $(APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
+	if [ -n "$$missing" ]; then echo "apt: installing $$missing"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing; fi
+	@touch $@
+
+# torch (with its CUDA libraries) is large: the venv is reused until requirements change.
+$(STAMPS)/venv: requirements.txt pyproject.toml
+	@mkdir -p $(STAMPS)
+	@[ -x $(PY) ] || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --disable-pip-version-check -r requirements.txt
+	$(PY) -m pip install -q --disable-pip-version-check --no-deps -e .
+	@touch $@
+
+# The fused CPU kernels compile once per machine (torch's extension cache).
+$(STAMPS)/kernels: $(STAMPS)/venv renderer/nerf/csrc/hashgrid_cpu.cpp
+	$(PY) -c "from instantxr.renderer.nerf import kernels; import sys; sys.exit(kernels.cpu_ext() is None)"
+	@touch $@
+
+DEMO := demo-out
+demo: deps
+	$(IXR) example $(DEMO)/photos
+	$(IXR) reconstruct $(DEMO)/photos $(DEMO)/scene
+	$(IXR) train $(DEMO)/scene --seconds 120
+	$(IXR) eval $(DEMO)/scene --save $(DEMO)/eval
+	$(IXR) render $(DEMO)/scene --view 7 --out $(DEMO)/render
+	@echo "demo: scene artifact in $(DEMO)/scene, held-out renders in $(DEMO)/eval, one view in $(DEMO)/render"
+
+test: deps
+	$(PY) -m ruff check renderer tests
+	$(PY) -m pytest
+
+test-fast: deps
+	$(PY) -m pytest -m "not slow"
+
+bench: bench-nerf
+
+bench-nerf: deps
+	$(PY) -m instantxr.renderer.bench.nerf --out bench-out/nerf
+
+lint: deps
+	$(PY) -m ruff check renderer tests
+
+clean:
+	rm -rf $(DEMO) bench-out render-out .pytest_cache

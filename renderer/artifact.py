@@ -1,0 +1,221 @@
+"""The scene artifact: the folder a reconstructed and trained scene lives in.
+
+Contract (format version 1), shared by reconstruct, train, render and the operator:
+
+    SCENE/
+      scene.json       manifest: {"format": "instantxr.scene", "version": 1,
+                        "aabb": [[xmin,ymin,zmin],[xmax,ymax,zmax]]   scene units,
+                        "scene_from_xr": 4x4 row-major, XR "local-floor" metres -> scene units,
+                        "up": [x,y,z] scene up direction,
+                        "inputs_sha256": hash of the photos and options that made it,
+                        "source": "sfm" | "given-poses", "registered": n, ...}
+      transforms.json  poses, instant-ngp convention: fl_x fl_y cx cy w h, frames[] of
+                        {file_path (relative to SCENE), transform_matrix (camera-to-world,
+                        OpenGL axes), split: "train" | "val" | "test"}
+      images/          the photos the poses refer to (undistorted pinhole, resized)
+      model.pt         trained field (see nerf/checkpoint.py), absent until trained
+      metrics.json     training metrics, absent until trained
+
+A reader refuses a version it does not know; every pose is checked to be a finite
+rigid transform, so a bad transforms.json is rejected before anything is written.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .camera import Intrinsics
+
+FORMAT = "instantxr.scene"
+FORMAT_VERSION = 1
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+
+class ArtifactError(ValueError):
+    """Input or artifact that cannot be used; the message says what and where."""
+
+
+@dataclass
+class Frame:
+    file_path: str  # relative to the folder of the transforms.json
+    c2w: np.ndarray  # [4, 4] camera-to-world, OpenGL axes
+    split: str = "train"
+
+
+@dataclass
+class Poses:
+    intrinsics: Intrinsics
+    frames: list[Frame]
+
+    def split(self, name: str) -> list[Frame]:
+        return [f for f in self.frames if f.split == name]
+
+
+@dataclass
+class Manifest:
+    aabb: np.ndarray  # [2, 3] scene units
+    scene_from_xr: np.ndarray = field(default_factory=lambda: np.eye(4))
+    up: tuple = (0.0, 1.0, 0.0)
+    inputs_sha256: str = ""
+    source: str = "given-poses"
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def metres_to_scene(self) -> float:
+        """Scale from XR metres to scene units (the transform is a similarity)."""
+        return float(np.cbrt(abs(np.linalg.det(self.scene_from_xr[:3, :3]))))
+
+
+def check_rigid(m, where: str) -> np.ndarray:
+    """A finite 4x4 rigid transform (rotation + translation), or ArtifactError."""
+    try:
+        m = np.asarray(m, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise ArtifactError(f"{where}: transform_matrix is not a numeric 4x4 matrix") from e
+    if m.shape == (3, 4):
+        m = np.vstack([m, [0, 0, 0, 1]])
+    if m.shape != (4, 4):
+        raise ArtifactError(f"{where}: transform_matrix has shape {m.shape}, expected 4x4")
+    if not np.all(np.isfinite(m)):
+        raise ArtifactError(f"{where}: transform_matrix contains NaN or inf")
+    if not np.allclose(m[3], [0, 0, 0, 1], atol=1e-6):
+        raise ArtifactError(f"{where}: transform_matrix last row is {m[3].tolist()}, expected [0, 0, 0, 1]")
+    r = m[:3, :3]
+    if not np.allclose(r.T @ r, np.eye(3), atol=1e-3) or np.linalg.det(r) < 0:
+        raise ArtifactError(f"{where}: transform_matrix is not rigid (rotation part is not orthonormal)")
+    return m
+
+
+def resolve_image(folder: Path, file_path: str) -> Path:
+    """NeRF-synthetic writes file_path without a suffix ("./train/r_0")."""
+    p = folder / file_path
+    if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file():
+        return p
+    for s in IMAGE_SUFFIXES:
+        if p.with_name(p.name + s).is_file():
+            return p.with_name(p.name + s)
+    raise ArtifactError(f"{folder / file_path}: image not found")
+
+
+def _intrinsics(meta: dict, where: Path, image_size) -> Intrinsics:
+    w, h = meta.get("w"), meta.get("h")
+    if w is None or h is None:
+        w, h = image_size()
+    if "fl_x" in meta:
+        fx = float(meta["fl_x"])
+        fy = float(meta.get("fl_y", fx))
+    elif "camera_angle_x" in meta:
+        fx = 0.5 * w / math.tan(0.5 * float(meta["camera_angle_x"]))
+        fy = fx
+    else:
+        raise ArtifactError(f"{where}: no focal length (fl_x or camera_angle_x)")
+    cx, cy = float(meta.get("cx", w / 2)), float(meta.get("cy", h / 2))
+    k = Intrinsics(fx, fy, cx, cy, int(w), int(h))
+    vals = (k.fl_x, k.fl_y, k.cx, k.cy)
+    if not all(math.isfinite(v) for v in vals) or k.fl_x <= 0 or k.fl_y <= 0 or k.w <= 0 or k.h <= 0:
+        raise ArtifactError(f"{where}: invalid intrinsics {k}")
+    return k
+
+
+def read_transforms(path: Path, split: str | None = None) -> Poses:
+    """Read one transforms file (instant-ngp or NeRF-synthetic style), validated."""
+    path = Path(path)
+    try:
+        meta = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise ArtifactError(f"{path}: cannot read transforms ({e})") from e
+    frames_meta = meta.get("frames")
+    if not isinstance(frames_meta, list) or not frames_meta:
+        raise ArtifactError(f"{path}: no frames")
+
+    def first_image_size():
+        from PIL import Image
+
+        with Image.open(resolve_image(path.parent, frames_meta[0]["file_path"])) as im:
+            return im.size
+
+    k = _intrinsics(meta, path, first_image_size)
+    frames = []
+    for i, f in enumerate(frames_meta):
+        where = f"{path} frame {i}"
+        if not isinstance(f, dict) or "file_path" not in f or "transform_matrix" not in f:
+            raise ArtifactError(f"{where}: needs file_path and transform_matrix")
+        frames.append(Frame(str(f["file_path"]), check_rigid(f["transform_matrix"], where),
+                            split or f.get("split", "train")))
+    return Poses(k, frames)
+
+
+def write_transforms(path: Path, poses: Poses, **extra) -> None:
+    meta = {**poses.intrinsics.as_dict(), **extra}
+    meta["camera_angle_x"] = 2 * math.atan(0.5 * poses.intrinsics.w / poses.intrinsics.fl_x)
+    meta["frames"] = [
+        {"file_path": f.file_path, "transform_matrix": f.c2w.tolist(), "split": f.split} for f in poses.frames
+    ]
+    atomic_write_text(path, json.dumps(meta, indent=1))
+
+
+def read_manifest(scene: Path) -> Manifest:
+    path = Path(scene) / "scene.json"
+    try:
+        meta = json.loads(path.read_text())
+    except FileNotFoundError as e:
+        raise ArtifactError(f"{scene}: not a scene artifact (no scene.json); run `instantxr reconstruct`") from e
+    except (OSError, json.JSONDecodeError) as e:
+        raise ArtifactError(f"{path}: unreadable ({e})") from e
+    if meta.get("format") != FORMAT:
+        raise ArtifactError(f"{path}: not an InstantXR scene (format {meta.get('format')!r})")
+    if meta.get("version") != FORMAT_VERSION:
+        raise ArtifactError(
+            f"{path}: scene format version {meta.get('version')!r} is not supported "
+            f"(this build reads version {FORMAT_VERSION})"
+        )
+    aabb = np.asarray(meta["aabb"], dtype=np.float64)
+    if aabb.shape != (2, 3) or not np.all(np.isfinite(aabb)) or np.any(aabb[1] <= aabb[0]):
+        raise ArtifactError(f"{path}: invalid aabb {meta['aabb']}")
+    known = {"format", "version", "aabb", "scene_from_xr", "up", "inputs_sha256", "source"}
+    return Manifest(
+        aabb=aabb,
+        scene_from_xr=np.asarray(meta.get("scene_from_xr", np.eye(4).tolist()), dtype=np.float64),
+        up=tuple(meta.get("up", (0, 1, 0))),
+        inputs_sha256=meta.get("inputs_sha256", ""),
+        source=meta.get("source", "given-poses"),
+        extra={k: v for k, v in meta.items() if k not in known},
+    )
+
+
+def write_manifest(scene: Path, m: Manifest) -> None:
+    meta = {
+        "format": FORMAT,
+        "version": FORMAT_VERSION,
+        "aabb": np.asarray(m.aabb).tolist(),
+        "scene_from_xr": np.asarray(m.scene_from_xr).tolist(),
+        "up": list(m.up),
+        "inputs_sha256": m.inputs_sha256,
+        "source": m.source,
+        **m.extra,
+    }
+    atomic_write_text(Path(scene) / "scene.json", json.dumps(meta, indent=1))
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write via a temporary file and rename, so a crash never leaves half a file."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def sha256_files(paths, extra: str = "") -> str:
+    """Hash of file names and contents (and options), order-independent."""
+    h = hashlib.sha256(extra.encode())
+    for p in sorted(Path(p) for p in paths):
+        h.update(p.name.encode())
+        h.update(hashlib.sha256(p.read_bytes()).digest())
+    return h.hexdigest()

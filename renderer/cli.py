@@ -1,0 +1,201 @@
+"""`instantxr`: the one command-line entry point, one sub-command per pipeline stage."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+
+def cmd_example(a) -> None:
+    from .example import write_example
+
+    poses = write_example(Path(a.out), a.views, a.width, a.height, seed=a.seed)
+    print(f"wrote {len(poses.frames)} photos with poses and depth to {a.out}")
+
+
+def cmd_reconstruct(a) -> None:
+    from .reconstruct import ReconstructOptions, reconstruct
+
+    m = reconstruct(Path(a.photos), Path(a.out), ReconstructOptions(max_side=a.max_side, force_sfm=a.force_sfm))
+    print(f"scene artifact {a.out}: {m.extra.get('registered')} posed photos ({m.source}), "
+          f"box {[[round(v, 3) for v in row] for row in m.aabb.tolist()]}")
+
+
+def train_config(a):
+    from .nerf.field import FieldConfig
+    from .nerf.render import RenderConfig
+    from .nerf.train import TrainConfig
+
+    field = FieldConfig(log2_table=a.log2_table) if a.log2_table else FieldConfig()
+    return TrainConfig(max_steps=a.steps, max_seconds=a.seconds, target_psnr=a.target_psnr, seed=a.seed,
+                       max_side=a.max_side, device=a.device, grid_res=a.grid_res, field=field,
+                       render=RenderConfig(n_steps=a.march_steps))
+
+
+def cmd_train(a) -> None:
+    import hashlib
+    import shutil
+
+    from .artifact import atomic_write_text, read_manifest
+    from .nerf.train import Trainer, config_json
+
+    scene = Path(a.scene)
+    manifest = read_manifest(scene)
+    out = Path(a.out) if a.out else scene
+    if out.resolve() != scene.resolve():
+        shutil.copytree(scene, out, dirs_exist_ok=True, ignore=shutil.ignore_patterns("model.pt", "metrics.json"))
+    cfg = train_config(a)
+    config_sha = hashlib.sha256(config_json(cfg).encode()).hexdigest()
+    metrics_path = out / "metrics.json"
+    if not a.resume and not a.force and metrics_path.is_file() and (out / "model.pt").is_file():
+        old = json.loads(metrics_path.read_text())
+        if old.get("inputs_sha256") == manifest.inputs_sha256 and old.get("config_sha256") == config_sha:
+            print(f"{out}: already trained from these inputs with this configuration "
+                  f"(val PSNR {old['val_psnr']:.2f} dB); --force to retrain")
+            return
+    atomic_write_text(out / "train_config.json", config_json(cfg))  # the run's config, before it starts
+    trainer = Trainer(out, cfg, resume=a.resume)
+    print(f"training on {trainer.dev}: {trainer.train_views.images.shape[0]} views at "
+          f"{trainer.train_views.intrinsics.w}x{trainer.train_views.intrinsics.h}", file=sys.stderr)
+    res = trainer.run()
+    trainer.save()
+    metrics = {"steps": res.steps, "train_seconds": round(res.train_seconds, 2), "val_psnr": res.val_psnr,
+               "stop_reason": res.stop_reason, "samples_per_ray": res.samples_per_ray, "curve": res.curve,
+               "device": str(trainer.dev), "inputs_sha256": manifest.inputs_sha256, "config_sha256": config_sha}
+    atomic_write_text(metrics_path, json.dumps(metrics, indent=1))
+    print(f"trained {res.steps} steps in {res.train_seconds:.1f}s (stopped: {res.stop_reason}); "
+          f"validation PSNR {res.val_psnr:.2f} dB; model {out / 'model.pt'}")
+
+
+def parse_pose(text: str):
+    import numpy as np
+
+    from .artifact import check_rigid
+
+    p = Path(text)
+    vals = json.loads(p.read_text()) if p.is_file() else [float(v) for v in text.replace(",", " ").split()]
+    return check_rigid(np.asarray(vals, dtype=np.float64).reshape(4, 4), "--pose")
+
+
+def cmd_render(a) -> None:
+    import numpy as np
+    import torch
+    from PIL import Image
+
+    from .artifact import ArtifactError, read_manifest, read_transforms
+    from .camera import Tile
+    from .nerf import checkpoint
+    from .nerf.render import render_view
+    from .nerf.train import pick_device
+
+    scene = Path(a.scene)
+    dev = pick_device(a.device)
+    field, grid, rcfg, _ = checkpoint.load(scene / "model.pt", dev)
+    poses = read_transforms(scene / "transforms.json")
+    if a.pose:
+        c2w = parse_pose(a.pose)
+    else:
+        if not 0 <= a.view < len(poses.frames):
+            raise ArtifactError(f"--view {a.view}: the scene has views 0..{len(poses.frames) - 1}")
+        c2w = poses.frames[a.view].c2w
+    k = poses.intrinsics
+    k = k.scaled(a.width or k.w, a.height or round((a.width or k.w) * k.h / k.w))
+    tile = Tile(*a.tile) if a.tile else None
+    out = render_view(field, grid, rcfg, k, torch.tensor(c2w, dtype=torch.float32, device=dev),
+                      white_bg=a.white, tile=tile)
+    metres = out["depth"].cpu().numpy() / read_manifest(scene).metres_to_scene
+    dst = Path(a.out)
+    dst.mkdir(parents=True, exist_ok=True)
+    Image.fromarray((out["rgb"].cpu().numpy() * 255 + 0.5).astype(np.uint8)).save(dst / "rgb.png")
+    np.save(dst / "depth.npy", metres.astype(np.float32))
+    np.save(dst / "opacity.npy", out["opacity"].cpu().numpy())
+    print(f"wrote {dst}/rgb.png, depth.npy (metres along the camera axis), opacity.npy "
+          f"({out['samples'] / max(metres.size, 1):.1f} samples per ray)")
+
+
+def cmd_eval(a) -> None:
+    from .nerf.evaluate import evaluate
+
+    res = evaluate(Path(a.scene), a.split, a.limit, a.max_side, a.device, Path(a.save) if a.save else None)
+    print(f"{res['views']} {a.split} views: PSNR {res['psnr']:.2f} dB, SSIM {res['ssim']:.4f}, "
+          f"{res['ms_per_frame']:.0f} ms/frame, {res['samples_per_ray']:.1f} samples/ray")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="instantxr", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    s = sub.add_parser("example", help="render the built-in example room (photos, poses, depth)")
+    s.add_argument("out")
+    s.add_argument("--views", type=int, default=32)
+    s.add_argument("--width", type=int, default=320)
+    s.add_argument("--height", type=int, default=240)
+    s.add_argument("--seed", type=int, default=0)
+    s.set_defaults(run=cmd_example)
+
+    s = sub.add_parser("reconstruct", help="photos -> posed scene artifact (SfM unless poses are given)")
+    s.add_argument("photos")
+    s.add_argument("out")
+    s.add_argument("--max-side", type=int, default=800, help="longest image side kept (default 800)")
+    s.add_argument("--force-sfm", action="store_true", help="run SfM even if the photos carry poses")
+    s.set_defaults(run=cmd_reconstruct)
+
+    s = sub.add_parser("train", help="train the radiance field of a scene artifact")
+    s.add_argument("scene")
+    s.add_argument("out", nargs="?", help="artifact to write (default: SCENE itself)")
+    s.add_argument("--steps", type=int, default=20000, help="step budget (default 20000)")
+    s.add_argument("--seconds", type=float, default=math.inf, help="training-time budget")
+    s.add_argument("--target-psnr", type=float, default=math.inf, help="stop at this validation PSNR")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--max-side", type=int, default=None, help="train on photos resized to this side")
+    s.add_argument("--device", default="auto", help="auto, cpu or cuda")
+    s.add_argument("--grid-res", type=int, default=64, help="occupancy grid cells per side")
+    s.add_argument("--log2-table", type=int, default=None, help="hash table size per level (log2)")
+    s.add_argument("--march-steps", type=int, default=1024, help="marching steps across the box diagonal")
+    s.add_argument("--resume", action="store_true", help="continue from SCENE/model.pt")
+    s.add_argument("--force", action="store_true", help="retrain even if inputs and config are unchanged")
+    s.set_defaults(run=cmd_train)
+
+    s = sub.add_parser("render", help="render RGB, metric depth and opacity of one view")
+    s.add_argument("scene")
+    s.add_argument("--pose", help="camera-to-world 4x4 (16 numbers, or a JSON file)")
+    s.add_argument("--view", type=int, default=0, help="use the pose of this stored view")
+    s.add_argument("--width", type=int)
+    s.add_argument("--height", type=int)
+    s.add_argument("--tile", type=int, nargs=4, metavar=("X", "Y", "W", "H"))
+    s.add_argument("--white", action="store_true", help="white background (NeRF-synthetic)")
+    s.add_argument("--device", default="auto")
+    s.add_argument("--out", default="render-out")
+    s.set_defaults(run=cmd_render)
+
+    s = sub.add_parser("eval", help="PSNR and SSIM on held-out views")
+    s.add_argument("scene")
+    s.add_argument("--split", default="test")
+    s.add_argument("--limit", type=int, default=None, help="only the first N views")
+    s.add_argument("--max-side", type=int, default=None)
+    s.add_argument("--device", default="auto")
+    s.add_argument("--save", help="folder to save rendered views into")
+    s.set_defaults(run=cmd_eval)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    from .artifact import ArtifactError
+
+    try:
+        args.run(args)
+    except ArtifactError as e:
+        print(f"instantxr {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"instantxr {args.command}: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,55 @@
+"""The trained model file (SCENE/model.pt), versioned.
+
+{"format": "instantxr.nerf", "version": 1, "field_config", "render_config",
+ "aabb", "field" (state_dict), "grid" (occupancy state), "step", "train_seconds",
+ "optimizer", "inputs_sha256"}
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from pathlib import Path
+
+import torch
+
+from ..artifact import ArtifactError
+from .field import FieldConfig, RadianceField
+from .occupancy import OccupancyGrid
+from .render import RenderConfig
+
+FORMAT = "instantxr.nerf"
+VERSION = 1
+
+
+def save(path: Path, field: RadianceField, grid: OccupancyGrid, render_cfg: RenderConfig, **extra) -> None:
+    state = {
+        "format": FORMAT,
+        "version": VERSION,
+        "field_config": dataclasses.asdict(field.cfg),
+        "render_config": dataclasses.asdict(render_cfg),
+        "aabb": field.aabb.cpu(),
+        "field": {k: v.cpu() for k, v in field.state_dict().items()},
+        "grid": grid.state_dict(),
+        **extra,
+    }
+    tmp = Path(path).with_name(f".{Path(path).name}.tmp{os.getpid()}")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def load(path: Path, device="cpu"):
+    """-> (field, grid, render_cfg, state)"""
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError as e:
+        raise ArtifactError(f"{path}: no trained model; run `instantxr train` first") from e
+    except Exception as e:
+        raise ArtifactError(f"{path}: unreadable model ({e})") from e
+    if state.get("format") != FORMAT or state.get("version") != VERSION:
+        raise ArtifactError(f"{path}: model format {state.get('format')!r} version {state.get('version')!r} "
+                            f"is not supported (this build reads {FORMAT} version {VERSION})")
+    field = RadianceField(state["aabb"], FieldConfig(**state["field_config"]))
+    field.load_state_dict(state["field"])
+    grid = OccupancyGrid.from_state(state["grid"])
+    return field.to(device).eval(), grid.to(device), RenderConfig(**state["render_config"]), state

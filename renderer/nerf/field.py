@@ -1,0 +1,146 @@
+"""The radiance field: a multiresolution hash grid with two small MLPs (instant-ngp).
+
+density MLP: hash features -> (log-density, 15 geometry features)
+colour MLP:  (geometry features, spherical harmonics of the view direction) -> RGB
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor, nn
+
+from . import kernels
+
+PRIMES = (1, 2654435761, 805459861)  # instant-ngp's spatial hash
+MAX_LOG_DENSITY = 15.0  # exp(15) = 3.3e6: denser than anything opaque needs, finite in fp16 paths
+
+
+@dataclass
+class FieldConfig:
+    levels: int = 16  # resolutions of the hash grid
+    features: int = 2  # features per level
+    log2_table: int = 17  # entries per level = 2**log2_table (19 on GPU)
+    base_res: int = 16  # coarsest grid resolution
+    max_res: int = 1024  # finest grid resolution over the bounding box
+    hidden: int = 64  # width of both MLPs
+    geo_features: int = 15  # geometry features passed from density to colour MLP
+
+
+class TruncExp(torch.autograd.Function):
+    """exp with a clamped input, and a gradient clamped the same way (no inf at init)."""
+
+    @staticmethod
+    def forward(ctx, x):
+        x = x.clamp(max=MAX_LOG_DENSITY)
+        ctx.save_for_backward(x)
+        return torch.exp(x)
+
+    @staticmethod
+    def backward(ctx, g):
+        (x,) = ctx.saved_tensors
+        return g * torch.exp(x.clamp(-15, 15))
+
+
+class HashGrid(nn.Module):
+    """Trilinearly interpolated features from a hash table per level.  x [n, 3] in [0, 1]"""
+
+    def __init__(self, cfg: FieldConfig):
+        super().__init__()
+        self.cfg = cfg
+        growth = math.exp((math.log(cfg.max_res) - math.log(cfg.base_res)) / max(cfg.levels - 1, 1))
+        res = [int(math.floor(cfg.base_res * growth**i)) for i in range(cfg.levels)]
+        size = 2**cfg.log2_table
+        # Coarse levels fit densely in their table: index them without hashing (no collisions).
+        dense = [(r + 1) ** 3 <= size for r in res]
+        self.register_buffer("res", torch.tensor(res, dtype=torch.int64), persistent=False)
+        self.register_buffer("dense", torch.tensor(dense), persistent=False)
+        self.register_buffer("offsets", torch.arange(cfg.levels, dtype=torch.int64) * size, persistent=False)
+        self.table = nn.Parameter(torch.empty(cfg.levels * size, cfg.features).uniform_(-1e-4, 1e-4))
+        corners = torch.tensor([[(c >> 2) & 1, (c >> 1) & 1, c & 1] for c in range(8)], dtype=torch.int64)
+        self.register_buffer("corners", corners, persistent=False)  # [8, 3]
+
+    @property
+    def out_dim(self) -> int:
+        return self.cfg.levels * self.cfg.features
+
+    def forward(self, x: Tensor) -> Tensor:
+        x = x.clamp(0.0, 1.0).contiguous()
+        if kernels.fused_available(x):
+            return kernels.HashEncode.apply(x, self.table, self.res, self.dense, 2**self.cfg.log2_table)
+        return self.reference(x)
+
+    def reference(self, x: Tensor) -> Tensor:
+        """Plain torch: the specification the fused kernels are tested against (and the GPU path)."""
+        cfg = self.cfg
+        x = x.clamp(0.0, 1.0)
+        pos = x[:, None, :] * self.res[None, :, None]  # [n, L, 3]
+        # Clamping the cell keeps x = 1 inside the last cell (weight 1 on its far corner).
+        cell = pos.floor().long().clamp(max=self.res[None, :, None] - 1).clamp(min=0)
+        frac = pos - cell  # [n, L, 3]
+        idx = cell[:, :, None, :] + self.corners  # [n, L, 8, 3]
+        stride = self.res[:, None] + 1  # [L, 1]
+        dense_idx = idx[..., 0] + stride * (idx[..., 1] + stride * idx[..., 2])
+        hashed = (idx[..., 0] * PRIMES[0]) ^ (idx[..., 1] * PRIMES[1]) ^ (idx[..., 2] * PRIMES[2])
+        size = 2**cfg.log2_table
+        flat = torch.where(self.dense[:, None], dense_idx, hashed & (size - 1)) + self.offsets[:, None]
+        w = torch.where(self.corners.bool(), frac[:, :, None, :], 1 - frac[:, :, None, :]).prod(-1)  # [n, L, 8]
+        feats = self.table[flat.reshape(-1)].view(*flat.shape, cfg.features)  # [n, L, 8, F]
+        return (w[..., None] * feats).sum(2).reshape(x.shape[0], -1)
+
+
+def sh_encoding(d: Tensor) -> Tensor:
+    """Real spherical harmonics up to degree 3 (16 values) of unit directions.  [n, 3] -> [n, 16]"""
+    x, y, z = d.unbind(-1)
+    xx, yy, zz = x * x, y * y, z * z
+    return torch.stack(
+        [
+            torch.full_like(x, 0.28209479177387814),
+            -0.48860251190291987 * y, 0.48860251190291987 * z, -0.48860251190291987 * x,
+            1.0925484305920792 * x * y, -1.0925484305920792 * y * z,
+            0.94617469575755997 * zz - 0.31539156525251999, -1.0925484305920792 * x * z,
+            0.54627421529603959 * (xx - yy),
+            0.59004358992664352 * y * (-3.0 * xx + yy), 2.8906114426405538 * x * y * z,
+            0.45704579946446572 * y * (1.0 - 5.0 * zz), 0.3731763325901154 * z * (5.0 * zz - 3.0),
+            0.45704579946446572 * x * (1.0 - 5.0 * zz), 1.4453057213202769 * z * (xx - yy),
+            0.59004358992664352 * x * (-xx + 3.0 * yy),
+        ],
+        dim=-1,
+    )
+
+
+class RadianceField(nn.Module):
+    def __init__(self, aabb: Tensor, cfg: FieldConfig | None = None):
+        super().__init__()
+        self.cfg = cfg = cfg or FieldConfig()
+        self.register_buffer("aabb", torch.as_tensor(aabb, dtype=torch.float32).reshape(2, 3))
+        self.grid = HashGrid(cfg)
+        self.density_mlp = nn.Sequential(
+            nn.Linear(self.grid.out_dim, cfg.hidden), nn.ReLU(), nn.Linear(cfg.hidden, 1 + cfg.geo_features)
+        )
+        self.colour_mlp = nn.Sequential(
+            nn.Linear(cfg.geo_features + 16, cfg.hidden), nn.ReLU(),
+            nn.Linear(cfg.hidden, cfg.hidden), nn.ReLU(),
+            nn.Linear(cfg.hidden, 3),
+        )
+
+    def normalise(self, x: Tensor) -> Tensor:
+        return (x - self.aabb[0]) / (self.aabb[1] - self.aabb[0])
+
+    def _density_and_geo(self, x: Tensor):
+        h = self.density_mlp(self.grid(self.normalise(x)))
+        inside = ((x >= self.aabb[0]) & (x <= self.aabb[1])).all(-1)
+        sigma = TruncExp.apply(h[:, 0].float() - 1.0) * inside  # -1: start nearly transparent
+        return sigma, h[:, 1:]
+
+    def density(self, x: Tensor) -> Tensor:
+        """x [n, 3] world -> sigma [n] (per scene unit)"""
+        return self._density_and_geo(x)[0]
+
+    def forward(self, x: Tensor, d: Tensor):
+        """x [n, 3], unit d [n, 3] -> sigma [n], rgb [n, 3] in [0, 1]"""
+        sigma, geo = self._density_and_geo(x)
+        rgb = torch.sigmoid(self.colour_mlp(torch.cat([geo, sh_encoding(d).to(geo.dtype)], -1)).float())
+        return sigma, rgb

@@ -1,0 +1,51 @@
+"""Fused kernels, built by the project's install (`make`), with the plain torch code as fallback.
+
+`hash_encode` runs the C++/OpenMP kernel on CPU tensors when it is built and falls back
+to the reference implementation (HashGrid.reference) otherwise, saying so once.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from functools import cache
+from pathlib import Path
+
+import torch
+
+CSRC = Path(__file__).parent / "csrc"
+
+
+@cache
+def cpu_ext():
+    """The compiled CPU extension, or None (no compiler, or INSTANTXR_NO_KERNELS=1)."""
+    if os.environ.get("INSTANTXR_NO_KERNELS") == "1":
+        return None
+    from torch.utils.cpp_extension import load
+
+    try:
+        return load(name="instantxr_hashgrid_cpu", sources=[str(CSRC / "hashgrid_cpu.cpp")],
+                    extra_cflags=["-O3", "-march=native", "-fopenmp"], extra_ldflags=["-fopenmp"],
+                    verbose=False)
+    except Exception as e:  # a failed build must not stop training: the reference path still works
+        print(f"instantxr: fused CPU hash-grid kernel unavailable, using plain torch ({e})", file=sys.stderr)
+        return None
+
+
+class HashEncode(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, x, table, res, dense, table_size):
+        ext = cpu_ext()
+        ctx.save_for_backward(x, table, res, dense)
+        ctx.table_size = table_size
+        return ext.forward(x, table, res, dense, table_size)
+
+    @staticmethod
+    def backward(ctx, g):
+        x, table, res, dense = ctx.saved_tensors
+        grad = cpu_ext().backward(g, x, table, res, dense, ctx.table_size)
+        return None, grad, None, None, None
+
+
+def fused_available(x: torch.Tensor) -> bool:
+    return x.device.type == "cpu" and x.dtype == torch.float32 and cpu_ext() is not None

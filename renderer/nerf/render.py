@@ -1,0 +1,113 @@
+"""Rendering rays through the field: training (one pass, differentiable) and
+inference (marching in rounds so rays that are already opaque stop early)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from ..camera import Tile
+from .data import pixel_rays
+from .field import RadianceField
+from .occupancy import OccupancyGrid
+from .volume import accumulate, march, ray_aabb, render_weight_from_density
+
+
+@dataclass
+class RenderConfig:
+    n_steps: int = 1024  # marching steps across the box diagonal (sets the step size)
+    round_steps: int = 64  # inference: steps marched per round before opaque rays are dropped
+    min_transmittance: float = 1e-4  # inference: a ray this opaque is finished (early termination)
+    near: float = 0.05  # no sample closer than this to the camera (scene units)
+    chunk: int = 1 << 14  # inference: rays per batch (bounds memory)
+
+
+@dataclass
+class RayBundle:
+    rgb: Tensor  # [n, 3] composited over the background
+    opacity: Tensor  # [n]
+    depth: Tensor  # [n] expected distance along the ray given a hit
+    n_samples: int  # field evaluations spent
+
+
+def step_size(aabb: Tensor, cfg: RenderConfig) -> float:
+    return float((aabb[1] - aabb[0]).norm()) / cfg.n_steps
+
+
+def render_train(field: RadianceField, grid: OccupancyGrid, rays_o: Tensor, rays_d: Tensor,
+                 cfg: RenderConfig, bg: Tensor, jitter: Tensor) -> RayBundle:
+    """Differentiable render of a ray batch; samples jittered along each ray."""
+    n = rays_o.shape[0]
+    step = step_size(field.aabb, cfg)
+    near, far = ray_aabb(rays_o, rays_d, field.aabb, cfg.near)
+    ray_idx, t0, t1 = march(rays_o, rays_d, near, far, step, grid.query, n_steps=cfg.n_steps, jitter=jitter)
+    t_mid = 0.5 * (t0 + t1)
+    x = rays_o[ray_idx] + rays_d[ray_idx] * t_mid[:, None]
+    sigma, rgb = field(x, rays_d[ray_idx])
+    w, _ = render_weight_from_density(t0, t1, sigma, ray_idx)
+    opacity = accumulate(w, None, ray_idx, n)
+    colour = accumulate(w, rgb, ray_idx, n) + (1 - opacity[:, None]) * bg
+    depth = accumulate(w, t_mid[:, None], ray_idx, n)[:, 0] / opacity.clamp(min=1e-6)
+    return RayBundle(colour, opacity, depth, int(ray_idx.numel()))
+
+
+@torch.no_grad()
+def render_infer(field: RadianceField, grid: OccupancyGrid | None, rays_o: Tensor, rays_d: Tensor,
+                 cfg: RenderConfig, bg: Tensor) -> RayBundle:
+    """Render without gradients, in chunks of rays and rounds of steps (early termination)."""
+    outs = [_render_chunk(field, grid, rays_o[i : i + cfg.chunk], rays_d[i : i + cfg.chunk], cfg, bg)
+            for i in range(0, rays_o.shape[0], cfg.chunk)]
+    return RayBundle(torch.cat([o.rgb for o in outs]), torch.cat([o.opacity for o in outs]),
+                     torch.cat([o.depth for o in outs]), sum(o.n_samples for o in outs))
+
+
+def _render_chunk(field, grid, rays_o, rays_d, cfg: RenderConfig, bg) -> RayBundle:
+    n, dev = rays_o.shape[0], rays_o.device
+    step = step_size(field.aabb, cfg)
+    occupied = grid.query if grid is not None else (lambda x: torch.ones(len(x), dtype=torch.bool, device=dev))
+    near, far = ray_aabb(rays_o, rays_d, field.aabb, cfg.near)
+    trans = torch.ones(n, device=dev)
+    colour = torch.zeros(n, 3, device=dev)
+    t_sum = torch.zeros(n, device=dev)
+    k0 = torch.zeros(n, dtype=torch.long, device=dev)
+    alive = (far > near).nonzero()[:, 0]
+    n_samples = 0
+    while alive.numel():
+        o, d = rays_o[alive], rays_d[alive]
+        ray_idx, t0, t1 = march(o, d, near[alive], far[alive], step, occupied, first_step=k0[alive],
+                                n_steps=cfg.round_steps)
+        if ray_idx.numel():
+            t_mid = 0.5 * (t0 + t1)
+            sigma, rgb = field(o[ray_idx] + d[ray_idx] * t_mid[:, None], d[ray_idx])
+            w, tr = render_weight_from_density(t0, t1, sigma, ray_idx)
+            m = alive.numel()
+            t_in = trans[alive]
+            colour[alive] += t_in[:, None] * accumulate(w, rgb, ray_idx, m)
+            t_sum[alive] += t_in * accumulate(w, t_mid[:, None], ray_idx, m)[:, 0]
+            # Transmittance after the round: the last sample's T times its (1 - alpha).
+            left = accumulate(w, None, ray_idx, m)
+            trans[alive] = t_in * (1 - left).clamp(min=0)
+            n_samples += int(ray_idx.numel())
+        k0[alive] += cfg.round_steps
+        still = (near[alive] + k0[alive] * step < far[alive]) & (trans[alive] > cfg.min_transmittance)
+        alive = alive[still]
+    opacity = 1 - trans
+    depth = (t_sum / opacity.clamp(min=1e-6)).clamp(min=0)
+    depth = torch.minimum(torch.maximum(depth, near), torch.maximum(far, near))
+    return RayBundle(colour + trans[:, None] * bg, opacity, depth, n_samples)
+
+
+def render_view(field, grid, rcfg: RenderConfig, k, c2w, white_bg: bool = False, tile=None) -> dict:
+    """Render one view (or a tile of it): rgb [h, w, 3] float, depth [h, w] along the axis, opacity."""
+    t = tile or Tile.full(k)
+    dev = c2w.device
+    vv, uu = torch.meshgrid(torch.arange(t.y, t.y + t.h, device=dev), torch.arange(t.x, t.x + t.w, device=dev),
+                            indexing="ij")
+    o, d, axis = pixel_rays(k, c2w.expand(uu.numel(), 4, 4), uu.reshape(-1).float(), vv.reshape(-1).float())
+    bg = torch.full((1, 3), 1.0 if white_bg else 0.0, device=dev)
+    field.eval()
+    out = render_infer(field, grid, o, d, rcfg, bg)
+    return {"rgb": out.rgb.clamp(0, 1).reshape(t.h, t.w, 3), "depth": (out.depth * axis).reshape(t.h, t.w),
+            "opacity": out.opacity.reshape(t.h, t.w), "samples": out.n_samples}

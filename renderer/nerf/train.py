@@ -1,0 +1,231 @@
+"""Training a radiance field from a scene artifact's posed photos.
+
+One step: sample random pixels of the training views, march their rays through the
+occupancy grid, render, Huber loss to the photo (RGBA photos are composited on a
+random background so the field learns empty space), Adam. The occupancy grid is
+refreshed every few steps. Stops at the first of: step budget, time budget,
+target validation PSNR.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+
+from ..artifact import read_manifest
+from . import checkpoint
+from .data import Views, gt_on_white, load_views, pixel_rays
+from .field import FieldConfig, RadianceField
+from .metrics import psnr
+from .occupancy import OccupancyGrid
+from .render import RenderConfig, render_infer, render_train, step_size
+
+
+@dataclass
+class TrainConfig:
+    max_steps: int = 20000  # step budget (total, a resumed run included)
+    max_seconds: float = math.inf  # training-time budget (validation excluded)
+    target_psnr: float = math.inf  # stop once validation PSNR reaches this
+    seed: int = 0
+    lr: float = 1e-2
+    lr_final: float = 3e-4  # learning rate at the end of the budget (exponential decay)
+    target_samples: int = 1 << 16  # field samples per step; the ray batch adapts to it
+    init_rays: int = 1024
+    max_rays: int = 1 << 14
+    grid_res: int = 64  # occupancy grid cells per side
+    grid_every: int = 16  # steps between occupancy updates
+    grid_warmup: int = 256  # steps during which every cell is refreshed
+    val_every: float = 20.0  # seconds of training between validations
+    val_views: int = 4  # held-out views validation draws its pixels from
+    val_rays: int = 4096  # fixed random pixels of those views: PSNR estimate at a fraction of a full render
+    max_side: int | None = None  # train on photos resized to this longest side
+    device: str = "auto"
+    log_every: float = 2.0  # seconds between progress lines
+    field: FieldConfig = dataclasses.field(default_factory=FieldConfig)
+    render: RenderConfig = dataclasses.field(default_factory=RenderConfig)
+
+
+@dataclass
+class TrainResult:
+    steps: int
+    train_seconds: float
+    val_psnr: float
+    stop_reason: str
+    curve: list = field(default_factory=list)  # [{"step", "seconds", "val_psnr"}]
+    samples_per_ray: float = 0.0
+
+
+def pick_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+class Trainer:
+    def __init__(self, scene: Path, cfg: TrainConfig, resume: bool = False):
+        self.scene, self.cfg = Path(scene), cfg
+        self.dev = pick_device(cfg.device)
+        torch.manual_seed(cfg.seed)
+        self.gen = torch.Generator(device=self.dev).manual_seed(cfg.seed)
+        manifest = read_manifest(self.scene)
+        self.train_views = self._to_dev(load_views(self.scene, "train", cfg.max_side))
+        self.val_views = self._to_dev(load_views(self.scene, "val", cfg.max_side, cfg.val_views))
+        aabb = torch.tensor(manifest.aabb, dtype=torch.float32)
+        self.field = RadianceField(aabb, cfg.field).to(self.dev)
+        self.grid = OccupancyGrid(aabb, cfg.grid_res).to(self.dev)
+        grid_params = [self.field.grid.table]
+        mlp_params = [p for n, p in self.field.named_parameters() if not n.startswith("grid.")]
+        self.opt = torch.optim.Adam(
+            [{"params": grid_params, "weight_decay": 0.0}, {"params": mlp_params, "weight_decay": 1e-6}],
+            lr=cfg.lr, betas=(0.9, 0.99), eps=1e-15,
+        )
+        self.step, self.train_seconds, self.n_rays = 0, 0.0, cfg.init_rays
+        self.curve: list[dict] = []
+        self.model_path = self.scene / "model.pt"
+        if resume and self.model_path.exists():
+            self._resume()
+        self.inputs_sha256 = manifest.inputs_sha256
+
+    def _to_dev(self, v: Views) -> Views:
+        return Views(v.images.to(self.dev), v.c2w.to(self.dev), v.intrinsics, v.names)
+
+    def _resume(self) -> None:
+        field, grid, _, state = checkpoint.load(self.model_path, self.dev)
+        self.field.load_state_dict(field.state_dict())
+        self.grid = grid
+        self.opt.load_state_dict(state["optimizer"])
+        self.step, self.train_seconds = state["step"], state["train_seconds"]
+        self.curve = state.get("curve", [])
+        self.gen.set_state(state["rng"])
+        self.n_rays = state.get("n_rays", self.n_rays)
+
+    # -- one step ---------------------------------------------------------------
+    def _batch(self):
+        v, n = self.train_views, self.n_rays
+        k = v.intrinsics
+        img = torch.randint(0, v.images.shape[0], (n,), device=self.dev, generator=self.gen)
+        u = torch.randint(0, k.w, (n,), device=self.dev, generator=self.gen)
+        y = torch.randint(0, k.h, (n,), device=self.dev, generator=self.gen)
+        px = v.images[img, y, u].float() / 255.0
+        o, d, _ = pixel_rays(k, v.c2w[img], u.float(), y.float())
+        # A random background makes the field explain every colour itself: empty space in
+        # RGBA photos, and full opacity in opaque ones (so any background renders the same).
+        bg = torch.rand(n, 3, device=self.dev, generator=self.gen)
+        target = px[:, :3] * px[:, 3:] + bg * (1 - px[:, 3:]) if px.shape[-1] == 4 else px
+        return o, d, bg, target
+
+    def _lr(self) -> float:
+        cfg = self.cfg
+        progress = self.step / cfg.max_steps
+        if math.isfinite(cfg.max_seconds):
+            progress = max(progress, self.train_seconds / cfg.max_seconds)
+        warm = min(1.0, (self.step + 1) / 100)
+        return warm * cfg.lr * (cfg.lr_final / cfg.lr) ** min(progress, 1.0)
+
+    def train_step(self) -> dict:
+        cfg = self.cfg
+        if self.step % cfg.grid_every == 0:
+            frac = 1.0 if self.step < cfg.grid_warmup else 0.25
+            self.grid.update(self.field.density, step_size(self.field.aabb, cfg.render), frac, self.gen)
+        o, d, bg, target = self._batch()
+        jitter = torch.rand(o.shape[0], device=self.dev, generator=self.gen)
+        with torch.autocast(self.dev.type, dtype=torch.bfloat16, enabled=self.dev.type == "cuda"):
+            out = render_train(self.field, self.grid, o, d, cfg.render, bg, jitter)
+        loss = F.smooth_l1_loss(out.rgb, target)
+        for g in self.opt.param_groups:
+            g["lr"] = self._lr()
+        self.opt.zero_grad(set_to_none=True)
+        if out.n_samples:
+            loss.backward()
+            self.opt.step()
+        # Keep the samples per step near the target: more rays as empty space is skipped.
+        spr = max(out.n_samples / o.shape[0], 1.0)
+        self.n_rays = int(min(max(cfg.target_samples / spr, 256), cfg.max_rays))
+        self.step += 1
+        mse = F.mse_loss(out.rgb.detach(), target).item()
+        return {"loss": loss.item(), "psnr": -10 * math.log10(max(mse, 1e-10)), "rays": o.shape[0], "spr": spr}
+
+    @torch.no_grad()
+    def validate(self) -> float:
+        """PSNR on a fixed random subset of held-out pixels (white background)."""
+        if not hasattr(self, "_val_batch"):
+            v, k = self.val_views, self.val_views.intrinsics
+            g = torch.Generator(device=self.dev).manual_seed(self.cfg.seed + 1)
+            n = self.cfg.val_rays
+            img = torch.randint(0, v.images.shape[0], (n,), device=self.dev, generator=g)
+            u = torch.randint(0, k.w, (n,), device=self.dev, generator=g)
+            y = torch.randint(0, k.h, (n,), device=self.dev, generator=g)
+            o, d, _ = pixel_rays(k, v.c2w[img], u.float(), y.float())
+            self._val_batch = (o, d, gt_on_white(v.images[img, y, u]))
+        o, d, target = self._val_batch
+        self.field.eval()
+        out = render_infer(self.field, self.grid, o, d, self.cfg.render, torch.ones(1, 3, device=self.dev))
+        return psnr(out.rgb.clamp(0, 1), target)
+
+    # -- the loop ---------------------------------------------------------------
+    def run(self, on_progress: Callable[[str], None] | None = None,
+            milestones: list[float] | None = None, on_milestone=None) -> TrainResult:
+        cfg = self.cfg
+        log = on_progress or (lambda s: print(s, file=sys.stderr, flush=True))
+        milestones = sorted(milestones or [])
+        self.field.train()
+        last_log = last_val = time.perf_counter()
+        val_psnr, stop, spr_sum, n = float("nan"), "steps", 0.0, 0
+        while True:
+            if self.step >= cfg.max_steps:
+                stop = "steps"
+                break
+            if self.train_seconds >= cfg.max_seconds:
+                stop = "time"
+                break
+            t0 = time.perf_counter()
+            stats = self.train_step()
+            self.train_seconds += time.perf_counter() - t0
+            spr_sum, n = spr_sum + stats["spr"], n + 1
+            while milestones and self.train_seconds >= milestones[0]:
+                on_milestone(milestones.pop(0), self)
+            now = time.perf_counter()
+            if now - last_val >= cfg.val_every or self.step == cfg.max_steps:
+                val_psnr = self.validate()
+                self.field.train()
+                self.curve.append({"step": self.step, "seconds": round(self.train_seconds, 3), "val_psnr": val_psnr})
+                last_val = time.perf_counter()
+                if val_psnr >= cfg.target_psnr:
+                    stop = "target_psnr"
+                    break
+            if now - last_log >= cfg.log_every:
+                log(self._progress_line(stats, val_psnr))
+                last_log = now
+        if not self.curve or self.curve[-1]["step"] != self.step:
+            val_psnr = self.validate()
+            self.curve.append({"step": self.step, "seconds": round(self.train_seconds, 3), "val_psnr": val_psnr})
+        return TrainResult(self.step, self.train_seconds, val_psnr, stop, self.curve, spr_sum / max(n, 1))
+
+    def _progress_line(self, s: dict, val_psnr: float) -> str:
+        cfg = self.cfg
+        left = [(cfg.max_steps - self.step) * self.train_seconds / max(self.step, 1)]
+        if math.isfinite(cfg.max_seconds):
+            left.append(cfg.max_seconds - self.train_seconds)
+        return (f"step {self.step:6d}/{cfg.max_steps}  loss {s['loss']:.5f}  psnr {s['psnr']:5.2f}"
+                f"  val {val_psnr:5.2f}  rays {s['rays']:5d}  samples/ray {s['spr']:6.1f}"
+                f"  {self.train_seconds:6.1f}s  left {max(min(left), 0):6.1f}s")
+
+    def save(self) -> None:
+        checkpoint.save(self.model_path, self.field, self.grid, self.cfg.render,
+                        step=self.step, train_seconds=self.train_seconds, optimizer=self.opt.state_dict(),
+                        rng=self.gen.get_state(), n_rays=self.n_rays, curve=self.curve,
+                        inputs_sha256=self.inputs_sha256, train_config=json.loads(config_json(self.cfg)))
+
+
+def config_json(cfg: TrainConfig) -> str:
+    d = dataclasses.asdict(cfg)
+    return json.dumps({k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()})
