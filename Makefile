@@ -29,7 +29,7 @@ $(STAMPS)/venv: requirements.txt pyproject.toml
 	@touch $@
 
 # The fused CPU kernels compile once per machine (torch's extension cache).
-$(STAMPS)/kernels: $(STAMPS)/venv renderer/nerf/csrc/hashgrid_cpu.cpp
+$(STAMPS)/kernels: $(STAMPS)/venv $(wildcard renderer/nerf/csrc/*.cpp)
 	$(PY) -c "from instantxr.renderer.nerf import kernels; import sys; sys.exit(kernels.cpu_ext() is None)"
 	@touch $@
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib.util
+
 import moderngl
 
 
@@ -9,7 +11,16 @@ class GLUnavailable(RuntimeError):
     pass
 
 
+def _import_triton_first() -> None:
+    # Mesa's llvmpipe and triton each carry an LLVM; importing triton after llvmpipe's is
+    # loaded segfaults, and torch imports triton lazily (torch._dynamo, e.g. on the first
+    # optimizer step). Loading triton before any GL context makes the two coexist.
+    if importlib.util.find_spec("triton") is not None:
+        import triton  # noqa: F401
+
+
 def create_context() -> moderngl.Context:
+    _import_triton_first()
     try:
         return moderngl.create_standalone_context(backend="egl", require=330)
     except Exception as e:  # moderngl raises bare Exception for a missing driver

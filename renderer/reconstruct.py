@@ -185,6 +185,7 @@ def import_poses(folder: Path, work: Path, opts: ReconstructOptions) -> Manifest
 def run_sfm(photos: list[Path], work: Path, opts: ReconstructOptions) -> Manifest:
     import pycolmap
 
+    pycolmap.logging.minloglevel = 2  # warnings and errors only: progress is ours to print
     raw = work / "raw"
     sizes = [resize_into(p, raw / p.name, opts.max_side) for p in photos]
     w, h = sizes[0]
@@ -220,6 +221,7 @@ def run_sfm(photos: list[Path], work: Path, opts: ReconstructOptions) -> Manifes
         )
     if missing:
         log(f"warning: {len(missing)} photo(s) not registered: {', '.join(missing)}")
+    (work / "model").mkdir()
     rec.write(work / "model")
     undist = work / "undistorted"
     pycolmap.undistort_images(undist, work / "model", raw)

@@ -14,6 +14,7 @@ from pathlib import Path
 import torch
 
 CSRC = Path(__file__).parent / "csrc"
+SOURCES = ("module.cpp", "hashgrid_cpu.cpp", "march_cpu.cpp")
 
 
 @cache
@@ -24,7 +25,7 @@ def cpu_ext():
     from torch.utils.cpp_extension import load
 
     try:
-        return load(name="instantxr_hashgrid_cpu", sources=[str(CSRC / "hashgrid_cpu.cpp")],
+        return load(name="instantxr_cpu", sources=[str(CSRC / f) for f in SOURCES],
                     extra_cflags=["-O3", "-march=native", "-fopenmp"], extra_ldflags=["-fopenmp"],
                     verbose=False)
     except Exception as e:  # a failed build must not stop training: the reference path still works
@@ -38,12 +39,12 @@ class HashEncode(torch.autograd.Function):
         ext = cpu_ext()
         ctx.save_for_backward(x, table, res, dense)
         ctx.table_size = table_size
-        return ext.forward(x, table, res, dense, table_size)
+        return ext.hash_forward(x, table, res, dense, table_size)
 
     @staticmethod
     def backward(ctx, g):
         x, table, res, dense = ctx.saved_tensors
-        grad = cpu_ext().backward(g, x, table, res, dense, ctx.table_size)
+        grad = cpu_ext().hash_backward(g, x, table, res, dense, ctx.table_size)
         return None, grad, None, None, None
 
 

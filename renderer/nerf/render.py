@@ -18,10 +18,11 @@ from .volume import accumulate, march, ray_aabb, render_weight_from_density
 @dataclass
 class RenderConfig:
     n_steps: int = 1024  # marching steps across the box diagonal (sets the step size)
-    round_steps: int = 64  # inference: steps marched per round before opaque rays are dropped
+    round_samples: int = 16  # inference: occupied samples per ray per round, then opaque rays are dropped
     min_transmittance: float = 1e-4  # inference: a ray this opaque is finished (early termination)
     near: float = 0.05  # no sample closer than this to the camera (scene units)
     chunk: int = 1 << 14  # inference: rays per batch (bounds memory)
+    cull_transmittance: float = 0.0  # training: if > 0, samples behind this much opacity get no gradient pass
 
 
 @dataclass
@@ -42,9 +43,17 @@ def render_train(field: RadianceField, grid: OccupancyGrid, rays_o: Tensor, rays
     n = rays_o.shape[0]
     step = step_size(field.aabb, cfg)
     near, far = ray_aabb(rays_o, rays_d, field.aabb, cfg.near)
-    ray_idx, t0, t1 = march(rays_o, rays_d, near, far, step, grid.query, n_steps=cfg.n_steps, jitter=jitter)
+    k0 = torch.zeros(n, dtype=torch.long, device=rays_o.device)
+    ray_idx, t0, t1, _ = march(rays_o, rays_d, near, far, step, grid.occupied, field.aabb, jitter, k0, cfg.n_steps)
     t_mid = 0.5 * (t0 + t1)
     x = rays_o[ray_idx] + rays_d[ray_idx] * t_mid[:, None]
+    if cfg.cull_transmittance > 0 and ray_idx.numel():
+        # A cheap density-only pass finds the samples hidden behind opaque ones; only the
+        # visible ones get the full forward and backward pass (nerfacc's trick).
+        with torch.no_grad():
+            _, trans = render_weight_from_density(t0, t1, field.density(x), ray_idx)
+        vis = trans > cfg.cull_transmittance
+        ray_idx, t0, t1, t_mid, x = ray_idx[vis], t0[vis], t1[vis], t_mid[vis], x[vis]
     sigma, rgb = field(x, rays_d[ray_idx])
     w, _ = render_weight_from_density(t0, t1, sigma, ray_idx)
     opacity = accumulate(w, None, ray_idx, n)
@@ -66,8 +75,9 @@ def render_infer(field: RadianceField, grid: OccupancyGrid | None, rays_o: Tenso
 def _render_chunk(field, grid, rays_o, rays_d, cfg: RenderConfig, bg) -> RayBundle:
     n, dev = rays_o.shape[0], rays_o.device
     step = step_size(field.aabb, cfg)
-    occupied = grid.query if grid is not None else (lambda x: torch.ones(len(x), dtype=torch.bool, device=dev))
+    occupied = grid.occupied if grid is not None else torch.ones(1, dtype=torch.bool, device=dev)
     near, far = ray_aabb(rays_o, rays_d, field.aabb, cfg.near)
+    offset = torch.full((n,), 0.5, device=dev)
     trans = torch.ones(n, device=dev)
     colour = torch.zeros(n, 3, device=dev)
     t_sum = torch.zeros(n, device=dev)
@@ -76,23 +86,22 @@ def _render_chunk(field, grid, rays_o, rays_d, cfg: RenderConfig, bg) -> RayBund
     n_samples = 0
     while alive.numel():
         o, d = rays_o[alive], rays_d[alive]
-        ray_idx, t0, t1 = march(o, d, near[alive], far[alive], step, occupied, first_step=k0[alive],
-                                n_steps=cfg.round_steps)
+        ray_idx, t0, t1, k_next = march(o, d, near[alive], far[alive], step, occupied, field.aabb, offset[alive],
+                                        k0[alive], cfg.round_samples)
         if ray_idx.numel():
             t_mid = 0.5 * (t0 + t1)
             sigma, rgb = field(o[ray_idx] + d[ray_idx] * t_mid[:, None], d[ray_idx])
-            w, tr = render_weight_from_density(t0, t1, sigma, ray_idx)
+            w, _ = render_weight_from_density(t0, t1, sigma, ray_idx)
             m = alive.numel()
             t_in = trans[alive]
             colour[alive] += t_in[:, None] * accumulate(w, rgb, ray_idx, m)
             t_sum[alive] += t_in * accumulate(w, t_mid[:, None], ray_idx, m)[:, 0]
-            # Transmittance after the round: the last sample's T times its (1 - alpha).
-            left = accumulate(w, None, ray_idx, m)
-            trans[alive] = t_in * (1 - left).clamp(min=0)
+            # Transmittance after the round: what this round's samples let through.
+            trans[alive] = t_in * (1 - accumulate(w, None, ray_idx, m)).clamp(min=0)
             n_samples += int(ray_idx.numel())
-        k0[alive] += cfg.round_steps
-        still = (near[alive] + k0[alive] * step < far[alive]) & (trans[alive] > cfg.min_transmittance)
-        alive = alive[still]
+        k0[alive] = k_next
+        t_next = near[alive] + (k_next + 0.5) * step
+        alive = alive[(t_next < far[alive]) & (trans[alive] > cfg.min_transmittance)]
     opacity = 1 - trans
     depth = (t_sum / opacity.clamp(min=1e-6)).clamp(min=0)
     depth = torch.minimum(torch.maximum(depth, near), torch.maximum(far, near))

@@ -10,6 +10,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from . import kernels
+
 TAU_MAX = 30.0  # optical depth of one sample beyond which alpha == 1 in fp32 anyway
 
 
@@ -59,24 +61,46 @@ def accumulate(weights: Tensor, values: Tensor | None, ray_idx: Tensor, n_rays: 
     return out.index_add_(0, ray_idx, weights[:, None] * values)
 
 
-def march(rays_o: Tensor, rays_d: Tensor, near: Tensor, far: Tensor, step: float, occupied,
-          first_step: Tensor | None = None, n_steps: int = 1024, jitter: Tensor | None = None):
-    """Candidate samples at a fixed step along each ray, kept where `occupied(x)` says so.
+def march(rays_o: Tensor, rays_d: Tensor, near: Tensor, far: Tensor, step: float, occupied: Tensor,
+          aabb: Tensor, offset: Tensor, k_start: Tensor, max_samples: int):
+    """The first `max_samples` occupied steps of each ray from step k_start on.
 
-    first_step [n] (long): index of each ray's first step (to march in rounds).
-    jitter [n]: offset in [0, 1) of the sample grid (training), else 0.5 (centres).
-    Returns ray_idx [m], t_starts [m], t_ends [m] sorted by ray.
+    Steps sit at t_k = near + (k + offset) * step; `occupied` is a bool grid [res^3]
+    over aabb (x-major). offset [n] in [0, 1): jitter in training, 0.5 otherwise.
+    Returns ray_idx [m], t_starts [m], t_ends [m] (sorted by ray) and k_next [n], the
+    step each ray resumes from (past `far` once it has left the box).
     """
-    k = torch.arange(n_steps, device=rays_o.device)
-    k0 = first_step[:, None] if first_step is not None else 0
-    off = (jitter[:, None] if jitter is not None else 0.5)
-    t_mid = near[:, None] + (k0 + k[None, :] + off) * step  # [n, s]
-    valid = t_mid < far[:, None]
-    x = rays_o[:, None, :] + rays_d[:, None, :] * t_mid[..., None]
-    keep = valid.clone()
-    keep[valid] = occupied(x[valid])
+    if kernels.fused_available(rays_o):
+        ray_idx, t_mid, k_next = kernels.cpu_ext().march(
+            rays_o.contiguous(), rays_d.contiguous(), near.contiguous(), far.contiguous(), occupied.contiguous(),
+            aabb, step, offset.float().contiguous(), k_start.contiguous(), max_samples)
+    else:
+        ray_idx, t_mid, k_next = march_reference(rays_o, rays_d, near, far, step, occupied, aabb, offset, k_start,
+                                                 max_samples)
+    t_starts = torch.maximum(t_mid - 0.5 * step, near[ray_idx])
+    t_ends = torch.minimum(t_mid + 0.5 * step, far[ray_idx])
+    return ray_idx, t_starts, t_ends, k_next
+
+
+def march_reference(rays_o, rays_d, near, far, step, occupied, aabb, offset, k_start, max_samples):
+    """Plain torch march (GPU path, and the kernel's specification): every step is a
+    candidate, the occupied ones are kept, the first max_samples of each ray taken."""
+    n, dev = rays_o.shape[0], rays_o.device
+    res = round(occupied.numel() ** (1 / 3))
+    n_steps = int(((far - near) / step).max().ceil().item()) + 1 if n else 0
+    k = k_start[:, None] + torch.arange(n_steps, device=dev)[None, :]  # [n, s]
+    t = near[:, None] + (k + offset[:, None]) * step
+    valid = t < far[:, None]
+    x = rays_o[:, None, :] + rays_d[:, None, :] * t[..., None]
+    u = (x - aabb[0]) / (aabb[1] - aabb[0])
+    c = (u * res).long().clamp(0, res - 1)
+    inside = ((u >= 0) & (u <= 1)).all(-1)
+    keep = valid & inside & occupied[(c[..., 0] * res + c[..., 1]) * res + c[..., 2]]
+    keep &= torch.cumsum(keep.long(), 1) <= max_samples
     ray_idx, col = keep.nonzero(as_tuple=True)
-    t = t_mid[ray_idx, col]
-    t_starts = torch.maximum(t - 0.5 * step, near[ray_idx])
-    t_ends = torch.minimum(t + 0.5 * step, far[ray_idx])
-    return ray_idx, t_starts, t_ends
+    # Resume after the last sample taken when the ray hit its quota, else past the box.
+    full = keep.sum(1) >= max_samples
+    last = torch.where(keep, torch.arange(n_steps, device=dev)[None, :], -1).amax(1) if n_steps else k_start
+    k_past = ((far - near) / step - offset).ceil().long()  # first step at or beyond far
+    k_next = torch.where(full, k_start + last + 1, torch.maximum(k_past, k_start))
+    return ray_idx, t[ray_idx, col].float(), k_next

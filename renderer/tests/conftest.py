@@ -11,11 +11,17 @@ settings.load_profile("ci" if os.environ.get("CI") else "dev")
 DATASETS = Path(__file__).resolve().parents[2].parent / "shared" / "datasets"
 
 
-def dataset(name: str) -> Path:
-    p = DATASETS / name
-    if not p.exists():
-        pytest.skip(f"{p} is absent (third-party data is read in place from ../shared/datasets)")
-    return p
+@pytest.fixture
+def dataset():
+    """dataset(name): the path of ../shared/datasets/name, or skip the test saying it is absent."""
+
+    def find(name: str) -> Path:
+        p = DATASETS / name
+        if not p.exists():
+            pytest.skip(f"{p} is absent (third-party data is read in place from ../shared/datasets)")
+        return p
+
+    return find
 
 
 @pytest.fixture(scope="session")

@@ -37,3 +37,17 @@ def test_views_are_distinct_and_textured(example_photos):
     for im in imgs:
         assert im.std() > 15  # detail everywhere, not flat colour
     assert np.abs(imgs[0].astype(int) - imgs[1]).mean() > 10
+
+
+def test_gl_then_torch_training_in_one_process(tmp_path):
+    """Mesa's llvmpipe and torch's lazily imported triton must coexist (they used to segfault)."""
+    import subprocess
+    import sys
+
+    code = (
+        "from instantxr.renderer.gl import create_context; create_context()\n"
+        "import torch._dynamo\n"
+        "print('ok')\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0 and "ok" in r.stdout, r.stderr[-2000:]

@@ -1,12 +1,20 @@
 """Numerical stability of volume rendering and marching (property-based)."""
 
 import numpy as np
+import pytest
 import torch
 from hypothesis import given
 from hypothesis import strategies as st
+from instantxr.renderer.nerf import kernels
 from instantxr.renderer.nerf.occupancy import OccupancyGrid
 from instantxr.renderer.nerf.render import RenderConfig, render_infer, render_train
-from instantxr.renderer.nerf.volume import exclusive_cumsum_packed, march, ray_aabb, render_weight_from_density
+from instantxr.renderer.nerf.volume import (
+    exclusive_cumsum_packed,
+    march,
+    march_reference,
+    ray_aabb,
+    render_weight_from_density,
+)
 
 AABB = torch.tensor([[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]])
 
@@ -87,7 +95,7 @@ def test_grazing_and_parallel_rays_render_finite():
     o = torch.tensor([[-3.0, 1.0, 1.0], [-3.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, -5.0], [0.99, 0.99, 0.99]])
     d = torch.tensor([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [1.0, 1.0, 1.0]])
     d = d / d.norm(dim=-1, keepdim=True)
-    cfg = RenderConfig(n_steps=128, round_steps=16, near=0.0)
+    cfg = RenderConfig(n_steps=128, round_samples=16, near=0.0)
     out = render_infer(field, grid, o, d, cfg, torch.ones(1, 3))
     near, far = ray_aabb(o, d, AABB)
     for t in (out.rgb, out.opacity, out.depth):
@@ -99,16 +107,22 @@ def test_grazing_and_parallel_rays_render_finite():
     assert all(torch.isfinite(p.grad).all() for p in field.parameters() if p.grad is not None)
 
 
-def test_march_skips_empty_cells_and_respects_bounds():
+@pytest.mark.parametrize("fused", [True, False])
+def test_march_skips_empty_cells_and_respects_bounds(fused, monkeypatch):
+    if not fused:
+        monkeypatch.setattr(kernels, "fused_available", lambda x: False)
     grid = OccupancyGrid(AABB, 8)
     grid.occupied[:] = False
     grid.occupied[grid.cell_index(torch.tensor([[0.0, 0.0, 0.0]]))] = True
     o, d = torch.tensor([[-2.0, 0.1, 0.1]]), torch.tensor([[1.0, 0.0, 0.0]])
     near, far = ray_aabb(o, d, AABB)
-    ray_idx, t0, t1 = march(o, d, near, far, 0.01, grid.query, n_steps=400)
+    ray_idx, t0, t1, k_next = march(o, d, near, far, 0.01, grid.occupied, AABB, torch.full((1,), 0.5),
+                                    torch.zeros(1, dtype=torch.long), 400)
     x = o + d * ((t0 + t1) / 2)[:, None]
-    assert len(ray_idx) > 0 and (x[:, 0] >= -1e-6).all() and (x[:, 0] <= 0.25 + 1e-6).all()
+    assert len(ray_idx) == 25  # the one occupied cell is 0.25 wide: 25 steps of 0.01
+    assert (x[:, 0] >= -1e-6).all() and (x[:, 0] <= 0.25 + 1e-6).all()
     assert (t0 >= near).all() and (t1 <= far).all()
+    assert near + (k_next + 0.5) * 0.01 >= far
 
 
 def test_inference_matches_training_render_without_termination():
@@ -120,7 +134,7 @@ def test_inference_matches_training_render_without_termination():
     torch.nn.init.uniform_(field.grid.table, -3, 3)
     o = torch.randn(64, 3) * 0.2 + torch.tensor([0.0, 0.0, -2.5])
     d = torch.nn.functional.normalize(torch.tensor([0.0, 0.0, 1.0]) + 0.2 * torch.randn(64, 3), dim=-1)
-    cfg = RenderConfig(n_steps=256, round_steps=32, min_transmittance=0.0)
+    cfg = RenderConfig(n_steps=256, round_samples=8, min_transmittance=0.0)
     bg = torch.rand(1, 3)
     a = render_infer(field, None, o, d, cfg, bg)
     grid = OccupancyGrid(AABB, 8)
@@ -128,3 +142,28 @@ def test_inference_matches_training_render_without_termination():
         b = render_train(field, grid, o, d, cfg, bg.expand(64, 3), torch.full((64,), 0.5))
     torch.testing.assert_close(a.rgb, b.rgb, atol=1e-4, rtol=1e-4)
     torch.testing.assert_close(a.opacity, b.opacity, atol=1e-4, rtol=1e-4)
+
+
+@pytest.mark.skipif(kernels.cpu_ext() is None, reason="fused CPU kernel did not build")
+@given(seed=st.integers(0, 10_000), res=st.sampled_from([1, 4, 16]), quota=st.sampled_from([1, 7, 1000]))
+def test_fused_march_equals_reference(seed, res, quota):
+    g = torch.Generator().manual_seed(seed)
+    n = 64
+    o = torch.rand(n, 3, generator=g) * 4 - 2
+    o[:8] = torch.tensor([-3.0, 0.3, 0.3])  # outside, pointing in
+    d = torch.nn.functional.normalize(torch.randn(n, 3, generator=g), dim=-1)
+    d[:4] = torch.tensor([1.0, 0.0, 0.0])  # parallel to four faces
+    near, far = ray_aabb(o, d, AABB)
+    occ = torch.rand(res**3, generator=g) < 0.4
+    off = torch.rand(n, generator=g)
+    k0 = torch.randint(0, 5, (n,), generator=g)
+    step = 0.013
+    a = march(o, d, near, far, step, occ, AABB, off, k0, quota)
+    b = march_reference(o, d, near, far, step, occ, AABB, off, k0, quota)
+    torch.testing.assert_close(a[0], b[0])
+    torch.testing.assert_close(a[1], torch.maximum(b[1] - step / 2, near[b[0]]), atol=1e-5, rtol=0)
+    # k_next agrees where a ray has more to march; past the box both are past `far`.
+    t_a, t_b = near + (a[3] + off) * step, near + (b[2] + off) * step
+    more = t_b < far
+    torch.testing.assert_close(a[3][more], b[2][more])
+    assert (t_a[~more] >= far[~more] - 1e-6).all()

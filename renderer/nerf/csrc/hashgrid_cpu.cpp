@@ -114,7 +114,3 @@ torch::Tensor hash_encode_backward(torch::Tensor grad_out, torch::Tensor x, torc
   return grad;
 }
 
-PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
-  m.def("forward", &hash_encode_forward, "hash encoding forward (CPU)");
-  m.def("backward", &hash_encode_backward, "hash encoding backward (CPU)");
-}

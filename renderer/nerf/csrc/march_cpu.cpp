@@ -1,0 +1,110 @@
+// Ray marching through the occupancy grid for the CPU, OpenMP.
+//
+// Samples sit on a fixed grid along each ray, t_k = near + (k + offset) * dt, so a
+// ray's samples do not move when it is marched in rounds. An empty cell is not
+// stepped through: the ray jumps to the first grid step past the cell's exit.
+// Two passes over the rays (count, then fill) give packed output sorted by ray.
+#include <torch/extension.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <vector>
+
+namespace {
+
+struct Grid {
+  const bool* occ;
+  int64_t res;
+  float lo[3], size[3];
+};
+
+// Visits the occupied steps of one ray from step k, at most max_samples of them;
+// calls emit(k) for each and returns the step to resume from.
+template <typename Emit>
+int64_t march_ray(const Grid& g, const float* o, const float* d, float near, float far, float dt, float off,
+                  int64_t k, int64_t max_samples, Emit emit) {
+  int64_t taken = 0;
+  while (taken < max_samples) {
+    const float t = near + (static_cast<float>(k) + off) * dt;
+    if (t >= far) return k;
+    int64_t cell[3];
+    bool inside = true;
+    for (int a = 0; a < 3; ++a) {
+      const float u = (o[a] + d[a] * t - g.lo[a]) / g.size[a];
+      if (u < 0.0f || u > 1.0f) inside = false;
+      cell[a] = std::min<int64_t>(std::max<int64_t>(static_cast<int64_t>(u * g.res), 0), g.res - 1);
+    }
+    if (inside && g.occ[(cell[0] * g.res + cell[1]) * g.res + cell[2]]) {
+      emit(k);
+      ++taken;
+      ++k;
+      continue;
+    }
+    // Empty: leave the cell. Its exit is the nearest of the three far faces along the ray.
+    float t_exit = far;
+    for (int a = 0; a < 3; ++a) {
+      if (std::fabs(d[a]) < 1e-12f) continue;
+      const float face = g.lo[a] + g.size[a] * static_cast<float>(cell[a] + (d[a] > 0 ? 1 : 0)) / g.res;
+      t_exit = std::min(t_exit, (face - o[a]) / d[a]);
+    }
+    const int64_t next = static_cast<int64_t>(std::ceil((t_exit - near) / dt - off));
+    k = std::max(k + 1, next);
+  }
+  return k;
+}
+
+}  // namespace
+
+// -> (ray_idx [m] int64, t_mid [m] float32, k_next [n] int64)
+std::vector<torch::Tensor> march(torch::Tensor rays_o, torch::Tensor rays_d, torch::Tensor near,
+                                 torch::Tensor far, torch::Tensor occupied, torch::Tensor aabb, double dt,
+                                 torch::Tensor offset, torch::Tensor k_start, int64_t max_samples) {
+  TORCH_CHECK(rays_o.is_contiguous() && rays_d.is_contiguous() && rays_o.dtype() == torch::kFloat32,
+              "rays must be contiguous float32 [n, 3]");
+  TORCH_CHECK(occupied.dtype() == torch::kBool && occupied.is_contiguous(), "occupied must be contiguous bool");
+  const int64_t n = rays_o.size(0);
+  const int64_t res = static_cast<int64_t>(std::llround(std::cbrt(static_cast<double>(occupied.numel()))));
+  TORCH_CHECK(res * res * res == occupied.numel(), "occupied must hold res^3 cells");
+  auto box = aabb.to(torch::kFloat32).contiguous();
+  const float* b = box.data_ptr<float>();
+  Grid g{occupied.data_ptr<bool>(), res, {b[0], b[1], b[2]}, {b[3] - b[0], b[4] - b[1], b[5] - b[2]}};
+  const float* o = rays_o.data_ptr<float>();
+  const float* d = rays_d.data_ptr<float>();
+  auto nearc = near.contiguous(), farc = far.contiguous(), offc = offset.contiguous();
+  auto k0 = k_start.contiguous();
+  const float* np_ = nearc.data_ptr<float>();
+  const float* fp = farc.data_ptr<float>();
+  const float* op = offc.data_ptr<float>();
+  const int64_t* kp = k0.data_ptr<int64_t>();
+  const float step = static_cast<float>(dt);
+
+  auto counts = torch::zeros({n}, torch::kInt64);
+  auto k_next = torch::empty({n}, torch::kInt64);
+  int64_t* cp = counts.data_ptr<int64_t>();
+  int64_t* kn = k_next.data_ptr<int64_t>();
+#pragma omp parallel for schedule(dynamic, 256)
+  for (int64_t i = 0; i < n; ++i) {
+    int64_t c = 0;
+    kn[i] = march_ray(g, o + 3 * i, d + 3 * i, np_[i], fp[i], step, op[i], kp[i], max_samples,
+                      [&](int64_t) { ++c; });
+    cp[i] = c;
+  }
+  auto starts = torch::cumsum(counts, 0) - counts;
+  const int64_t m = n ? (starts[n - 1].item<int64_t>() + cp[n - 1]) : 0;
+  auto ray_idx = torch::empty({m}, torch::kInt64);
+  auto t_mid = torch::empty({m}, torch::kFloat32);
+  int64_t* rp = ray_idx.data_ptr<int64_t>();
+  float* tp = t_mid.data_ptr<float>();
+  const int64_t* sp = starts.data_ptr<int64_t>();
+#pragma omp parallel for schedule(dynamic, 256)
+  for (int64_t i = 0; i < n; ++i) {
+    int64_t j = sp[i];
+    march_ray(g, o + 3 * i, d + 3 * i, np_[i], fp[i], step, op[i], kp[i], max_samples, [&](int64_t k) {
+      rp[j] = i;
+      tp[j] = np_[i] + (static_cast<float>(k) + op[i]) * step;
+      ++j;
+    });
+  }
+  return {ray_idx, t_mid, k_next};
+}

@@ -1,0 +1,18 @@
+// The Python module of the fused CPU kernels.
+#include <torch/extension.h>
+
+#include <vector>
+
+torch::Tensor hash_encode_forward(torch::Tensor x, torch::Tensor table, torch::Tensor res, torch::Tensor dense,
+                                  int64_t table_size);
+torch::Tensor hash_encode_backward(torch::Tensor grad_out, torch::Tensor x, torch::Tensor table,
+                                   torch::Tensor res, torch::Tensor dense, int64_t table_size);
+std::vector<torch::Tensor> march(torch::Tensor rays_o, torch::Tensor rays_d, torch::Tensor near,
+                                 torch::Tensor far, torch::Tensor occupied, torch::Tensor aabb, double dt,
+                                 torch::Tensor offset, torch::Tensor k_start, int64_t max_samples);
+
+PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
+  m.def("hash_forward", &hash_encode_forward, "hash encoding forward (CPU)");
+  m.def("hash_backward", &hash_encode_backward, "hash encoding backward (CPU)");
+  m.def("march", &march, "occupancy-grid ray marching (CPU)");
+}

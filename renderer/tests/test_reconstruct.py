@@ -1,0 +1,158 @@
+"""Photos -> poses: given poses are imported, SfM recovers the built-in room, bad photo sets fail clearly."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from instantxr.renderer.align import camera_centre_errors
+from instantxr.renderer.artifact import ArtifactError, read_manifest, read_transforms
+from instantxr.renderer.reconstruct import ReconstructOptions, reconstruct
+
+
+def by_name(poses):
+    return {f.file_path.rsplit("/", 1)[-1]: f for f in poses.frames}
+
+
+def test_given_poses_skip_sfm_and_keep_splits(example_photos, example_scene):
+    m = read_manifest(example_scene)
+    assert m.source == "given-poses"
+    gt, got = by_name(read_transforms(example_photos / "transforms.json")), by_name(
+        read_transforms(example_scene / "transforms.json"))
+    assert gt.keys() == got.keys()
+    for name, f in got.items():
+        np.testing.assert_allclose(f.c2w, gt[name].c2w)
+        assert f.split == gt[name].split
+    np.testing.assert_allclose(m.scene_from_xr, np.eye(4))  # the room is in metres, floor at y = 0
+
+
+def test_unchanged_inputs_are_not_reprocessed(example_photos, example_scene, capsys):
+    before = (example_scene / "scene.json").stat().st_mtime_ns
+    reconstruct(example_photos, example_scene)
+    assert "skipped" in capsys.readouterr().out
+    assert (example_scene / "scene.json").stat().st_mtime_ns == before
+
+
+@pytest.mark.slow
+def test_sfm_recovers_the_room_within_one_percent(tmp_path):
+    from instantxr.renderer.example import write_example
+
+    photos = tmp_path / "photos"
+    write_example(photos, n_views=24, width=320, height=240)
+    out = tmp_path / "scene"
+    m = reconstruct(photos, out, ReconstructOptions(force_sfm=True))
+    assert m.source == "sfm" and m.extra["registered"] == 24
+    gt, est = by_name(read_transforms(photos / "transforms.json")), by_name(read_transforms(out / "transforms.json"))
+    names = sorted(est)
+    err = camera_centre_errors(np.stack([est[n].c2w for n in names]), np.stack([gt[n].c2w for n in names]))
+    print("SfM camera-centre error:", json.dumps(err))
+    assert err["max_relative"] < 0.01
+    assert err["max_rotation_deg"] < 1.0
+    assert m.extra["mean_reprojection_error_px"] < 1.0
+    # normalised: mean camera up is +y, every camera inside the box
+    c2w = np.stack([f.c2w for f in est.values()])
+    assert c2w[:, :3, 1].mean(0)[1] > 0.9
+    assert ((c2w[:, :3, 3] > m.aabb[0]) & (c2w[:, :3, 3] < m.aabb[1])).all()
+
+
+@pytest.mark.slow
+@pytest.mark.dataset
+def test_sceaux_castle_registers(tmp_path, dataset):
+    m = reconstruct(dataset("sceaux_castle"), tmp_path / "sceaux", ReconstructOptions(max_side=1024))
+    print(f"sceaux: {m.extra['registered']}/{m.extra['photos']} registered, "
+          f"mean reprojection error {m.extra['mean_reprojection_error_px']:.3f} px")
+    assert m.extra["registered"] >= 9
+    assert m.extra["mean_reprojection_error_px"] < 1.5
+
+
+# -- bad photo sets: a clear error, and nothing written --------------------------------
+def write_pngs(folder, n, size=(64, 48)):
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(0)
+    for i in range(n):
+        Image.fromarray(rng.integers(0, 255, (size[1], size[0], 3), dtype=np.uint8)).save(folder / f"{i}.png")
+
+
+def expect_error(photos, out, match):
+    with pytest.raises(ArtifactError, match=match):
+        reconstruct(photos, out)
+    assert not out.exists() or not any(out.iterdir())
+    assert not [p for p in out.parent.iterdir() if p.name.startswith(f".{out.name}.")]  # no temp left behind
+
+
+def test_empty_folder(tmp_path):
+    (tmp_path / "photos").mkdir()
+    expect_error(tmp_path / "photos", tmp_path / "out", "no photos")
+
+
+def test_non_image_files(tmp_path):
+    (tmp_path / "photos").mkdir()
+    (tmp_path / "photos" / "notes.txt").write_text("hello")
+    expect_error(tmp_path / "photos", tmp_path / "out", r"no photos.*notes\.txt")
+
+
+def test_one_image(tmp_path):
+    write_pngs(tmp_path / "photos", 1)
+    expect_error(tmp_path / "photos", tmp_path / "out", "at least 3")
+
+
+def test_corrupt_jpeg(tmp_path):
+    write_pngs(tmp_path / "photos", 3)
+    good = tmp_path / "photos" / "x.jpg"
+    Image.new("RGB", (64, 48), (10, 20, 30)).save(good)
+    good.write_bytes(good.read_bytes()[:200])  # truncated
+    expect_error(tmp_path / "photos", tmp_path / "out", r"x\.jpg.*not a readable image")
+
+
+def test_mixed_image_sizes(tmp_path):
+    write_pngs(tmp_path / "photos", 3)
+    Image.new("RGB", (32, 32)).save(tmp_path / "photos" / "small.png")
+    expect_error(tmp_path / "photos", tmp_path / "out", "differ in size")
+
+
+def test_too_few_registered_says_which(tmp_path):
+    write_pngs(tmp_path / "photos", 4)  # noise: nothing matches
+    with pytest.raises(ArtifactError, match=r"only \d+ of 4 photos registered"):
+        reconstruct(tmp_path / "photos", tmp_path / "out", ReconstructOptions(force_sfm=True))
+
+
+@pytest.mark.parametrize("bad", [
+    [[float("nan")] * 4] * 4,
+    [[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]],  # scaled: not rigid
+    [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, -1, 0], [0, 0, 0, 1]],  # a reflection
+    [[1, 0, 0], [0, 1, 0]],
+])
+def test_transforms_with_bad_matrices(example_photos, tmp_path, bad):
+    photos = tmp_path / "photos"
+    shutil.copytree(example_photos, photos)
+    meta = json.loads((photos / "transforms.json").read_text())
+    meta["frames"][3]["transform_matrix"] = bad
+    (photos / "transforms.json").write_text(json.dumps(meta))
+    expect_error(photos, tmp_path / "out", "frame 3")
+
+
+def test_failed_rerun_keeps_the_old_artifact(example_photos, tmp_path):
+    photos = tmp_path / "photos"
+    shutil.copytree(example_photos, photos)
+    out = tmp_path / "out"
+    reconstruct(photos, out)
+    before = (out / "transforms.json").read_text()
+    meta = json.loads(before)
+    meta["frames"][0]["transform_matrix"][0][0] = float("nan")
+    (photos / "transforms.json").write_text(json.dumps(meta))
+    with pytest.raises(ArtifactError):
+        reconstruct(photos, out)
+    assert (out / "transforms.json").read_text() == before
+    assert read_manifest(out).source == "given-poses"
+
+
+def test_unknown_artifact_version(example_scene, tmp_path):
+    scene = tmp_path / "scene"
+    shutil.copytree(example_scene, scene)
+    meta = json.loads((scene / "scene.json").read_text())
+    meta["version"] = 99
+    (scene / "scene.json").write_text(json.dumps(meta))
+    with pytest.raises(ArtifactError, match="version 99 is not supported"):
+        read_manifest(scene)

@@ -1,0 +1,126 @@
+"""Training: learns the built-in room (quality and depth against ground truth), is deterministic, resumes."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from instantxr.renderer.artifact import read_manifest
+from instantxr.renderer.nerf import checkpoint
+from instantxr.renderer.nerf.data import load_views
+from instantxr.renderer.nerf.evaluate import evaluate
+from instantxr.renderer.nerf.render import render_view
+from instantxr.renderer.nerf.train import TrainConfig, Trainer
+
+pytestmark = pytest.mark.slow
+SMALL = dict(grid_warmup=8, val_every=1e9)
+
+
+def test_room_is_learned(trained_scene):
+    res = evaluate(trained_scene, "test")
+    print("room after 400 steps:", json.dumps(res))
+    assert res["psnr"] > 20.0
+    assert res["ssim"] > 0.5
+
+
+def test_depth_matches_ground_truth(trained_scene, example_photos):
+    """Metric depth along the camera axis, compared with the room's true depth on held-out views."""
+    field, grid, rcfg, _ = checkpoint.load(trained_scene / "model.pt")
+    views = load_views(trained_scene, "test")
+    scale = read_manifest(trained_scene).metres_to_scene
+    errs = []
+    for i, name in enumerate(views.names):
+        out = render_view(field, grid, rcfg, views.intrinsics, views.c2w[i])
+        gt = np.load(example_photos / "depth" / (name.rsplit("/", 1)[-1][:-4] + ".npy"))
+        depth = out["depth"].numpy() / scale
+        hit = out["opacity"].numpy() > 0.9
+        assert hit.mean() > 0.9  # a closed room: nearly every ray ends on a surface
+        errs.append(np.abs(depth[hit] - gt[hit]) / gt[hit])
+    rel = np.concatenate(errs)
+    print(f"depth relative error: median {np.median(rel):.4f}, p90 {np.quantile(rel, 0.9):.4f}")
+    assert np.median(rel) < 0.03
+
+
+def weights(trainer):
+    return torch.cat([p.detach().flatten() for p in trainer.field.parameters()])
+
+
+def test_same_seed_same_model(example_scene, tmp_path):
+    a = Trainer(example_scene, TrainConfig(max_steps=12, seed=3, **SMALL))
+    b = Trainer(example_scene, TrainConfig(max_steps=12, seed=3, **SMALL))
+    c = Trainer(example_scene, TrainConfig(max_steps=12, seed=4, **SMALL))
+    for t in (a, b, c):
+        for _ in range(12):
+            t.train_step()
+    assert torch.equal(weights(a), weights(b))
+    assert not torch.equal(weights(a), weights(c))
+
+
+def test_resume_continues_exactly(example_scene, tmp_path):
+    import shutil
+
+    scene = tmp_path / "scene"
+    shutil.copytree(example_scene, scene, ignore=shutil.ignore_patterns("model.pt", "metrics.json"))
+    straight = Trainer(scene, TrainConfig(max_steps=20, **SMALL))
+    for _ in range(20):
+        straight.train_step()
+    first = Trainer(scene, TrainConfig(max_steps=20, **SMALL))
+    for _ in range(10):
+        first.train_step()
+    first.save()
+    resumed = Trainer(scene, TrainConfig(max_steps=20, **SMALL), resume=True)
+    assert resumed.step == 10
+    res = resumed.run(on_progress=lambda s: None)
+    assert res.steps == 20
+    torch.testing.assert_close(weights(resumed), weights(straight), atol=1e-6, rtol=0)
+
+
+def test_stops_on_target_psnr_and_time(example_scene):
+    t = Trainer(example_scene, TrainConfig(max_steps=10_000, target_psnr=5.0, val_every=0.0, grid_warmup=8))
+    res = t.run(on_progress=lambda s: None)
+    assert res.stop_reason == "target_psnr" and res.steps < 10_000
+    t = Trainer(example_scene, TrainConfig(max_steps=10_000, max_seconds=2.0, **SMALL))
+    res = t.run(on_progress=lambda s: None)
+    assert res.stop_reason == "time" and res.steps < 10_000
+
+
+def cli(*args):
+    return subprocess.run([sys.executable, "-m", "instantxr.renderer.cli", *args], capture_output=True, text=True)
+
+
+def test_cli_train_render_and_skip(example_scene, tmp_path):
+    out = tmp_path / "trained"
+    r = cli("train", str(example_scene), str(out), "--steps", "30")
+    assert r.returncode == 0, r.stderr
+    assert "step" in r.stderr and "trained 30 steps" in r.stdout  # progress, then a summary
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["steps"] == 30 and metrics["curve"]
+    r = cli("train", str(example_scene), str(out), "--steps", "30")
+    assert r.returncode == 0 and "already trained" in r.stdout
+    r = cli("render", str(out), "--view", "2", "--width", "64", "--tile", "0", "0", "32", "24", "--out",
+            str(tmp_path / "r"))
+    assert r.returncode == 0, r.stderr
+    depth = np.load(tmp_path / "r" / "depth.npy")
+    assert depth.shape == (24, 32) and np.isfinite(depth).all()
+
+
+def test_cli_errors_are_one_line_and_nonzero(tmp_path):
+    r = cli("train", str(tmp_path))
+    assert r.returncode == 2 and "not a scene artifact" in r.stderr and "Traceback" not in r.stderr
+    r = cli("render", str(tmp_path))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    for sub in ("example", "reconstruct", "train", "render", "eval"):
+        assert cli(sub, "--help").returncode == 0
+
+
+def test_model_of_unknown_version_is_refused(trained_scene, tmp_path):
+    state = torch.load(trained_scene / "model.pt", weights_only=True)
+    state["version"] = 42
+    torch.save(state, tmp_path / "model.pt")
+    from instantxr.renderer.artifact import ArtifactError
+
+    with pytest.raises(ArtifactError, match="version 42"):
+        checkpoint.load(tmp_path / "model.pt")
