@@ -116,6 +116,13 @@ def cmd_render(a) -> None:
           f"({out['samples'] / max(metres.size, 1):.1f} samples per ray)")
 
 
+def cmd_export(a) -> None:
+    from .nerf.onnx_export import export
+
+    out = export(Path(a.scene))
+    print(f"wrote {out} and {out.with_suffix('.npz')}")
+
+
 def cmd_eval(a) -> None:
     from .nerf.evaluate import evaluate
 
@@ -154,7 +161,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--device", default="auto", help="auto, cpu or cuda")
     s.add_argument("--grid-res", type=int, default=64, help="occupancy grid cells per side")
     s.add_argument("--log2-table", type=int, default=None, help="hash table size per level (log2)")
-    s.add_argument("--march-steps", type=int, default=1024, help="marching steps across the box diagonal")
+    s.add_argument("--march-steps", type=int, default=512, help="marching steps across the box diagonal")
     s.add_argument("--resume", action="store_true", help="continue from SCENE/model.pt")
     s.add_argument("--force", action="store_true", help="retrain even if inputs and config are unchanged")
     s.set_defaults(run=cmd_train)
@@ -170,6 +177,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--device", default="auto")
     s.add_argument("--out", default="render-out")
     s.set_defaults(run=cmd_render)
+
+    s = sub.add_parser("export", help="export the trained field to ONNX (render with onnxruntime, no torch)")
+    s.add_argument("scene")
+    s.set_defaults(run=cmd_export)
 
     s = sub.add_parser("eval", help="PSNR and SSIM on held-out views")
     s.add_argument("scene")

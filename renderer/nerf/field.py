@@ -22,7 +22,7 @@ MAX_LOG_DENSITY = 15.0  # exp(15) = 3.3e6: denser than anything opaque needs, fi
 class FieldConfig:
     levels: int = 16  # resolutions of the hash grid
     features: int = 2  # features per level
-    log2_table: int = 17  # entries per level = 2**log2_table (19 on GPU)
+    log2_table: int = 15  # entries per level = 2**log2_table: 15 fits a CPU's cache (measured best); 19 on GPU
     base_res: int = 16  # coarsest grid resolution
     max_res: int = 1024  # finest grid resolution over the bounding box
     hidden: int = 64  # width of both MLPs

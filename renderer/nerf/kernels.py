@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import os
 import sys
+from contextlib import contextmanager
 from functools import cache
 from pathlib import Path
 
 import torch
 
 CSRC = Path(__file__).parent / "csrc"
-SOURCES = ("module.cpp", "hashgrid_cpu.cpp", "march_cpu.cpp")
+SOURCES = ("module.cpp", "hashgrid_cpu.cpp", "march_cpu.cpp", "render_cpu.cpp")
 
 
 @cache
@@ -26,7 +27,7 @@ def cpu_ext():
 
     try:
         return load(name="instantxr_cpu", sources=[str(CSRC / f) for f in SOURCES],
-                    extra_cflags=["-O3", "-march=native", "-fopenmp"], extra_ldflags=["-fopenmp"],
+                    extra_cflags=["-O3", "-march=native", "-fopenmp"], extra_include_paths=[str(CSRC)], extra_ldflags=["-fopenmp"],
                     verbose=False)
     except Exception as e:  # a failed build must not stop training: the reference path still works
         print(f"instantxr: fused CPU hash-grid kernel unavailable, using plain torch ({e})", file=sys.stderr)
@@ -48,5 +49,19 @@ class HashEncode(torch.autograd.Function):
         return None, grad, None, None, None
 
 
+_disabled = False
+
+
 def fused_available(x: torch.Tensor) -> bool:
-    return x.device.type == "cpu" and x.dtype == torch.float32 and cpu_ext() is not None
+    return not _disabled and x.device.type == "cpu" and x.dtype == torch.float32 and cpu_ext() is not None
+
+
+@contextmanager
+def disabled():
+    """Use the plain torch paths (ONNX export traces those)."""
+    global _disabled
+    before, _disabled = _disabled, True
+    try:
+        yield
+    finally:
+        _disabled = before

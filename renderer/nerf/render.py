@@ -9,6 +9,7 @@ import torch
 from torch import Tensor
 
 from ..camera import Tile
+from . import kernels
 from .data import pixel_rays
 from .field import RadianceField
 from .occupancy import OccupancyGrid
@@ -17,7 +18,7 @@ from .volume import accumulate, march, ray_aabb, render_weight_from_density
 
 @dataclass
 class RenderConfig:
-    n_steps: int = 1024  # marching steps across the box diagonal (sets the step size)
+    n_steps: int = 512  # marching steps across the box diagonal (sets the step size)
     round_samples: int = 16  # inference: occupied samples per ray per round, then opaque rays are dropped
     min_transmittance: float = 1e-4  # inference: a ray this opaque is finished (early termination)
     near: float = 0.05  # no sample closer than this to the camera (scene units)
@@ -65,11 +66,28 @@ def render_train(field: RadianceField, grid: OccupancyGrid, rays_o: Tensor, rays
 @torch.no_grad()
 def render_infer(field: RadianceField, grid: OccupancyGrid | None, rays_o: Tensor, rays_d: Tensor,
                  cfg: RenderConfig, bg: Tensor) -> RayBundle:
-    """Render without gradients, in chunks of rays and rounds of steps (early termination)."""
+    """Render without gradients. On CPU one fused kernel marches, evaluates and composites
+    each ray until it is opaque; elsewhere in chunks of rays and rounds of samples."""
+    if kernels.fused_available(rays_o) and not torch.is_autocast_enabled("cpu"):
+        return _render_fused(field, grid, rays_o, rays_d, cfg, bg)
     outs = [_render_chunk(field, grid, rays_o[i : i + cfg.chunk], rays_d[i : i + cfg.chunk], cfg, bg)
             for i in range(0, rays_o.shape[0], cfg.chunk)]
     return RayBundle(torch.cat([o.rgb for o in outs]), torch.cat([o.opacity for o in outs]),
                      torch.cat([o.depth for o in outs]), sum(o.n_samples for o in outs))
+
+
+def _render_fused(field, grid, rays_o, rays_d, cfg: RenderConfig, bg) -> RayBundle:
+    step = step_size(field.aabb, cfg)
+    occupied = grid.occupied if grid is not None else torch.ones(1, dtype=torch.bool)
+    near, far = ray_aabb(rays_o, rays_d, field.aabb, cfg.near)
+    layers = [m for m in (*field.density_mlp, *field.colour_mlp) if isinstance(m, torch.nn.Linear)]
+    mlp = [t for m in layers for t in (m.weight.detach().t().contiguous(), m.bias.detach().contiguous())]
+    g = field.grid
+    rgb, opacity, depth, samples = kernels.cpu_ext().render_rays(
+        rays_o.contiguous(), rays_d.contiguous(), near.contiguous(), far.contiguous(), occupied.contiguous(),
+        field.aabb, step, g.table.detach().contiguous(), g.res, g.dense, 2**g.cfg.log2_table, mlp,
+        bg.reshape(-1)[:3].float(), cfg.min_transmittance)
+    return RayBundle(rgb, opacity, depth, int(samples.sum()))
 
 
 def _render_chunk(field, grid, rays_o, rays_d, cfg: RenderConfig, bg) -> RayBundle:

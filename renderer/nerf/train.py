@@ -36,10 +36,10 @@ class TrainConfig:
     max_seconds: float = math.inf  # training-time budget (validation excluded)
     target_psnr: float = math.inf  # stop once validation PSNR reaches this
     seed: int = 0
-    lr: float = 1e-2
+    lr: float = 2e-2
     lr_final: float = 3e-4  # learning rate at the end of the budget (exponential decay)
-    target_samples: int = 1 << 16  # field samples per step; the ray batch adapts to it
-    init_rays: int = 1024
+    target_samples: int = 1 << 14  # field samples per step; the ray batch adapts to it (16k: best PSNR at 90 s)
+    init_rays: int = 256
     max_rays: int = 1 << 14
     grid_res: int = 64  # occupancy grid cells per side
     grid_every: int = 16  # steps between occupancy updates
@@ -149,7 +149,7 @@ class Trainer:
             self.opt.step()
         # Keep the samples per step near the target: more rays as empty space is skipped.
         spr = max(out.n_samples / o.shape[0], 1.0)
-        self.n_rays = int(min(max(cfg.target_samples / spr, 256), cfg.max_rays))
+        self.n_rays = int(min(max(cfg.target_samples / spr, 64), cfg.max_rays))
         self.step += 1
         mse = F.mse_loss(out.rgb.detach(), target).item()
         return {"loss": loss.item(), "psnr": -10 * math.log10(max(mse, 1e-10)), "rays": o.shape[0], "spr": spr}
@@ -178,7 +178,8 @@ class Trainer:
         log = on_progress or (lambda s: print(s, file=sys.stderr, flush=True))
         milestones = sorted(milestones or [])
         self.field.train()
-        last_log = last_val = time.perf_counter()
+        last_val = time.perf_counter()
+        last_log = -math.inf  # the first step is reported at once
         val_psnr, stop, spr_sum, n = float("nan"), "steps", 0.0, 0
         while True:
             if self.step >= cfg.max_steps:

@@ -7,48 +7,12 @@
 // int64 temporaries that dominate the unfused version.
 #include <torch/extension.h>
 
-#include <algorithm>
-#include <cmath>
-#include <cstdint>
+#include "kernels.h"
 
 namespace {
 
-constexpr uint64_t P1 = 2654435761ull, P2 = 805459861ull;
-
-struct Corner {
-  int64_t index;
-  float weight;
-};
-
-// The 8 weighted corners of x's cell at one level.
-inline void corners(const float* x, int64_t res, bool dense, int64_t table_size, int64_t level_offset,
-                    Corner* out) {
-  int64_t cell[3];
-  float frac[3];
-  for (int d = 0; d < 3; ++d) {
-    float p = std::min(std::max(x[d], 0.0f), 1.0f) * static_cast<float>(res);
-    int64_t c = static_cast<int64_t>(std::floor(p));
-    c = std::max<int64_t>(std::min<int64_t>(c, res - 1), 0);
-    cell[d] = c;
-    frac[d] = p - static_cast<float>(c);
-  }
-  const int64_t stride = res + 1;
-  for (int c = 0; c < 8; ++c) {
-    const int64_t ix = cell[0] + ((c >> 2) & 1), iy = cell[1] + ((c >> 1) & 1), iz = cell[2] + (c & 1);
-    int64_t idx;
-    if (dense) {
-      idx = ix + stride * (iy + stride * iz);
-    } else {
-      idx = static_cast<int64_t>((static_cast<uint64_t>(ix) ^ (static_cast<uint64_t>(iy) * P1) ^
-                                  (static_cast<uint64_t>(iz) * P2)) &
-                                 static_cast<uint64_t>(table_size - 1));
-    }
-    const float wx = ((c >> 2) & 1) ? frac[0] : 1.0f - frac[0];
-    const float wy = ((c >> 1) & 1) ? frac[1] : 1.0f - frac[1];
-    const float wz = (c & 1) ? frac[2] : 1.0f - frac[2];
-    out[c] = {idx + level_offset, wx * wy * wz};
-  }
-}
+using ixr::Corner;
+using ixr::corners;
 
 void check(const torch::Tensor& x, const torch::Tensor& table, const torch::Tensor& res,
            const torch::Tensor& dense) {

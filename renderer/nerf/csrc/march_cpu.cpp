@@ -6,55 +6,12 @@
 // Two passes over the rays (count, then fill) give packed output sorted by ray.
 #include <torch/extension.h>
 
-#include <algorithm>
-#include <cmath>
-#include <cstdint>
 #include <vector>
 
-namespace {
+#include "kernels.h"
 
-struct Grid {
-  const bool* occ;
-  int64_t res;
-  float lo[3], size[3];
-};
-
-// Visits the occupied steps of one ray from step k, at most max_samples of them;
-// calls emit(k) for each and returns the step to resume from.
-template <typename Emit>
-int64_t march_ray(const Grid& g, const float* o, const float* d, float near, float far, float dt, float off,
-                  int64_t k, int64_t max_samples, Emit emit) {
-  int64_t taken = 0;
-  while (taken < max_samples) {
-    const float t = near + (static_cast<float>(k) + off) * dt;
-    if (t >= far) return k;
-    int64_t cell[3];
-    bool inside = true;
-    for (int a = 0; a < 3; ++a) {
-      const float u = (o[a] + d[a] * t - g.lo[a]) / g.size[a];
-      if (u < 0.0f || u > 1.0f) inside = false;
-      cell[a] = std::min<int64_t>(std::max<int64_t>(static_cast<int64_t>(u * g.res), 0), g.res - 1);
-    }
-    if (inside && g.occ[(cell[0] * g.res + cell[1]) * g.res + cell[2]]) {
-      emit(k);
-      ++taken;
-      ++k;
-      continue;
-    }
-    // Empty: leave the cell. Its exit is the nearest of the three far faces along the ray.
-    float t_exit = far;
-    for (int a = 0; a < 3; ++a) {
-      if (std::fabs(d[a]) < 1e-12f) continue;
-      const float face = g.lo[a] + g.size[a] * static_cast<float>(cell[a] + (d[a] > 0 ? 1 : 0)) / g.res;
-      t_exit = std::min(t_exit, (face - o[a]) / d[a]);
-    }
-    const int64_t next = static_cast<int64_t>(std::ceil((t_exit - near) / dt - off));
-    k = std::max(k + 1, next);
-  }
-  return k;
-}
-
-}  // namespace
+using ixr::Grid;
+using ixr::march_ray;
 
 // -> (ray_idx [m] int64, t_mid [m] float32, k_next [n] int64)
 std::vector<torch::Tensor> march(torch::Tensor rays_o, torch::Tensor rays_d, torch::Tensor near,
@@ -87,7 +44,7 @@ std::vector<torch::Tensor> march(torch::Tensor rays_o, torch::Tensor rays_d, tor
   for (int64_t i = 0; i < n; ++i) {
     int64_t c = 0;
     kn[i] = march_ray(g, o + 3 * i, d + 3 * i, np_[i], fp[i], step, op[i], kp[i], max_samples,
-                      [&](int64_t) { ++c; });
+                      [&](int64_t, float) { ++c; return true; });
     cp[i] = c;
   }
   auto starts = torch::cumsum(counts, 0) - counts;
@@ -100,10 +57,11 @@ std::vector<torch::Tensor> march(torch::Tensor rays_o, torch::Tensor rays_d, tor
 #pragma omp parallel for schedule(dynamic, 256)
   for (int64_t i = 0; i < n; ++i) {
     int64_t j = sp[i];
-    march_ray(g, o + 3 * i, d + 3 * i, np_[i], fp[i], step, op[i], kp[i], max_samples, [&](int64_t k) {
+    march_ray(g, o + 3 * i, d + 3 * i, np_[i], fp[i], step, op[i], kp[i], max_samples, [&](int64_t, float t) {
       rp[j] = i;
-      tp[j] = np_[i] + (static_cast<float>(k) + op[i]) * step;
+      tp[j] = t;
       ++j;
+      return true;
     });
   }
   return {ray_idx, t_mid, k_next};

@@ -10,9 +10,15 @@ torch::Tensor hash_encode_backward(torch::Tensor grad_out, torch::Tensor x, torc
 std::vector<torch::Tensor> march(torch::Tensor rays_o, torch::Tensor rays_d, torch::Tensor near,
                                  torch::Tensor far, torch::Tensor occupied, torch::Tensor aabb, double dt,
                                  torch::Tensor offset, torch::Tensor k_start, int64_t max_samples);
+std::vector<torch::Tensor> render_rays(torch::Tensor rays_o, torch::Tensor rays_d, torch::Tensor near,
+                                       torch::Tensor far, torch::Tensor occupied, torch::Tensor aabb, double dt,
+                                       torch::Tensor table, torch::Tensor res, torch::Tensor dense_levels,
+                                       int64_t table_size, std::vector<torch::Tensor> mlp, torch::Tensor bg,
+                                       double min_transmittance);
 
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("hash_forward", &hash_encode_forward, "hash encoding forward (CPU)");
   m.def("hash_backward", &hash_encode_backward, "hash encoding backward (CPU)");
   m.def("march", &march, "occupancy-grid ray marching (CPU)");
+  m.def("render_rays", &render_rays, "fused march + field + compositing, inference (CPU)");
 }

@@ -1,0 +1,143 @@
+"""`make bench-nerf`: time to PSNR, and render time against samples per ray and PSNR.
+
+For each data set: reconstruct (poses are given, so no SfM), train once with
+evaluations of the first N test views after 1, 2, 5 and 10 minutes of training
+(evaluation time excluded), then render with the occupancy grid and without it
+at several marching densities. Writes bench-out/nerf/results.json and plots.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from ..nerf.data import load_views
+from ..nerf.evaluate import evaluate_views
+from ..nerf.render import RenderConfig
+from ..nerf.train import TrainConfig, Trainer
+from ..reconstruct import ReconstructOptions, reconstruct
+from . import machine
+
+DATASETS = Path(__file__).resolve().parents[2].parent / "shared" / "datasets"
+
+
+def prepare(name: str, scenes: Path) -> Path | None:
+    """The scene artifact of a benchmark data set, or None when its data is absent."""
+    out = scenes / name
+    if name.startswith("lego"):
+        src = DATASETS / "lego_400"
+        if not src.exists():
+            print(f"{name}: skipped, {src} is absent", file=sys.stderr)
+            return None
+        reconstruct(src, out, ReconstructOptions(max_side=int(name[4:])))
+    elif name == "example":
+        from ..example import write_example
+
+        photos = scenes / "example-photos"
+        if not (photos / "transforms.json").exists():
+            write_example(photos)
+        reconstruct(photos, out)
+    else:
+        raise SystemExit(f"unknown data set {name!r}")
+    return out
+
+
+def render_sweep(trainer: Trainer, views, n_views: int) -> list[dict]:
+    """Render time and PSNR against samples per ray: marching densities, with and without the grid."""
+    rows = []
+    for use_grid in (True, False):
+        for n_steps in (256, 512, 1024):
+            if not use_grid and n_steps > 512:
+                continue  # minutes per frame without empty-space skipping
+            rcfg = RenderConfig(**{**trainer.cfg.render.__dict__, "n_steps": n_steps})
+            sub = type(views)(views.images[:n_views], views.c2w[:n_views], views.intrinsics, views.names[:n_views])
+            r = evaluate_views(trainer.field, trainer.grid if use_grid else None, rcfg, sub)
+            row = {"occupancy_grid": use_grid, "n_steps": n_steps, **r}
+            print(f"  render grid={use_grid} steps={n_steps}: {r['samples_per_ray']:.1f} samples/ray, "
+                  f"{r['ms_per_frame']:.0f} ms/frame, PSNR {r['psnr']:.2f}", flush=True)
+            rows.append(row)
+    return rows
+
+
+def run_one(name: str, scene: Path, minutes: list[float], n_views: int, cfg: TrainConfig) -> dict:
+    views = load_views(scene, "test", cfg.max_side, n_views)
+    trainer = Trainer(scene, cfg)
+    evals = []
+
+    def at(seconds, t: Trainer):
+        t0 = time.perf_counter()
+        r = evaluate_views(t.field, t.grid, t.cfg.render, views)
+        t.field.train()
+        evals.append({"train_seconds": seconds, "step": t.step, **r})
+        print(f"  {name} after {seconds / 60:g} min ({t.step} steps): PSNR {r['psnr']:.2f} dB, SSIM {r['ssim']:.4f}, "
+              f"{r['ms_per_frame']:.0f} ms/frame ({time.perf_counter() - t0:.0f}s to evaluate)", flush=True)
+
+    cfg.max_seconds = max(minutes) * 60
+    res = trainer.run(on_progress=lambda s: None, milestones=[m * 60 for m in minutes], on_milestone=at)
+    k = views.intrinsics
+    return {"dataset": name, "width": k.w, "height": k.h, "test_views": views.images.shape[0],
+            "steps": res.steps, "train_seconds": res.train_seconds, "steps_per_second": res.steps / res.train_seconds,
+            "samples_per_ray_train": res.samples_per_ray, "evals": evals, "val_curve": res.curve,
+            "render": render_sweep(trainer, views, min(n_views, 5))}
+
+
+def plot(results: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.5))
+    for r in results["runs"]:
+        xs = [e["train_seconds"] / 60 for e in r["evals"]]
+        a.plot(xs, [e["psnr"] for e in r["evals"]], "o-", label=f"{r['dataset']} {r['width']}x{r['height']}")
+        for grid in (True, False):
+            rows = [x for x in r["render"] if x["occupancy_grid"] == grid]
+            b.plot([x["samples_per_ray"] for x in rows], [x["ms_per_frame"] for x in rows], "o-" if grid else "x--",
+                   label=f"{r['dataset']} {'grid' if grid else 'no grid'}")
+            for x in rows:
+                b.annotate(f"{x['psnr']:.1f} dB", (x["samples_per_ray"], x["ms_per_frame"]), fontsize=7)
+    a.set(xlabel="training minutes", ylabel="test PSNR (dB)", title="time to PSNR")
+    a.axhline(30, color="grey", lw=0.5, ls=":")
+    a.legend(fontsize=8)
+    b.set(xlabel="samples per ray", ylabel="ms per frame", xscale="log", yscale="log",
+          title="render time against samples per ray (labels: PSNR)")
+    b.legend(fontsize=7)
+    fig.suptitle(f"{results['machine']['cpu']} ({results['machine']['threads']} threads)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--out", default="bench-out/nerf")
+    p.add_argument("--datasets", default="lego200,lego400,example")
+    p.add_argument("--minutes", default="1,2,5,10", help="evaluate after these training minutes")
+    p.add_argument("--views", type=int, default=25, help="first N test views")
+    p.add_argument("--march-steps", type=int, default=512)
+    a = p.parse_args(argv)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    minutes = [float(m) for m in a.minutes.split(",")]
+    results = {"machine": machine.describe(), "minutes": minutes, "runs": []}
+    for name in a.datasets.split(","):
+        scene = prepare(name, out / "scenes")
+        if scene is None:
+            continue
+        print(f"{name}: training {max(minutes):g} min", flush=True)
+        torch.manual_seed(0)
+        cfg = TrainConfig(render=RenderConfig(n_steps=a.march_steps), val_every=1e9)
+        results["runs"].append(run_one(name, scene, minutes, a.views, cfg))
+        results["peak_rss_mb"] = machine.peak_rss_mb()
+        (out / "results.json").write_text(json.dumps(results, indent=1))
+        plot(results, out / "nerf.png")
+    print(f"wrote {out / 'results.json'} and {out / 'nerf.png'} (peak RSS {machine.peak_rss_mb():.0f} MB)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,110 @@
+"""Rendering an exported field (field.onnx + field.npz) with onnxruntime and numpy: no torch.
+
+The same marching and compositing as render.py's round-based path, in numpy: rays are
+marched through the occupancy grid a few occupied samples at a time and dropped once
+opaque, the field is evaluated by one onnxruntime call per round.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..camera import Intrinsics, Tile, world_rays
+
+
+class OrtField:
+    def __init__(self, scene: Path, providers: list[str] | None = None):
+        import onnxruntime as ort
+
+        scene = Path(scene)
+        opts = ort.SessionOptions()
+        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        self.session = ort.InferenceSession(str(scene / "field.onnx"), opts,
+                                            providers=providers or ort.get_available_providers())
+        meta = np.load(scene / "field.npz")
+        self.aabb = meta["aabb"].astype(np.float32)
+        self.occupied = meta["occupied"]
+        self.res = round(self.occupied.size ** (1 / 3))
+        self.cfg = json.loads(str(meta["render_config"]))
+
+    def __call__(self, x: np.ndarray, d: np.ndarray):
+        sigma, rgb = self.session.run(None, {"x": x.astype(np.float32), "d": d.astype(np.float32)})
+        return sigma, rgb
+
+
+def ray_aabb(o, d, aabb, near_min):
+    safe = np.where(np.abs(d) < 1e-12, 1e-12, d)
+    t0, t1 = (aabb[0] - o) / safe, (aabb[1] - o) / safe
+    near = np.maximum(np.minimum(t0, t1).max(-1), near_min)
+    return near, np.maximum(np.maximum(t0, t1).min(-1), near)
+
+
+def _march(f: OrtField, o, d, near, far, step, k0, quota):
+    """First `quota` occupied steps from k0 per ray -> ray index, t, next step (numpy)."""
+    n_steps = int(np.ceil(((far - near) / step).max())) + 1
+    k = k0[:, None] + np.arange(n_steps)[None, :]
+    t = near[:, None] + (k + 0.5) * step
+    x = o[:, None, :] + d[:, None, :] * t[..., None]
+    u = (x - f.aabb[0]) / (f.aabb[1] - f.aabb[0])
+    c = np.clip((u * f.res).astype(np.int64), 0, f.res - 1)
+    keep = (t < far[:, None]) & ((u >= 0) & (u <= 1)).all(-1)
+    keep &= f.occupied[(c[..., 0] * f.res + c[..., 1]) * f.res + c[..., 2]]
+    keep &= np.cumsum(keep, 1) <= quota
+    ray, col = np.nonzero(keep)
+    full = keep.sum(1) >= quota
+    last = np.where(keep, np.arange(n_steps)[None, :], -1).max(1)
+    k_next = np.where(full, k0 + last + 1, k0 + n_steps)
+    return ray, t[ray, col], k_next
+
+
+def render_rays(f: OrtField, o, d, bg, chunk: int = 1 << 13):
+    cfg = f.cfg
+    step = float(np.linalg.norm(f.aabb[1] - f.aabb[0])) / cfg["n_steps"]
+    rgb, opac, dep = [], [], []
+    for s in range(0, len(o), chunk):
+        oc, dc = o[s : s + chunk], d[s : s + chunk]
+        n = len(oc)
+        near, far = ray_aabb(oc, dc, f.aabb, cfg["near"])
+        trans, col, t_sum = np.ones(n, np.float32), np.zeros((n, 3), np.float32), np.zeros(n, np.float32)
+        k0 = np.zeros(n, np.int64)
+        alive = np.nonzero(far > near)[0]
+        while alive.size:
+            ray, t, k_next = _march(f, oc[alive], dc[alive], near[alive], far[alive], step, k0[alive],
+                                    cfg["round_samples"])
+            if ray.size:
+                ga = alive[ray]
+                sigma, c = f(oc[ga] + dc[ga] * t[:, None], dc[ga])
+                t0 = np.maximum(t - step / 2, near[ga])
+                t1 = np.minimum(t + step / 2, far[ga])
+                tau = np.clip(sigma * (t1 - t0), 0, 30).astype(np.float64)
+                # exclusive cumsum of tau within each ray of this round
+                cs = np.cumsum(tau)
+                first = np.r_[True, ray[1:] != ray[:-1]]
+                base = (cs - tau)[first][np.cumsum(first) - 1]
+                tr = np.exp(-(cs - tau - base))
+                w = (trans[ga] * tr * (1 - np.exp(-tau))).astype(np.float32)
+                for j in range(3):
+                    col[:, j] += np.bincount(ga, w * c[:, j], n)
+                t_sum += np.bincount(ga, w * t, n)
+                trans *= np.exp(-np.bincount(ga, tau, n)).astype(np.float32)
+            k0[alive] = k_next
+            t_next = near[alive] + (k_next + 0.5) * step
+            alive = alive[(t_next < far[alive]) & (trans[alive] > cfg["min_transmittance"])]
+        a = 1 - trans
+        rgb.append(col + trans[:, None] * bg)
+        opac.append(a)
+        dep.append(np.clip(t_sum / np.maximum(a, 1e-6), near, np.maximum(far, near)))
+    return np.concatenate(rgb), np.concatenate(opac), np.concatenate(dep)
+
+
+def render_view(f: OrtField, k: Intrinsics, c2w: np.ndarray, white_bg: bool = False, tile: Tile | None = None):
+    """rgb [h, w, 3] float, depth [h, w] along the camera axis, opacity [h, w] (scene units)."""
+    t = tile or Tile.full(k)
+    o, d, axis = world_rays(k, c2w, tile)
+    bg = np.full(3, 1.0 if white_bg else 0.0, np.float32)
+    rgb, opac, dep = render_rays(f, o, d, bg)
+    return {"rgb": np.clip(rgb, 0, 1).reshape(t.h, t.w, 3), "depth": (dep * axis).reshape(t.h, t.w),
+            "opacity": opac.reshape(t.h, t.w)}

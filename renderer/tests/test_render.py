@@ -1,0 +1,42 @@
+"""The fused CPU renderer equals the torch renderer it replaces."""
+
+import pytest
+import torch
+
+from instantxr.renderer.nerf import kernels
+from instantxr.renderer.nerf.field import FieldConfig, RadianceField
+from instantxr.renderer.nerf.occupancy import OccupancyGrid
+from instantxr.renderer.nerf.render import RenderConfig, render_infer
+
+AABB = torch.tensor([[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]])
+
+
+@pytest.mark.skipif(kernels.cpu_ext() is None, reason="fused CPU kernel did not build")
+@pytest.mark.parametrize("min_transmittance", [0.0, 1e-2])
+@pytest.mark.parametrize("with_grid", [True, False])
+def test_fused_render_equals_torch_render(monkeypatch, min_transmittance, with_grid):
+    torch.manual_seed(0)
+    field = RadianceField(AABB, FieldConfig(log2_table=12, levels=6, max_res=64))
+    with torch.no_grad():
+        field.grid.table.uniform_(-2, 2)
+        field.density_mlp[-1].bias[0] = 2.0  # dense enough that rays terminate early
+    grid = OccupancyGrid(AABB, 16)
+    grid.occupied = torch.rand(16**3) < 0.6
+    o = torch.randn(300, 3) * 0.3 + torch.tensor([0.0, 0.0, -2.5])
+    o[:20] = torch.tensor([0.1, 0.2, 0.3])  # inside the box
+    d = torch.nn.functional.normalize(torch.tensor([0.0, 0.0, 1.0]) + 0.4 * torch.randn(300, 3), dim=-1)
+    cfg = RenderConfig(n_steps=200, round_samples=7, min_transmittance=min_transmittance)
+    bg = torch.tensor([[0.2, 0.5, 0.9]])
+    fused = render_infer(field, grid if with_grid else None, o, d, cfg, bg)
+    monkeypatch.setattr(kernels, "fused_available", lambda x: False)
+    ref = render_infer(field, grid if with_grid else None, o, d, cfg, bg)
+    # Termination is checked per sample in the kernel and per round in torch: with a
+    # threshold, the kernel stops a few samples earlier, changing results by < threshold.
+    tol = 5e-4 + min_transmittance  # float32: running product vs exp of a float64 cumsum
+    torch.testing.assert_close(fused.rgb, ref.rgb, atol=tol, rtol=0)
+    torch.testing.assert_close(fused.opacity, ref.opacity, atol=tol, rtol=0)
+    hit = ref.opacity > 0.5
+    torch.testing.assert_close(fused.depth[hit], ref.depth[hit], atol=2e-2, rtol=0)
+    assert fused.n_samples <= ref.n_samples
+    if min_transmittance == 0:
+        assert fused.n_samples == ref.n_samples
