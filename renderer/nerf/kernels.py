@@ -27,8 +27,8 @@ def cpu_ext():
 
     try:
         return load(name="instantxr_cpu", sources=[str(CSRC / f) for f in SOURCES],
-                    extra_cflags=["-O3", "-march=native", "-fopenmp"], extra_include_paths=[str(CSRC)], extra_ldflags=["-fopenmp"],
-                    verbose=False)
+                    extra_cflags=["-O3", "-march=native", "-fopenmp"], extra_ldflags=["-fopenmp"],
+                    extra_include_paths=[str(CSRC)], verbose=False)
     except Exception as e:  # a failed build must not stop training: the reference path still works
         print(f"instantxr: fused CPU hash-grid kernel unavailable, using plain torch ({e})", file=sys.stderr)
         return None

@@ -1,6 +1,7 @@
 import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
+
 from instantxr.renderer.camera import Intrinsics, Tile, camera_directions, gl_projection, look_at, world_rays
 
 

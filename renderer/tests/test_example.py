@@ -1,6 +1,7 @@
 """The built-in scene's ground truth is right: its depth back-projects onto its own geometry."""
 
 import numpy as np
+
 from instantxr.renderer.artifact import read_transforms
 from instantxr.renderer.camera import camera_directions
 from instantxr.renderer.example import FURNITURE, ROOM, Box

@@ -2,6 +2,7 @@ import pytest
 import torch
 from hypothesis import given
 from hypothesis import strategies as st
+
 from instantxr.renderer.nerf import kernels
 from instantxr.renderer.nerf.field import FieldConfig, HashGrid, RadianceField
 

@@ -5,6 +5,7 @@ import pytest
 import torch
 from hypothesis import given
 from hypothesis import strategies as st
+
 from instantxr.renderer.nerf import kernels
 from instantxr.renderer.nerf.occupancy import OccupancyGrid
 from instantxr.renderer.nerf.render import RenderConfig, render_infer, render_train
