@@ -64,7 +64,22 @@ def render_sweep(trainer: Trainer, views, n_views: int) -> list[dict]:
     return rows
 
 
-def run_one(name: str, scene: Path, minutes: list[float], n_views: int, cfg: TrainConfig) -> dict:
+def depth_error(t: Trainer, views, depth_dir: Path) -> float:
+    """Median relative error of rendered metric depth against ground truth (the example scene has it)."""
+    import numpy as np
+
+    from ..nerf.render import render_view
+
+    errs = []
+    for i, name in enumerate(views.names):
+        gt = np.load(depth_dir / (Path(name).stem + ".npy"))
+        d = render_view(t.field, t.grid, t.cfg.render, views.intrinsics, views.c2w[i])["depth"].numpy()
+        errs.append(np.abs(d - gt) / gt)
+    return float(np.median(np.concatenate([e.ravel() for e in errs])))
+
+
+def run_one(name: str, scene: Path, minutes: list[float], n_views: int, cfg: TrainConfig,
+            depth_dir: Path | None = None) -> dict:
     views = load_views(scene, "test", cfg.max_side, n_views)
     trainer = Trainer(scene, cfg)
     evals = []
@@ -72,6 +87,8 @@ def run_one(name: str, scene: Path, minutes: list[float], n_views: int, cfg: Tra
     def at(seconds, t: Trainer):
         t0 = time.perf_counter()
         r = evaluate_views(t.field, t.grid, t.cfg.render, views)
+        if depth_dir is not None:
+            r["depth_median_relative_error"] = depth_error(t, views, depth_dir)
         t.field.train()
         evals.append({"train_seconds": seconds, "step": t.step, **r})
         print(f"  {name} after {seconds / 60:g} min ({t.step} steps): PSNR {r['psnr']:.2f} dB, SSIM {r['ssim']:.4f}, "
@@ -132,7 +149,8 @@ def main(argv=None) -> None:
         print(f"{name}: training {max(minutes):g} min", flush=True)
         torch.manual_seed(0)
         cfg = TrainConfig(render=RenderConfig(n_steps=a.march_steps), val_every=1e9)
-        results["runs"].append(run_one(name, scene, minutes, a.views, cfg))
+        depth_dir = out / "scenes" / "example-photos" / "depth" if name == "example" else None
+        results["runs"].append(run_one(name, scene, minutes, a.views, cfg, depth_dir))
         results["peak_rss_mb"] = machine.peak_rss_mb()
         (out / "results.json").write_text(json.dumps(results, indent=1))
         plot(results, out / "nerf.png")

@@ -13,7 +13,7 @@ from . import kernels
 from .data import pixel_rays
 from .field import RadianceField
 from .occupancy import OccupancyGrid
-from .volume import accumulate, march, ray_aabb, render_weight_from_density
+from .volume import accumulate, distortion_loss, march, ray_aabb, render_weight_from_density
 
 
 @dataclass
@@ -32,6 +32,7 @@ class RayBundle:
     opacity: Tensor  # [n]
     depth: Tensor  # [n] expected distance along the ray given a hit
     n_samples: int  # field evaluations spent
+    distortion: Tensor | None = None  # [n] training only: mip-NeRF 360 distortion of the weights
 
 
 def step_size(aabb: Tensor, cfg: RenderConfig) -> float:
@@ -39,8 +40,9 @@ def step_size(aabb: Tensor, cfg: RenderConfig) -> float:
 
 
 def render_train(field: RadianceField, grid: OccupancyGrid, rays_o: Tensor, rays_d: Tensor,
-                 cfg: RenderConfig, bg: Tensor, jitter: Tensor) -> RayBundle:
-    """Differentiable render of a ray batch; samples jittered along each ray."""
+                 cfg: RenderConfig, bg: Tensor, jitter: Tensor, distortion: bool = False) -> RayBundle:
+    """Differentiable render of a ray batch; samples jittered along each ray (and, if asked,
+    the distortion of each ray's weights)."""
     n = rays_o.shape[0]
     step = step_size(field.aabb, cfg)
     near, far = ray_aabb(rays_o, rays_d, field.aabb, cfg.near)
@@ -60,7 +62,8 @@ def render_train(field: RadianceField, grid: OccupancyGrid, rays_o: Tensor, rays
     opacity = accumulate(w, None, ray_idx, n)
     colour = accumulate(w, rgb, ray_idx, n) + (1 - opacity[:, None]) * bg
     depth = accumulate(w, t_mid[:, None], ray_idx, n)[:, 0] / opacity.clamp(min=1e-6)
-    return RayBundle(colour, opacity, depth, int(ray_idx.numel()))
+    dist = distortion_loss(w, t_mid, t1 - t0, ray_idx, n) if distortion else None
+    return RayBundle(colour, opacity, depth, int(ray_idx.numel()), dist)
 
 
 @torch.no_grad()

@@ -44,6 +44,7 @@ class TrainConfig:
     grid_res: int = 64  # occupancy grid cells per side
     grid_every: int = 16  # steps between occupancy updates
     grid_warmup: int = 256  # steps during which every cell is refreshed
+    distortion_weight: float = 0.0  # weight of mip-NeRF 360's distortion loss (against fog and floaters)
     val_every: float = 20.0  # seconds of training between validations
     val_views: int = 4  # held-out views validation draws its pixels from
     val_rays: int = 4096  # fixed random pixels of those views: PSNR estimate at a fraction of a full render
@@ -139,8 +140,10 @@ class Trainer:
         o, d, bg, target = self._batch()
         jitter = torch.rand(o.shape[0], device=self.dev, generator=self.gen)
         with torch.autocast(self.dev.type, dtype=torch.bfloat16, enabled=self.dev.type == "cuda"):
-            out = render_train(self.field, self.grid, o, d, cfg.render, bg, jitter)
+            out = render_train(self.field, self.grid, o, d, cfg.render, bg, jitter, cfg.distortion_weight > 0)
         loss = F.smooth_l1_loss(out.rgb, target)
+        if out.distortion is not None:
+            loss = loss + cfg.distortion_weight * out.distortion.mean()
         for g in self.opt.param_groups:
             g["lr"] = self._lr()
         self.opt.zero_grad(set_to_none=True)

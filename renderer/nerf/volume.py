@@ -104,3 +104,16 @@ def march_reference(rays_o, rays_d, near, far, step, occupied, aabb, offset, k_s
     k_past = ((far - near) / step - offset).ceil().long()  # first step at or beyond far
     k_next = torch.where(full, k_start + last + 1, torch.maximum(k_past, k_start))
     return ray_idx, t[ray_idx, col].float(), k_next
+
+
+def distortion_loss(weights: Tensor, t_mid: Tensor, dt: Tensor, ray_idx: Tensor, n_rays: int) -> Tensor:
+    """mip-NeRF 360's distortion loss per ray, in O(m) with per-ray prefix sums.  -> [n]
+
+    sum_ij w_i w_j |t_i - t_j| + 1/3 sum_i w_i^2 dt_i: small when each ray's weight is
+    concentrated in one short interval, which removes fog and floaters.
+    """
+    w_before = exclusive_cumsum_packed(weights, ray_idx)
+    wt_before = exclusive_cumsum_packed(weights * t_mid, ray_idx)
+    pair = 2 * weights * (t_mid * w_before - wt_before)
+    uni = weights**2 * dt / 3
+    return torch.zeros(n_rays, dtype=weights.dtype, device=weights.device).index_add_(0, ray_idx, pair + uni)

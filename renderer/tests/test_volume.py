@@ -168,3 +168,21 @@ def test_fused_march_equals_reference(seed, res, quota):
     more = t_b < far
     torch.testing.assert_close(a[3][more], b[2][more])
     assert (t_a[~more] >= far[~more] - 1e-6).all()
+
+
+@given(counts=st.lists(st.integers(1, 12), min_size=1, max_size=5), seed=st.integers(0, 1000))
+def test_distortion_loss_equals_its_quadratic_definition(counts, seed):
+    from instantxr.renderer.nerf.volume import distortion_loss
+
+    g = torch.Generator().manual_seed(seed)
+    ray_idx = packed(counts)
+    m = ray_idx.numel()
+    w = torch.rand(m, generator=g, dtype=torch.float64) / 4
+    dt = torch.rand(m, generator=g, dtype=torch.float64) * 0.1 + 0.01
+    t = torch.cat([torch.cumsum(dt[ray_idx == r], 0) for r in range(len(counts))])
+    got = distortion_loss(w, t, dt, ray_idx, len(counts))
+    for r in range(len(counts)):
+        sel = ray_idx == r
+        wr, tr, dr = w[sel], t[sel], dt[sel]
+        want = (wr[:, None] * wr[None, :] * (tr[:, None] - tr[None, :]).abs()).sum() + (wr**2 * dr).sum() / 3
+        torch.testing.assert_close(got[r], want)
