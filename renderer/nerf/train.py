@@ -118,10 +118,15 @@ class Trainer:
         y = torch.randint(0, k.h, (n,), device=self.dev, generator=self.gen)
         px = v.images[img, y, u].float() / 255.0
         o, d, _ = pixel_rays(k, v.c2w[img], u.float(), y.float())
-        # A random background makes the field explain every colour itself: empty space in
-        # RGBA photos, and full opacity in opaque ones (so any background renders the same).
-        bg = torch.rand(n, 3, device=self.dev, generator=self.gen)
-        target = px[:, :3] * px[:, 3:] + bg * (1 - px[:, 3:]) if px.shape[-1] == 4 else px
+        if px.shape[-1] == 4:
+            # RGBA: a random background makes the field explain empty space as empty.
+            bg = torch.rand(n, 3, device=self.dev, generator=self.gen)
+            target = px[:, :3] * px[:, 3:] + bg * (1 - px[:, 3:])
+        else:
+            # Opaque photos: a fixed white background, as in evaluation. A random one here
+            # drove the field to fog just past the near plane (lego composited to RGB: 9.3 dB
+            # against 24.7 dB with white after 30 s; the room's depth error 0.78 against 0.43).
+            bg, target = torch.ones(n, 3, device=self.dev), px
         return o, d, bg, target
 
     def _lr(self) -> float:

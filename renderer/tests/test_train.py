@@ -22,12 +22,12 @@ SMALL = dict(grid_warmup=8, val_every=1e9)
 def test_room_is_learned(trained_scene):
     res = evaluate(trained_scene, "test")
     print("room after 400 steps:", json.dumps(res))
-    assert res["psnr"] > 14.0
-    assert res["ssim"] > 0.2
+    assert res["psnr"] > 16.5  # measured 18.1 dB
+    assert res["ssim"] > 0.3  # measured 0.40
 
 
-@pytest.mark.xfail(strict=True, reason="known defect: the inside-out room converges to fog near the cameras "
-                   "(median depth error ~0.7); must pass once fixed")
+@pytest.mark.xfail(strict=True, reason="known defect: the inside-out room still has fog near the cameras "
+                   "(median depth error ~0.4); must pass once fixed")
 def test_depth_matches_ground_truth(trained_scene, example_photos):
     """Metric depth along the camera axis, compared with the room's true depth on held-out views."""
     field, grid, rcfg, _ = checkpoint.load(trained_scene / "model.pt")
