@@ -10,7 +10,7 @@ import torch
 from PIL import Image
 from torch import Tensor
 
-from ..artifact import ArtifactError, Frame, read_manifest, read_transforms, resolve_image
+from ..artifact import ArtifactError, Frame, read_transforms, resolve_image
 from ..camera import Intrinsics
 
 
@@ -66,10 +66,6 @@ def pixel_rays(k: Intrinsics, c2w: Tensor, u: Tensor, v: Tensor):
     norm = d_cam.norm(dim=-1)
     d = torch.einsum("nij,nj->ni", c2w[:, :3, :3], d_cam / norm[:, None])
     return c2w[:, :3, 3], d, 1.0 / norm
-
-
-def scene_aabb(scene: Path) -> Tensor:
-    return torch.tensor(read_manifest(scene).aabb, dtype=torch.float32)
 
 
 def gt_on_white(img) -> torch.Tensor:
