@@ -246,11 +246,11 @@ def run_sfm(photos: list[Path], work: Path, opts: ReconstructOptions) -> Manifes
         split = "test" if i % opts.test_every == opts.test_every - 1 else "train"
         frames.append(Frame(f"images/{img.name}", c2w, split))
     write_transforms(work / "transforms.json", Poses(k, frames))
-    errors = rec.compute_mean_reprojection_error() if hasattr(rec, "compute_mean_reprojection_error") else None
+    errors = rec.compute_mean_reprojection_error()
     extra = {"registered": len(imgs), "photos": len(names), "not_registered": missing,
              "points3d": len(points), "mean_reprojection_error_px": errors, "world_from_sfm": world_from_sfm.tolist()}
     log(f"registered {len(imgs)}/{len(names)} photos, {len(points)} points, "
-        f"mean reprojection error {errors if errors is None else round(errors, 3)} px")
+        f"mean reprojection error {errors:.3f} px")
     for d in ("raw", "undistorted", "sparse", "model"):
         shutil.rmtree(work / d, ignore_errors=True)
     (work / "database.db").unlink(missing_ok=True)

@@ -80,6 +80,7 @@ class Trainer:
         manifest = read_manifest(self.scene)
         self.train_views = self._to_dev(load_views(self.scene, "train", cfg.max_side))
         self.val_views = self._to_dev(load_views(self.scene, "val", cfg.max_side, cfg.val_views))
+        self.val_rays = self._val_rays()
         aabb = torch.tensor(manifest.aabb, dtype=torch.float32)
         self.field = RadianceField(aabb, cfg.field).to(self.dev)
         self.grid = OccupancyGrid(aabb, cfg.grid_res).to(self.dev)
@@ -162,19 +163,21 @@ class Trainer:
         mse = F.mse_loss(out.rgb.detach(), target).item()
         return {"loss": loss.item(), "psnr": -10 * math.log10(max(mse, 1e-10)), "rays": o.shape[0], "spr": spr}
 
+    def _val_rays(self):
+        """A fixed random subset of held-out pixels: rays and their colours on white."""
+        v, k = self.val_views, self.val_views.intrinsics
+        g = torch.Generator(device=self.dev).manual_seed(self.cfg.seed + 1)
+        n = self.cfg.val_rays
+        img = torch.randint(0, v.images.shape[0], (n,), device=self.dev, generator=g)
+        u = torch.randint(0, k.w, (n,), device=self.dev, generator=g)
+        y = torch.randint(0, k.h, (n,), device=self.dev, generator=g)
+        o, d, _ = pixel_rays(k, v.c2w[img], u.float(), y.float())
+        return o, d, gt_on_white(v.images[img, y, u])
+
     @torch.no_grad()
     def validate(self) -> float:
-        """PSNR on a fixed random subset of held-out pixels (white background)."""
-        if not hasattr(self, "_val_batch"):
-            v, k = self.val_views, self.val_views.intrinsics
-            g = torch.Generator(device=self.dev).manual_seed(self.cfg.seed + 1)
-            n = self.cfg.val_rays
-            img = torch.randint(0, v.images.shape[0], (n,), device=self.dev, generator=g)
-            u = torch.randint(0, k.w, (n,), device=self.dev, generator=g)
-            y = torch.randint(0, k.h, (n,), device=self.dev, generator=g)
-            o, d, _ = pixel_rays(k, v.c2w[img], u.float(), y.float())
-            self._val_batch = (o, d, gt_on_white(v.images[img, y, u]))
-        o, d, target = self._val_batch
+        """PSNR on the fixed held-out pixels (white background)."""
+        o, d, target = self.val_rays
         self.field.eval()
         out = render_infer(self.field, self.grid, o, d, self.cfg.render, torch.ones(1, 3, device=self.dev))
         return psnr(out.rgb.clamp(0, 1), target)
