@@ -21,19 +21,6 @@ from . import checkpoint, kernels
 OPSET = 18
 
 
-class _FieldGraph(torch.nn.Module):
-    def __init__(self, field):
-        super().__init__()
-        self.field = field
-
-    def forward(self, x, d):
-        sigma, geo = self.field._density_and_geo(x)
-        from .field import sh_encoding
-
-        rgb = torch.sigmoid(self.field.colour_mlp(torch.cat([geo, sh_encoding(d)], -1)))
-        return sigma, rgb
-
-
 def _register_integer_bitwise_ops() -> None:
     """The TorchScript exporter maps xor/and only for booleans; ONNX 18 has them for integers."""
 
@@ -52,7 +39,7 @@ def _register_integer_bitwise_ops() -> None:
 def export(scene: Path) -> Path:
     scene = Path(scene)
     field, grid, rcfg, _ = checkpoint.load(scene / "model.pt")
-    graph = _FieldGraph(field).eval()
+    graph = field.eval()
     x = torch.rand(64, 3) * (field.aabb[1] - field.aabb[0]) + field.aabb[0]
     d = torch.nn.functional.normalize(torch.randn(64, 3), dim=-1)
     out = scene / "field.onnx"

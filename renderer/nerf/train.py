@@ -50,6 +50,7 @@ class TrainConfig:
     val_rays: int = 4096  # fixed random pixels of those views: PSNR estimate at a fraction of a full render
     max_side: int | None = None  # train on photos resized to this longest side
     device: str = "auto"
+    compile: bool = True  # torch.compile the MLP heads (measured faster on CPU; see RadianceField.compile)
     log_every: float = 2.0  # seconds between progress lines
     field: FieldConfig = dataclasses.field(default_factory=FieldConfig)
     render: RenderConfig = dataclasses.field(default_factory=RenderConfig)
@@ -83,6 +84,8 @@ class Trainer:
         self.val_rays = self._val_rays()
         aabb = torch.tensor(manifest.aabb, dtype=torch.float32)
         self.field = RadianceField(aabb, cfg.field).to(self.dev)
+        if cfg.compile:
+            self.field.compile()
         self.grid = OccupancyGrid(aabb, cfg.grid_res).to(self.dev)
         grid_params = [self.field.grid.table]
         mlp_params = [p for n, p in self.field.named_parameters() if not n.startswith("grid.")]

@@ -37,10 +37,13 @@ torch::Tensor hash_encode_forward(torch::Tensor x, torch::Tensor table, torch::T
   const int64_t* rp = res.data_ptr<int64_t>();
   const bool* dp = dense.data_ptr<bool>();
   float* op = out.data_ptr<float>();
-#pragma omp parallel for schedule(static)
-  for (int64_t i = 0; i < n; ++i) {
-    Corner cs[8];
-    for (int64_t l = 0; l < L; ++l) {
+  // Level-major: one level's table (256 KB at 2^15 entries) stays in L2 while every
+  // point reads it; point-major order thrashed all 16 tables (measured 1.5x slower).
+#pragma omp parallel
+  for (int64_t l = 0; l < L; ++l) {
+#pragma omp for schedule(static) nowait
+    for (int64_t i = 0; i < n; ++i) {
+      Corner cs[8];
       corners(xp + 3 * i, rp[l], dp[l], table_size, l * table_size, cs);
       for (int64_t f = 0; f < F; ++f) {
         float acc = 0.0f;
