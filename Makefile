@@ -9,7 +9,7 @@ IXR := $(VENV)/bin/instantxr
 APT_PACKAGES := libegl1 libgl1-mesa-dri libegl-mesa0 libgl1 g++
 STAMPS := .build/stamps
 
-.PHONY: demo test test-fast bench bench-nerf lint deps clean
+.PHONY: demo test test-fast bench bench-nerf bench-compose lint deps clean
 
 deps: $(STAMPS)/apt $(STAMPS)/venv $(STAMPS)/kernels
 
@@ -28,9 +28,9 @@ $(STAMPS)/venv: requirements.txt pyproject.toml
 	$(PY) -m pip install -q --disable-pip-version-check --no-deps -e .
 	@touch $@
 
-# The fused CPU kernels compile once per machine (torch's extension cache).
-$(STAMPS)/kernels: $(STAMPS)/venv $(wildcard renderer/nerf/csrc/*.cpp)
-	$(PY) -c "from instantxr.renderer.nerf import kernels; import sys; sys.exit(kernels.cpu_ext() is None)"
+# The fused CPU kernels and torch.compile's graphs build once per machine (torch's caches).
+$(STAMPS)/kernels: $(STAMPS)/venv $(wildcard renderer/nerf/csrc/*) renderer/nerf/field.py
+	$(PY) -m instantxr.renderer.nerf.build
 	@touch $@
 
 DEMO := demo-out
@@ -39,8 +39,12 @@ demo: deps
 	$(IXR) reconstruct $(DEMO)/photos $(DEMO)/scene
 	$(IXR) train $(DEMO)/scene --seconds 120
 	$(IXR) eval $(DEMO)/scene --save $(DEMO)/eval
+	$(IXR) asset add $(DEMO)/scene $(DEMO)/photos/assets/cube.glb --translation 0.05 0.74 0.05 \
+	  --rotation 0 0.2588 0 0.9659 --scale 0.5
 	$(IXR) render $(DEMO)/scene --view 7 --out $(DEMO)/render
-	@echo "demo: scene artifact in $(DEMO)/scene, held-out renders in $(DEMO)/eval, one view in $(DEMO)/render"
+	$(IXR) render $(DEMO)/scene --view 7 --mode depth-test --out $(DEMO)/render-depth-test
+	@echo "demo: scene artifact in $(DEMO)/scene, held-out renders in $(DEMO)/eval, one view with the cube" \
+	  "composited in $(DEMO)/render (the paper's depth test in $(DEMO)/render-depth-test)"
 
 test: deps
 	$(PY) -m ruff check renderer tests
@@ -49,10 +53,13 @@ test: deps
 test-fast: deps
 	$(PY) -m pytest -m "not slow"
 
-bench: bench-nerf
+bench: bench-nerf bench-compose
 
 bench-nerf: deps
 	$(PY) -m instantxr.renderer.bench.nerf --out bench-out/nerf
+
+bench-compose: deps
+	$(PY) -m instantxr.renderer.bench.compose --out bench-out/compose
 
 lint: deps
 	$(PY) -m ruff check renderer tests

@@ -15,6 +15,8 @@ Contract (format version 1), shared by reconstruct, train, render and the operat
       images/          the photos the poses refer to (undistorted pinhole, resized)
       model.pt         trained field (see nerf/checkpoint.py), absent until trained
       metrics.json     training metrics, absent until trained
+      assets.json      optional: glTF assets and where they stand, in XR metres (assets/placement.py)
+      assets/          optional: the model files assets.json refers to
 
 A reader refuses a version it does not know; every pose is checked to be a finite
 rigid transform, so a bad transforms.json is rejected before anything is written.

@@ -82,18 +82,15 @@ def parse_pose(text: str):
 
 def cmd_render(a) -> None:
     import numpy as np
-    import torch
     from PIL import Image
 
-    from .artifact import ArtifactError, read_manifest, read_transforms
+    from .artifact import ArtifactError, read_transforms
     from .camera import Tile
-    from .nerf import checkpoint
-    from .nerf.render import render_view
+    from .compose import HybridScene
     from .nerf.train import pick_device
 
     scene = Path(a.scene)
-    dev = pick_device(a.device)
-    field, grid, rcfg, _ = checkpoint.load(scene / "model.pt", dev)
+    hybrid = HybridScene(scene, str(pick_device(a.device)), placements=[] if a.no_assets else None)
     poses = read_transforms(scene / "transforms.json")
     if a.pose:
         c2w = parse_pose(a.pose)
@@ -104,16 +101,39 @@ def cmd_render(a) -> None:
     k = poses.intrinsics
     k = k.scaled(a.width or k.w, a.height or round((a.width or k.w) * k.h / k.w))
     tile = Tile(*a.tile) if a.tile else None
-    out = render_view(field, grid, rcfg, k, torch.tensor(c2w, dtype=torch.float32, device=dev),
-                      white_bg=a.white, tile=tile)
-    metres = out["depth"].cpu().numpy() / read_manifest(scene).metres_to_scene
+    out = hybrid.render(k, c2w, a.time, tile, a.mode, white_bg=a.white)
+    metres = out["depth"].numpy() / hybrid.manifest.metres_to_scene
     dst = Path(a.out)
     dst.mkdir(parents=True, exist_ok=True)
-    Image.fromarray((out["rgb"].cpu().numpy() * 255 + 0.5).astype(np.uint8)).save(dst / "rgb.png")
+    Image.fromarray((out["rgb"].numpy() * 255 + 0.5).astype(np.uint8)).save(dst / "rgb.png")
     np.save(dst / "depth.npy", metres.astype(np.float32))
-    np.save(dst / "opacity.npy", out["opacity"].cpu().numpy())
+    np.save(dst / "opacity.npy", out["opacity"].numpy())
+    assets = f"{len(hybrid.assets)} asset(s), GL pass {'on' if out['gl_pass'] else 'skipped'}"
     print(f"wrote {dst}/rgb.png, depth.npy (metres along the camera axis), opacity.npy "
-          f"({out['samples'] / max(metres.size, 1):.1f} samples per ray)")
+          f"({out['samples'] / max(metres.size, 1):.1f} samples per ray; {assets})")
+
+
+def cmd_asset_add(a) -> None:
+    import shutil
+
+    from .artifact import ArtifactError, read_manifest
+    from .assets.gltf import AssetError, load
+    from .assets.placement import Placement, read_placements, write_placements
+
+    scene, src = Path(a.scene), Path(a.file)
+    read_manifest(scene)
+    name = a.name or src.stem
+    try:
+        load(src, name)  # refuse a model that cannot be drawn before it enters the scene
+    except AssetError as e:
+        raise ArtifactError(str(e)) from e
+    dst = scene / "assets" / src.name
+    dst.parent.mkdir(exist_ok=True)
+    if dst.resolve() != src.resolve():
+        shutil.copyfile(src, dst)
+    placement = Placement(name, str(dst.relative_to(scene)), a.translation, a.rotation, a.scale)
+    write_placements(scene, [p for p in read_placements(scene) if p.name != name] + [placement])
+    print(f"placed {name!r} ({dst.relative_to(scene)}) at {list(placement.translation)} m, scale {a.scale}")
 
 
 def cmd_export(a) -> None:
@@ -174,9 +194,25 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--height", type=int)
     s.add_argument("--tile", type=int, nargs=4, metavar=("X", "Y", "W", "H"))
     s.add_argument("--white", action="store_true", help="white background (NeRF-synthetic)")
+    s.add_argument("--time", type=float, default=0.0, help="scene time in seconds (animated assets)")
+    s.add_argument("--mode", default="transmittance", choices=["transmittance", "depth-test"],
+                   help="how assets are composited (default transmittance)")
+    s.add_argument("--no-assets", action="store_true", help="the NeRF alone")
     s.add_argument("--device", default="auto")
     s.add_argument("--out", default="render-out")
     s.set_defaults(run=cmd_render)
+
+    s = sub.add_parser("asset", help="place glTF assets in a scene")
+    asub = s.add_subparsers(dest="asset_command", required=True, metavar="ACTION")
+    s = asub.add_parser("add", help="copy a .glb/.gltf into SCENE/assets and place it (XR metres)")
+    s.add_argument("scene")
+    s.add_argument("file")
+    s.add_argument("--name", help="default: the file name without suffix")
+    s.add_argument("--translation", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z"))
+    s.add_argument("--rotation", type=float, nargs=4, default=(0.0, 0.0, 0.0, 1.0), metavar=("X", "Y", "Z", "W"),
+                   help="unit quaternion")
+    s.add_argument("--scale", type=float, default=1.0)
+    s.set_defaults(run=cmd_asset_add)
 
     s = sub.add_parser("export", help="export the trained field to ONNX (render with onnxruntime, no torch)")
     s.add_argument("scene")

@@ -17,6 +17,7 @@ import numpy as np
 from PIL import Image
 
 from .artifact import Frame, Poses, write_transforms
+from .assets.write import example_asset
 from .camera import Intrinsics, gl_projection, look_at
 from .gl import create_context
 
@@ -168,7 +169,8 @@ def render_views(cams, k: Intrinsics, supersample: int = 2):
 
 def write_example(out: Path, n_views: int = 32, width: int = 320, height: int = 240,
                   test_every: int = 8, seed: int = 0) -> Poses:
-    """Write photos, ground-truth poses (transforms.json) and depth (depth/*.npy) to out."""
+    """Write photos, ground-truth poses (transforms.json), depth (depth/*.npy) and a glTF asset
+    (assets/cube.glb) to out."""
     out = Path(out)
     (out / "images").mkdir(parents=True, exist_ok=True)
     (out / "depth").mkdir(exist_ok=True)
@@ -187,4 +189,6 @@ def write_example(out: Path, n_views: int = 32, width: int = 320, height: int = 
     # The room's box, so importing these poses needs no guess at the scene bounds.
     aabb = (ROOM + [[-0.05], [0.05]]).tolist()
     write_transforms(out / "transforms.json", poses, aabb=aabb)
+    (out / "assets").mkdir(exist_ok=True)
+    example_asset(out / "assets" / "cube.glb")  # the scene's glTF asset, for the demo (`instantxr asset add`)
     return poses

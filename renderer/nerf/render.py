@@ -68,36 +68,43 @@ def render_train(field: RadianceField, grid: OccupancyGrid, rays_o: Tensor, rays
 
 @torch.no_grad()
 def render_infer(field: RadianceField, grid: OccupancyGrid | None, rays_o: Tensor, rays_d: Tensor,
-                 cfg: RenderConfig, bg: Tensor) -> RayBundle:
+                 cfg: RenderConfig, bg: Tensor, t_max: Tensor | None = None) -> RayBundle:
     """Render without gradients. On CPU one fused kernel marches, evaluates and composites
-    each ray until it is opaque; elsewhere in chunks of rays and rounds of samples."""
+    each ray until it is opaque; elsewhere in chunks of rays and rounds of samples.
+
+    bg is one colour [1, 3] or one per ray [n, 3]. t_max [n] ends each ray there (an asset's
+    surface): nothing behind it is sampled, and the ray's remaining transmittance shows bg.
+    """
+    near, far = ray_aabb(rays_o, rays_d, field.aabb, cfg.near)
+    if t_max is not None:
+        far = torch.minimum(far, t_max)
+    bg = bg.float().expand(rays_o.shape[0], 3)
     if kernels.fused_available(rays_o) and not torch.is_autocast_enabled("cpu"):
-        return _render_fused(field, grid, rays_o, rays_d, cfg, bg)
-    outs = [_render_chunk(field, grid, rays_o[i : i + cfg.chunk], rays_d[i : i + cfg.chunk], cfg, bg)
-            for i in range(0, rays_o.shape[0], cfg.chunk)]
+        return _render_fused(field, grid, rays_o, rays_d, near, far, cfg, bg)
+    c = cfg.chunk
+    outs = [_render_chunk(field, grid, rays_o[i : i + c], rays_d[i : i + c], near[i : i + c], far[i : i + c],
+                          cfg, bg[i : i + c]) for i in range(0, rays_o.shape[0], c)]
     return RayBundle(torch.cat([o.rgb for o in outs]), torch.cat([o.opacity for o in outs]),
                      torch.cat([o.depth for o in outs]), sum(o.n_samples for o in outs))
 
 
-def _render_fused(field, grid, rays_o, rays_d, cfg: RenderConfig, bg) -> RayBundle:
+def _render_fused(field, grid, rays_o, rays_d, near, far, cfg: RenderConfig, bg) -> RayBundle:
     step = step_size(field.aabb, cfg)
     occupied = grid.occupied if grid is not None else torch.ones(1, dtype=torch.bool)
-    near, far = ray_aabb(rays_o, rays_d, field.aabb, cfg.near)
     layers = [m for m in (*field.density_mlp, *field.colour_mlp) if isinstance(m, torch.nn.Linear)]
     mlp = [t for m in layers for t in (m.weight.detach().t().contiguous(), m.bias.detach().contiguous())]
     g = field.grid
     rgb, opacity, depth, samples = kernels.cpu_ext().render_rays(
         rays_o.contiguous(), rays_d.contiguous(), near.contiguous(), far.contiguous(), occupied.contiguous(),
         field.aabb, step, g.table.detach().contiguous(), g.res, g.dense, 2**g.cfg.log2_table, mlp,
-        bg.reshape(-1)[:3].float(), cfg.min_transmittance)
-    return RayBundle(rgb, opacity, depth, int(samples.sum()))
+        torch.zeros(3), cfg.min_transmittance)
+    return RayBundle(rgb + (1 - opacity[:, None]) * bg, opacity, depth, int(samples.sum()))
 
 
-def _render_chunk(field, grid, rays_o, rays_d, cfg: RenderConfig, bg) -> RayBundle:
+def _render_chunk(field, grid, rays_o, rays_d, near, far, cfg: RenderConfig, bg) -> RayBundle:
     n, dev = rays_o.shape[0], rays_o.device
     step = step_size(field.aabb, cfg)
     occupied = grid.occupied if grid is not None else torch.ones(1, dtype=torch.bool, device=dev)
-    near, far = ray_aabb(rays_o, rays_d, field.aabb, cfg.near)
     offset = torch.full((n,), 0.5, device=dev)
     trans = torch.ones(n, device=dev)
     colour = torch.zeros(n, 3, device=dev)

@@ -1,0 +1,1 @@
+"""glTF assets: loading (gltf), the GL pass (raster), and their placement in a scene (placement)."""
