@@ -47,7 +47,7 @@ demo: deps
 	  "composited in $(DEMO)/render (the paper's depth test in $(DEMO)/render-depth-test)"
 
 test: deps
-	$(PY) -m ruff check renderer tests
+	$(PY) -m ruff check renderer encoder tests
 	$(PY) -m pytest
 
 test-fast: deps
@@ -62,7 +62,7 @@ bench-compose: deps
 	$(PY) -m instantxr.renderer.bench.compose --out bench-out/compose
 
 lint: deps
-	$(PY) -m ruff check renderer tests
+	$(PY) -m ruff check renderer encoder tests
 
 clean:
 	rm -rf $(DEMO) bench-out render-out .pytest_cache

@@ -1,0 +1,315 @@
+"""The wire protocols, sans-I/O: bytes in, validated messages out, and back. No torch, no sockets.
+
+Both the encoder and the renderer daemon import this one module. Every decoder raises
+ProtocolError with a reason for anything malformed; callers turn it into an error reply
+or a close, never a crash.
+
+Renderer protocol (encoder <-> renderer, binary WebSocket messages, little-endian):
+
+    request  = "IXRQ" u16 version u16 reserved  u64 index  u64 pose_seq  u8 eye u8[3] pad
+               u32 tile x, y, w, h   u32 width, height   f64 fl_x, fl_y, cx, cy
+               f64[16] camera-to-world (row-major, XR local-floor metres, OpenGL camera axes)
+               f64 scene_time (s)   f64 budget_ms (drop the request if it cannot start within this)
+    response = "IXRF" u16 version u16 status (0 ok, 1 dropped: past its budget, 2 error)
+               u64 index  u64 pose_seq  u8 eye u8[3] pad  u32 tile x, y, w, h
+               f32 queue_ms, gl_ms, nerf_ms   u32 rgb_len  u32 depth_len
+               rgb_len bytes RGB8 (tile rows top first), depth_len bytes float16 depth in metres
+               along the camera axis (inf where nothing); an error carries a UTF-8 reason as rgb.
+
+Client protocol (headset <-> encoder). Client to encoder, JSON text messages, at most
+MAX_CLIENT_MESSAGE bytes; matrices are 16 numbers column-major, as WebXR and three.js give them:
+
+    {"type": "hello", "version": 1, "token": str,
+     "eyes": [{"viewport": [x, y, w, h], "projection": [16]}, ...]}         1 or 2 eyes
+    {"type": "pose", "seq": int, "t": client clock ms, "eyes": [[16], ...]} world-from-eye per eye
+    {"type": "keyframe"}
+    {"type": "move", "asset": str, "translation": [3], "rotation": [4], "scale": number}
+
+Encoder to client: JSON {"type": "config", "codec": str, "width", "height", "layout": "side-by-side",
+"eyes": n} and {"type": "error", "code": str, "message": str}; video as binary messages:
+
+    "IXRV" u8 flags (1 = key frame) u8[3] pad  u32 index  u64 pose_seq  f64 client clock ms echoed
+    u32 payload length, then the H.264 access unit (Annex B)
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+VERSION = 1
+MAX_CLIENT_MESSAGE = 16 * 1024
+MAX_SIDE = 8192  # pixels: larger images are refused, not allocated
+
+
+class ProtocolError(ValueError):
+    """A malformed message; the text says what is wrong."""
+
+
+# -- renderer protocol ---------------------------------------------------------------------------------
+
+_REQ = struct.Struct("<4sHHQQB3x4I2I4d16ddd")
+_RESP = struct.Struct("<4sHHQQB3x4I3fII")
+OK, DROPPED, ERROR = 0, 1, 2
+
+
+@dataclass
+class FrameRequest:
+    index: int
+    eye: int
+    tile: tuple  # (x, y, w, h) pixels of the eye image
+    width: int
+    height: int
+    intrinsics: tuple  # (fl_x, fl_y, cx, cy)
+    c2w: np.ndarray  # [4, 4] XR metres
+    scene_time: float = 0.0
+    budget_ms: float = 1e9
+    pose_seq: int = 0
+
+
+@dataclass
+class FrameResponse:
+    index: int
+    eye: int
+    tile: tuple
+    status: int = OK
+    rgb: bytes = b""  # RGB8 rows, or the error reason
+    depth: bytes = b""  # float16 metres
+    queue_ms: float = 0.0
+    gl_ms: float = 0.0
+    nerf_ms: float = 0.0
+    pose_seq: int = 0
+
+    @property
+    def error(self) -> str:
+        return self.rgb.decode("utf-8", "replace") if self.status == ERROR else ""
+
+    def image(self) -> np.ndarray:
+        return np.frombuffer(self.rgb, np.uint8).reshape(self.tile[3], self.tile[2], 3)
+
+    def depth_m(self) -> np.ndarray:
+        return np.frombuffer(self.depth, np.float16).reshape(self.tile[3], self.tile[2]).astype(np.float32)
+
+
+def rigid(m, where: str, tol: float = 1e-3) -> np.ndarray:
+    """A finite rigid 4x4 (rotation + translation, last row 0 0 0 1) or ProtocolError."""
+    try:
+        m = np.asarray(m, dtype=np.float64).reshape(4, 4)
+    except (TypeError, ValueError) as e:
+        raise ProtocolError(f"{where}: not 16 numbers") from e
+    if not np.all(np.isfinite(m)):
+        raise ProtocolError(f"{where}: NaN or inf")
+    r = m[:3, :3]
+    if not np.allclose(m[3], [0, 0, 0, 1], atol=tol) or not np.allclose(r.T @ r, np.eye(3), atol=tol) or \
+            np.linalg.det(r) < 0:
+        raise ProtocolError(f"{where}: not a rigid transform")
+    return m
+
+
+def encode_request(r: FrameRequest) -> bytes:
+    c2w = np.asarray(r.c2w, np.float64).reshape(16)
+    return _REQ.pack(b"IXRQ", VERSION, 0, r.index, r.pose_seq, r.eye, *r.tile, r.width, r.height, *r.intrinsics,
+                     *c2w, r.scene_time, r.budget_ms)
+
+
+def _check_tile(tile, width: int, height: int) -> None:
+    x, y, w, h = tile
+    if not (0 < width <= MAX_SIDE and 0 < height <= MAX_SIDE):
+        raise ProtocolError(f"image size {width}x{height} outside 1..{MAX_SIDE}")
+    if w <= 0 or h <= 0 or x + w > width or y + h > height:
+        raise ProtocolError(f"tile {tuple(tile)} is not inside the {width}x{height} image")
+
+
+def decode_request(data: bytes) -> FrameRequest:
+    if len(data) != _REQ.size:
+        raise ProtocolError(f"frame request is {len(data)} bytes, expected {_REQ.size}")
+    f = _REQ.unpack(data)
+    magic, version, _, index, seq, eye = f[:6]
+    if magic != b"IXRQ":
+        raise ProtocolError("not a frame request")
+    if version != VERSION:
+        raise ProtocolError(f"protocol version {version}, this renderer speaks {VERSION}")
+    tile, (width, height), intr = f[6:10], f[10:12], f[12:16]
+    _check_tile(tile, width, height)
+    if not all(math.isfinite(v) for v in intr) or intr[0] <= 0 or intr[1] <= 0:
+        raise ProtocolError(f"invalid intrinsics {intr}")
+    c2w = rigid(f[16:32], "camera-to-world")
+    scene_time, budget = f[32], f[33]
+    if not (math.isfinite(scene_time) and budget > 0):
+        raise ProtocolError("scene time must be finite and the budget positive")
+    return FrameRequest(index, eye, tuple(tile), width, height, tuple(intr), c2w, scene_time, budget, seq)
+
+
+def encode_response(r: FrameResponse) -> bytes:
+    head = _RESP.pack(b"IXRF", VERSION, r.status, r.index, r.pose_seq, r.eye, *r.tile, r.queue_ms, r.gl_ms,
+                      r.nerf_ms, len(r.rgb), len(r.depth))
+    return head + r.rgb + r.depth
+
+
+def decode_response(data: bytes) -> FrameResponse:
+    if len(data) < _RESP.size:
+        raise ProtocolError(f"frame response truncated ({len(data)} bytes)")
+    f = _RESP.unpack_from(data)
+    magic, version, status, index, seq, eye = f[:6]
+    if magic != b"IXRF":
+        raise ProtocolError("not a frame response")
+    if version != VERSION:
+        raise ProtocolError(f"protocol version {version}, this encoder speaks {VERSION}")
+    tile, (q, g, n), (n_rgb, n_depth) = tuple(f[6:10]), f[10:13], f[13:15]
+    if len(data) != _RESP.size + n_rgb + n_depth:
+        raise ProtocolError(f"frame response is {len(data)} bytes, its header says {_RESP.size + n_rgb + n_depth}")
+    rgb = data[_RESP.size : _RESP.size + n_rgb]
+    depth = data[_RESP.size + n_rgb :]
+    if status == OK:
+        x, y, w, h = tile
+        if n_rgb != w * h * 3 or n_depth != w * h * 2:
+            raise ProtocolError(f"frame response for a {w}x{h} tile carries {n_rgb} RGB and {n_depth} depth bytes")
+    elif status not in (DROPPED, ERROR):
+        raise ProtocolError(f"unknown status {status}")
+    return FrameResponse(index, eye, tile, status, rgb, depth, q, g, n, seq)
+
+
+# -- client protocol -----------------------------------------------------------------------------------
+
+_VIDEO = struct.Struct("<4sB3xIQdI")
+KEY = 1
+
+
+@dataclass
+class Eye:
+    viewport: tuple  # (x, y, w, h) in the client's framebuffer
+    projection: np.ndarray  # [4, 4] row-major
+
+
+@dataclass
+class Hello:
+    token: str
+    eyes: list[Eye]
+
+
+@dataclass
+class Pose:
+    seq: int
+    t: float  # client clock, ms
+    eyes: list[np.ndarray]  # world-from-eye [4, 4] row-major, XR metres
+
+
+@dataclass
+class KeyframeRequest:
+    pass
+
+
+@dataclass
+class Move:
+    asset: str
+    translation: tuple | None
+    rotation: tuple | None
+    scale: float | None
+
+
+def _numbers(v, n: int, where: str) -> list[float]:
+    if not isinstance(v, list) or len(v) != n or not all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+        raise ProtocolError(f"{where}: expected {n} numbers")
+    if not all(math.isfinite(x) for x in v):
+        raise ProtocolError(f"{where}: NaN or inf")
+    return [float(x) for x in v]
+
+
+def _column_major(v, where: str) -> np.ndarray:
+    return np.asarray(_numbers(v, 16, where)).reshape(4, 4).T
+
+
+def decode_client(text) -> Hello | Pose | KeyframeRequest | Move:
+    """One client message (a str, or bytes that must be UTF-8 JSON)."""
+    if isinstance(text, (bytes, bytearray)):
+        if len(text) > MAX_CLIENT_MESSAGE:
+            raise ProtocolError(f"message of {len(text)} bytes, the limit is {MAX_CLIENT_MESSAGE}")
+        try:
+            text = bytes(text).decode("utf-8")
+        except UnicodeDecodeError as e:
+            raise ProtocolError("message is not UTF-8 JSON") from e
+    if len(text) > MAX_CLIENT_MESSAGE:
+        raise ProtocolError(f"message of {len(text)} characters, the limit is {MAX_CLIENT_MESSAGE}")
+    try:
+        m = json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as e:
+        raise ProtocolError("message is not JSON") from e
+    if not isinstance(m, dict) or not isinstance(m.get("type"), str):
+        raise ProtocolError('message must be an object with a "type"')
+    kind = m["type"]
+    if kind == "pose":
+        seq, t, eyes = m.get("seq"), m.get("t"), m.get("eyes")
+        if not isinstance(seq, int) or isinstance(seq, bool) or seq < 0:
+            raise ProtocolError("pose.seq must be a non-negative integer")
+        t = _numbers([t], 1, "pose.t")[0]
+        if not isinstance(eyes, list) or not 1 <= len(eyes) <= 2:
+            raise ProtocolError("pose.eyes must hold 1 or 2 matrices")
+        return Pose(seq, t, [rigid(_column_major(e, f"pose.eyes[{i}]"), f"pose.eyes[{i}]")
+                             for i, e in enumerate(eyes)])
+    if kind == "hello":
+        if m.get("version") != VERSION:
+            raise ProtocolError(f"client protocol version {m.get('version')!r}, this encoder speaks {VERSION}")
+        token, eyes = m.get("token"), m.get("eyes")
+        if not isinstance(token, str):
+            raise ProtocolError("hello.token must be a string")
+        if not isinstance(eyes, list) or not 1 <= len(eyes) <= 2:
+            raise ProtocolError("hello.eyes must describe 1 or 2 eyes")
+        out = []
+        for i, e in enumerate(eyes):
+            if not isinstance(e, dict):
+                raise ProtocolError(f"hello.eyes[{i}] must be an object")
+            vp = _numbers(e.get("viewport"), 4, f"hello.eyes[{i}].viewport")
+            if vp[2] <= 0 or vp[3] <= 0 or max(vp[2], vp[3]) > MAX_SIDE:
+                raise ProtocolError(f"hello.eyes[{i}].viewport size outside 1..{MAX_SIDE}")
+            proj = _column_major(e.get("projection"), f"hello.eyes[{i}].projection")
+            if abs(proj[3, 2] + 1) > 1e-6 or proj[0, 0] <= 0 or proj[1, 1] <= 0:
+                raise ProtocolError(f"hello.eyes[{i}].projection is not a perspective projection")
+            out.append(Eye(tuple(int(v) for v in vp), proj))
+        return Hello(token, out)
+    if kind == "keyframe":
+        return KeyframeRequest()
+    if kind == "move":
+        name = m.get("asset")
+        if not isinstance(name, str) or not name:
+            raise ProtocolError("move.asset must name an asset")
+        t = tuple(_numbers(m["translation"], 3, "move.translation")) if "translation" in m else None
+        r = tuple(_numbers(m["rotation"], 4, "move.rotation")) if "rotation" in m else None
+        s = _numbers([m["scale"]], 1, "move.scale")[0] if "scale" in m else None
+        if r is not None and math.hypot(*r) < 1e-6:
+            raise ProtocolError("move.rotation is a zero quaternion")
+        if s is not None and s <= 0:
+            raise ProtocolError("move.scale must be positive")
+        return Move(name, t, r, s)
+    raise ProtocolError(f"unknown message type {kind!r}")
+
+
+def intrinsics_from_projection(proj: np.ndarray, w: int, h: int) -> tuple:
+    """(fl_x, fl_y, cx, cy) in pixels of a w x h image from an OpenGL projection (camera.gl_projection's inverse)."""
+    return (proj[0, 0] * w / 2, proj[1, 1] * h / 2, (1 - proj[0, 2]) * w / 2, (1 + proj[1, 2]) * h / 2)
+
+
+def encode_video(index: int, key: bool, pose_seq: int, client_ms: float, payload: bytes) -> bytes:
+    return _VIDEO.pack(b"IXRV", KEY if key else 0, index, pose_seq, client_ms, len(payload)) + payload
+
+
+def decode_video(data: bytes) -> tuple[int, bool, int, float, bytes]:
+    if len(data) < _VIDEO.size:
+        raise ProtocolError("video packet truncated")
+    magic, flags, index, seq, client_ms, n = _VIDEO.unpack_from(data)
+    if magic != b"IXRV" or len(data) != _VIDEO.size + n:
+        raise ProtocolError("not a video packet, or its length is wrong")
+    return index, bool(flags & KEY), seq, client_ms, data[_VIDEO.size :]
+
+
+def config_message(codec: str, width: int, height: int, eyes: int) -> str:
+    return json.dumps({"type": "config", "codec": codec, "width": width, "height": height,
+                       "layout": "side-by-side", "eyes": eyes})
+
+
+def error_message(code: str, message: str) -> str:
+    return json.dumps({"type": "error", "code": code, "message": message})

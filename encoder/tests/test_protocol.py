@@ -1,0 +1,112 @@
+"""Codecs of both wire protocols: round trips, and malformed input always a ProtocolError."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from instantxr.encoder import protocol as p
+from instantxr.renderer.camera import Intrinsics, gl_projection, look_at
+
+
+def request(**kw) -> p.FrameRequest:
+    base = dict(index=7, eye=1, tile=(0, 0, 64, 32), width=128, height=64, intrinsics=(60.0, 60.0, 64.0, 32.0),
+                c2w=look_at((1.0, 1.6, 2.0), (0.0, 1.0, 0.0)), scene_time=1.25, budget_ms=33.0, pose_seq=99)
+    return p.FrameRequest(**{**base, **kw})
+
+
+def test_request_round_trip():
+    r = request()
+    back = p.decode_request(p.encode_request(r))
+    assert (back.index, back.eye, back.tile, back.width, back.height, back.pose_seq) == (7, 1, (0, 0, 64, 32),
+                                                                                         128, 64, 99)
+    np.testing.assert_array_equal(back.c2w, r.c2w)
+    assert back.intrinsics == r.intrinsics and back.scene_time == 1.25 and back.budget_ms == 33.0
+
+
+@pytest.mark.parametrize("bad, reason", [
+    (dict(tile=(60, 0, 100, 32)), "not inside"), (dict(width=0), "image size"), (dict(width=10**6), "image size"),
+    (dict(intrinsics=(math.nan, 1.0, 1.0, 1.0)), "intrinsics"), (dict(c2w=np.diag([1.0, 2.0, 1.0, 1.0])), "rigid"),
+    (dict(c2w=np.full((4, 4), np.inf)), "NaN or inf"), (dict(budget_ms=0.0), "budget")])
+def test_bad_requests(bad, reason):
+    with pytest.raises(p.ProtocolError, match=reason):
+        p.decode_request(p.encode_request(request(**bad)))
+
+
+def test_wrong_version_and_truncation():
+    data = bytearray(p.encode_request(request()))
+    data[4] = 9
+    with pytest.raises(p.ProtocolError, match="version 9"):
+        p.decode_request(bytes(data))
+    with pytest.raises(p.ProtocolError, match="bytes, expected"):
+        p.decode_request(bytes(data[:-1]))
+
+
+def test_response_round_trip_and_size_checks():
+    rgb = np.arange(64 * 32 * 3, dtype=np.uint8).tobytes()
+    depth = np.full(64 * 32, 2.5, np.float16).tobytes()
+    r = p.FrameResponse(7, 1, (0, 0, 64, 32), p.OK, rgb, depth, 1.0, 2.0, 30.0, 99)
+    back = p.decode_response(p.encode_response(r))
+    assert back.image().shape == (32, 64, 3) and float(back.depth_m()[5, 5]) == 2.5 and back.pose_seq == 99
+    with pytest.raises(p.ProtocolError, match="header says"):
+        p.decode_response(p.encode_response(r)[:-10])
+    short = p.FrameResponse(7, 1, (0, 0, 64, 32), p.OK, rgb[:-3], depth + b"\0\0\0")
+    with pytest.raises(p.ProtocolError, match="carries"):
+        p.decode_response(p.encode_response(short))
+    err = p.decode_response(p.encode_response(p.FrameResponse(7, 0, (0, 0, 1, 1), p.ERROR, b"scene not loaded")))
+    assert err.error == "scene not loaded"
+
+
+@given(st.binary(max_size=600))
+def test_random_bytes_never_escape_as_anything_but_protocol_errors(data):
+    for decode in (p.decode_request, p.decode_response, p.decode_client, p.decode_video):
+        try:
+            decode(data)
+        except p.ProtocolError:
+            pass
+
+
+def col(m) -> list:
+    return np.asarray(m).T.reshape(-1).tolist()
+
+
+def test_client_messages():
+    k = Intrinsics(500.0, 500.0, 640.0, 640.0, 1280, 1280)
+    proj = gl_projection(k, 0.1, 100.0)
+    hello = p.decode_client(json.dumps({"type": "hello", "version": 1, "token": "t",
+                                        "eyes": [{"viewport": [0, 0, 1280, 1280], "projection": col(proj)}]}))
+    assert isinstance(hello, p.Hello)
+    np.testing.assert_allclose(p.intrinsics_from_projection(hello.eyes[0].projection, 1280, 1280),
+                               (500.0, 500.0, 640.0, 640.0))
+    left, right = look_at((-0.032, 1.6, 0.0), (-0.032, 1.6, -1.0)), look_at((0.032, 1.6, 0.0), (0.032, 1.6, -1.0))
+    pose = p.decode_client(json.dumps({"type": "pose", "seq": 3, "t": 1234.5, "eyes": [col(left), col(right)]}))
+    np.testing.assert_allclose(pose.eyes[1], right)
+    assert isinstance(p.decode_client('{"type": "keyframe"}'), p.KeyframeRequest)
+    mv = p.decode_client('{"type": "move", "asset": "duck", "translation": [1, 0, 2], "scale": 0.5}')
+    assert mv.translation == (1.0, 0.0, 2.0) and mv.rotation is None and mv.scale == 0.5
+
+
+@pytest.mark.parametrize("msg, reason", [
+    ("not json", "not JSON"), ("[1, 2]", "object"), ('{"type": "dance"}', "unknown message type"),
+    ('{"type": "pose", "seq": -1, "t": 0, "eyes": []}', "seq"),
+    ('{"type": "pose", "seq": 1, "t": 0, "eyes": [[1, 2, 3]]}', "16 numbers"),
+    ('{"type": "pose", "seq": 1, "t": 0, "eyes": [[2,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1]]}', "rigid"),
+    ('{"type": "pose", "seq": 1, "t": NaN, "eyes": [[1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1]]}', "NaN"),
+    ('{"type": "hello", "version": 2, "token": "t", "eyes": []}', "version 2"),
+    ('{"type": "hello", "version": 1, "token": 5, "eyes": []}', "token"),
+    ('{"type": "move", "asset": "a", "scale": -1}', "positive"),
+    ("[" * 100000, "limit"),
+])
+def test_bad_client_messages(msg, reason):
+    with pytest.raises(p.ProtocolError, match=reason):
+        p.decode_client(msg)
+
+
+def test_video_packet_round_trip():
+    data = p.encode_video(41, True, 7, 1234.5, b"\0\0\0\1\x67abc")
+    assert p.decode_video(data) == (41, True, 7, 1234.5, b"\0\0\0\1\x67abc")
+    with pytest.raises(p.ProtocolError):
+        p.decode_video(data[:-1])
