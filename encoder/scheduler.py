@@ -1,0 +1,166 @@
+"""The frame scheduler: the newest pose becomes frame requests, spread over the renderers.
+
+Pure and clock-free like the reorder buffer. Two modes:
+
+- "frames" (throughput, the paper's): each frame goes whole (every eye) to one renderer,
+  the least busy, so N renderers work on N consecutive frames at once;
+- "tiles" (latency): each eye is cut into horizontal bands, one per renderer, so all N work
+  on the same frame and it is done N times sooner.
+
+Each renderer takes up to `in_flight` requests at once (pipelined: it never idles waiting
+for the encoder). A frame that no renderer has room for is not issued at all, rather than
+queued behind late work. Completed parts are assembled into one side-by-side RGB frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .protocol import OK, FrameRequest, FrameResponse
+
+
+@dataclass
+class View:
+    """One eye's image: its size and intrinsics (pixels)."""
+
+    width: int
+    height: int
+    intrinsics: tuple  # (fl_x, fl_y, cx, cy)
+
+
+@dataclass
+class SchedulerConfig:
+    fps: float = 30.0  # frames issued per second
+    mode: str = "frames"  # "frames" (alternate frames over renderers) or "tiles" (split each frame)
+    in_flight: int = 2  # requests a renderer may hold at once: enough to hide the round trip
+    deadline_frames: float = 6.0  # a frame this many intervals later than frames usually take is dropped
+
+
+@dataclass
+class _Frame:
+    index: int
+    pose_seq: int
+    client_ms: float
+    issued: float
+    parts: set  # (eye, tile) still to come
+    rgb: np.ndarray  # [h, sum of widths, 3] side by side
+    render_ms: float = 0.0
+
+
+@dataclass
+class Scheduler:
+    cfg: SchedulerConfig
+    views: list[View]
+    next_index: int = 0
+    issued: int = 0
+    not_issued: int = 0  # frames skipped because every renderer was full
+    _load: dict[str, set] = field(default_factory=dict)  # renderer -> keys (index, eye, tile) in flight
+    _frames: dict[int, _Frame] = field(default_factory=dict)
+    _order: list[str] = field(default_factory=list)  # renderers in join order (round-robin tie break)
+    _turn: int = 0
+    _latencies: list = field(default_factory=list)  # seconds from issue to completion, recent frames
+
+    @property
+    def interval(self) -> float:
+        return 1.0 / self.cfg.fps
+
+    def add_renderer(self, rid: str) -> None:
+        if rid not in self._load:
+            self._load[rid] = set()
+            self._order.append(rid)
+
+    def remove_renderer(self, rid: str) -> list[int]:
+        """A renderer left: the frames it owed are abandoned. Returns their indices (cancel them downstream)."""
+        keys = self._load.pop(rid, set())
+        if rid in self._order:
+            self._order.remove(rid)
+        lost = sorted({k[0] for k in keys})
+        for i in lost:
+            self._frames.pop(i, None)
+        for other in self._load.values():  # tiles of a lost frame on other renderers are now useless
+            other -= {k for k in other if k[0] in lost}
+        return lost
+
+    def _free(self) -> list[str]:
+        """Renderers with room, least busy first, ties in round-robin order."""
+        n = len(self._order)
+        ranked = [self._order[(self._turn + i) % n] for i in range(n)]
+        return sorted((r for r in ranked if len(self._load[r]) < self.cfg.in_flight), key=lambda r: len(self._load[r]))
+
+    def _tiles(self, view: View, n: int) -> list[tuple]:
+        rows = np.linspace(0, view.height, n + 1).round().astype(int)
+        return [(0, int(a), view.width, int(b - a)) for a, b in zip(rows[:-1], rows[1:], strict=True) if b > a]
+
+    def issue(self, now: float, eyes_c2w: list[np.ndarray], pose_seq: int = 0, client_ms: float = 0.0,
+              scene_time: float = 0.0) -> list[tuple[str, FrameRequest]]:
+        """One frame from the newest pose: the requests to send, or [] if no renderer has room."""
+        free = self._free()
+        if self.cfg.mode == "tiles":
+            parts = [(e, t) for e, v in enumerate(self.views) for t in self._tiles(v, max(len(free), 1))]
+            owners = [free[i % len(free)] for i in range(len(parts))] if free else []
+        else:
+            parts = [(e, (0, 0, v.width, v.height)) for e, v in enumerate(self.views)]
+            fits = [r for r in free if len(self._load[r]) + len(parts) <= self.cfg.in_flight]
+            owners = [fits[0]] * len(parts) if fits else []
+        if not owners or any(len(self._load[r]) + owners.count(r) > self.cfg.in_flight for r in set(owners)):
+            self.not_issued += 1
+            return []
+        index = self.next_index
+        self.next_index += 1
+        self.issued += 1
+        self._turn += 1
+        h = max(v.height for v in self.views)
+        rgb = np.zeros((h, sum(v.width for v in self.views), 3), np.uint8)
+        self._frames[index] = _Frame(index, pose_seq, client_ms, now, set(parts), rgb)
+        budget_ms = self.cfg.deadline_frames * self.interval * 1e3
+        out = []
+        for (eye, tile), rid in zip(parts, owners, strict=True):
+            v = self.views[eye]
+            self._load[rid].add((index, eye, tile))
+            out.append((rid, FrameRequest(index, eye, tile, v.width, v.height, v.intrinsics,
+                                          eyes_c2w[min(eye, len(eyes_c2w) - 1)], scene_time, budget_ms, pose_seq)))
+        return out
+
+    @property
+    def typical_latency(self) -> float:
+        """Median issue-to-completion time of recent frames: what 'on time' means with N renderers pipelined."""
+        return float(np.median(self._latencies)) if self._latencies else 0.0
+
+    def deadline(self, index: int) -> float:
+        """When frame `index` stops being worth waiting for: later than usual by deadline_frames intervals."""
+        f = self._frames.get(index)
+        return (f.issued if f else 0.0) + self.typical_latency + self.cfg.deadline_frames * self.interval
+
+    def complete(self, rid: str, r: FrameResponse, now: float = 0.0) -> _Frame | None:
+        """A response arrived; returns the frame once all its parts are in (None otherwise, or if it failed)."""
+        key = (r.index, r.eye, tuple(r.tile))
+        load = self._load.get(rid)
+        if load is None or key not in load:
+            return None  # not ours (a lost renderer's late answer, or a duplicate)
+        load.discard(key)
+        f = self._frames.get(r.index)
+        if f is None:
+            return None
+        if r.status != OK:
+            self._frames.pop(r.index)
+            for other in self._load.values():
+                other -= {k for k in other if k[0] == r.index}
+            return None
+        x0 = sum(v.width for v in self.views[: r.eye])
+        x, y, w, h = r.tile
+        f.rgb[y : y + h, x0 + x : x0 + x + w] = r.image()
+        f.render_ms = max(f.render_ms, r.gl_ms + r.nerf_ms)
+        f.parts.discard((r.eye, tuple(r.tile)))
+        if f.parts:
+            return None
+        self._latencies = self._latencies[-31:] + [now - f.issued]
+        return self._frames.pop(r.index)
+
+    def failed(self, index: int) -> bool:
+        """True when a frame was issued but will never complete (a part failed or its renderer left)."""
+        return index < self.next_index and index not in self._frames
+
+    def in_flight(self, rid: str) -> int:
+        return len(self._load.get(rid, ()))
