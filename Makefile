@@ -43,8 +43,10 @@ demo: deps
 	  --rotation 0 0.2588 0 0.9659 --scale 0.5
 	$(IXR) render $(DEMO)/scene --view 7 --out $(DEMO)/render
 	$(IXR) render $(DEMO)/scene --view 7 --mode depth-test --out $(DEMO)/render-depth-test
+	$(IXR) up $(DEMO)/scene --renderers 2 --stop-after 20
 	@echo "demo: scene artifact in $(DEMO)/scene, held-out renders in $(DEMO)/eval, one view with the cube" \
-	  "composited in $(DEMO)/render (the paper's depth test in $(DEMO)/render-depth-test)"
+	  "composited in $(DEMO)/render (the paper's depth test in $(DEMO)/render-depth-test); the session ran" \
+	  "for 20 s; keep one open with: $(IXR) up $(DEMO)/scene --renderers 2"
 
 test: deps
 	$(PY) -m ruff check renderer encoder tests

@@ -151,6 +151,70 @@ def cmd_eval(a) -> None:
           f"{res['ms_per_frame']:.0f} ms/frame, {res['samples_per_ray']:.1f} samples/ray")
 
 
+def _run_until_signal(main_coro_factory) -> None:
+    import asyncio
+    import signal
+
+    async def runner():
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
+        await main_coro_factory(stop)
+
+    asyncio.run(runner())
+
+
+def cmd_renderer(a) -> None:
+    from .daemon import Daemon, PatternBackend, SceneBackend, serve
+    from .nerf.train import pick_device
+
+    if a.synthetic is not None:
+        backend = PatternBackend(a.synthetic, a.sigma, a.seed)
+    else:
+        from .artifact import read_manifest
+
+        read_manifest(Path(a.scene))  # a clear error before anything starts
+        backend = SceneBackend(Path(a.scene), str(pick_device(a.device)))
+    daemon = Daemon(backend, a.encoder, a.token)
+    _run_until_signal(lambda stop: serve(daemon, a.host, a.port, stop))
+
+
+def cmd_encoder(a) -> None:
+    from instantxr.encoder.server import SessionConfig, serve, session_url
+
+    cfg = SessionConfig(a.token, a.renderer_token, a.eye_width, a.fps, a.mode, a.deadline_frames, a.preset, a.crf,
+                        not a.mono)
+
+    async def main(stop):
+        runner = await serve(cfg, a.host, a.port, stop, a.cert, a.key)
+        print(f"encoder: {session_url(a.host, a.port, a.token, bool(a.cert))}", file=sys.stderr, flush=True)
+        await stop.wait()
+        await runner.cleanup()
+
+    _run_until_signal(main)
+
+
+def cmd_up(a) -> None:
+    from instantxr.encoder.up import up
+
+    scene = None
+    if a.synthetic is None:
+        from .artifact import read_manifest
+
+        scene = Path(a.scene)
+        read_manifest(scene)
+        if not (scene / "model.pt").exists():
+            print(f"{scene}: not trained yet; training for {a.train_seconds:g} s first", file=sys.stderr)
+            from .nerf.train import TrainConfig, Trainer
+
+            t = Trainer(scene, TrainConfig(max_seconds=a.train_seconds))
+            t.run()
+            t.save()
+    sys.exit(up(scene, a.renderers, a.host, a.port, a.eye_width, a.fps, a.mode, a.token, a.synthetic, a.device,
+                stop_after=a.stop_after))
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="instantxr", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -213,6 +277,49 @@ def build_parser() -> argparse.ArgumentParser:
                    help="unit quaternion")
     s.add_argument("--scale", type=float, default=1.0)
     s.set_defaults(run=cmd_asset_add)
+
+    s = sub.add_parser("renderer", help="renderer daemon: joins an encoder and renders the frames it asks for")
+    s.add_argument("scene", nargs="?", help="scene artifact (omit with --synthetic)")
+    s.add_argument("--encoder", required=True, help="the encoder's renderer endpoint, ws://HOST:PORT/renderers")
+    s.add_argument("--token", default="", help="the encoder's renderer token")
+    s.add_argument("--host", default="127.0.0.1", help="address of the /healthz and /metrics port")
+    s.add_argument("--port", type=int, default=8081, help="health and metrics port (0: any free port)")
+    s.add_argument("--device", default="auto")
+    s.add_argument("--synthetic", type=float, metavar="MS", help="no scene: a test pattern after MS ms (median)")
+    s.add_argument("--sigma", type=float, default=0.0, help="lognormal sigma of the synthetic render time")
+    s.add_argument("--seed", type=int, default=0)
+    s.set_defaults(run=cmd_renderer)
+
+    s = sub.add_parser("encoder", help="session server: clients, scheduling, reordering, H.264 streaming")
+    s.add_argument("--host", default="127.0.0.1")
+    s.add_argument("--port", type=int, default=8080)
+    s.add_argument("--token", required=True, help="the session token clients must present")
+    s.add_argument("--renderer-token", default="", help="the token renderers must present")
+    s.add_argument("--eye-width", type=int, default=640)
+    s.add_argument("--fps", type=float, default=30.0)
+    s.add_argument("--mode", default="frames", choices=["frames", "tiles"])
+    s.add_argument("--deadline-frames", type=float, default=6.0)
+    s.add_argument("--preset", default="ultrafast")
+    s.add_argument("--crf", type=int, default=23)
+    s.add_argument("--mono", action="store_true", help="one eye only")
+    s.add_argument("--cert", help="TLS certificate (WebXR needs a secure context beyond localhost)")
+    s.add_argument("--key", help="TLS private key")
+    s.set_defaults(run=cmd_encoder)
+
+    s = sub.add_parser("up", help="run a session on this machine: the encoder and N renderers")
+    s.add_argument("scene", nargs="?")
+    s.add_argument("--renderers", type=int, default=1)
+    s.add_argument("--host", default="127.0.0.1")
+    s.add_argument("--port", type=int, default=8080)
+    s.add_argument("--eye-width", type=int, default=320)
+    s.add_argument("--fps", type=float, default=30.0)
+    s.add_argument("--mode", default="frames", choices=["frames", "tiles"])
+    s.add_argument("--token", help="session token (default: a new random one)")
+    s.add_argument("--device", default="cpu")
+    s.add_argument("--synthetic", type=float, metavar="MS", help="synthetic renderers instead of a scene")
+    s.add_argument("--train-seconds", type=float, default=120.0, help="training budget if the scene has no model")
+    s.add_argument("--stop-after", type=float, help="stop after this many seconds (tests, demos)")
+    s.set_defaults(run=cmd_up)
 
     s = sub.add_parser("export", help="export the trained field to ONNX (render with onnxruntime, no torch)")
     s.add_argument("scene")

@@ -84,6 +84,14 @@ class HybridScene:
         return [Draw(m, s @ p.xr_from_model(), scene_time) for p, m in self.assets.values()]
 
     # -- frames --------------------------------------------------------------------------------------
+    def draw_assets(self, k: Intrinsics, c2w: np.ndarray, scene_time: float = 0.0, tile: Tile | None = None):
+        """The GL pass alone: the assets' Layer for this view, or None (no asset, or none in view)."""
+        if not self.assets:
+            return None
+        if self._raster is None:
+            self._raster = Rasteriser()
+        return self._raster.draw(self.draws(scene_time), k, np.asarray(c2w, np.float64), tile, up=self.manifest.up)
+
     @torch.no_grad()
     def render(self, k: Intrinsics, c2w: np.ndarray, scene_time: float = 0.0, tile: Tile | None = None,
                mode: str = "transmittance", white_bg: bool = False) -> dict:
@@ -93,12 +101,7 @@ class HybridScene:
             raise ArtifactError(f"composite mode {mode!r}: expected one of {', '.join(MODES)}")
         t = tile or Tile.full(k)
         t0 = time.perf_counter()
-        layer = None
-        if self.assets:
-            if self._raster is None:
-                self._raster = Rasteriser()
-            layer = self._raster.draw(self.draws(scene_time), k, np.asarray(c2w, np.float64), tile,
-                                      up=self.manifest.up)
+        layer = self.draw_assets(k, c2w, scene_time, tile)
         t1 = time.perf_counter()
 
         vv, uu = torch.meshgrid(torch.arange(t.y, t.y + t.h), torch.arange(t.x, t.x + t.w), indexing="ij")

@@ -110,3 +110,12 @@ def test_video_packet_round_trip():
     assert p.decode_video(data) == (41, True, 7, 1234.5, b"\0\0\0\1\x67abc")
     with pytest.raises(p.ProtocolError):
         p.decode_video(data[:-1])
+
+
+def test_the_encoder_never_imports_torch():
+    import subprocess
+    import sys
+
+    code = ("import sys, instantxr.encoder.server, instantxr.encoder.up, instantxr.encoder.video; "
+            "sys.exit('torch' in sys.modules)")
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0

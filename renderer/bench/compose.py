@@ -31,7 +31,7 @@ from .nerf import DATASETS, prepare
 
 
 def placements(folder: Path) -> list[Placement]:
-    cube = example_asset(folder / "cube.glb")
+    cube = example_asset(folder / "cube.glb").resolve()
     out = [Placement("cube", str(cube), (0.05, 0.74, 0.05), (0.0, 0.2588, 0.0, 0.9659), 0.5)]
     gltf = DATASETS / "gltf"
     if gltf.exists():  # third-party samples, read in place
@@ -57,7 +57,7 @@ def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--out", default="bench-out/compose")
     p.add_argument("--sizes", default="640,1300")
-    p.add_argument("--views", type=int, default=2, help="test views per size")
+    p.add_argument("--views", type=int, default=1, help="test views per size (a 1300x1300 NeRF frame takes ~1 min)")
     p.add_argument("--train-seconds", type=float, default=120.0, help="training budget when the scene has no model")
     a = p.parse_args(argv)
     out = Path(a.out)
@@ -77,11 +77,13 @@ def main(argv=None) -> None:
         k = square(poses.intrinsics, side)
         _, true_depth = render_views(cams, k, supersample=1)
         for i, c2w in enumerate(cams):
+            hybrid.draw_assets(k, c2w)  # warm: context, uploads and targets of this size exist from here on
+            gl_ms = float(np.median([timed(hybrid.draw_assets, k, c2w)[1] for _ in range(5)]))
             nerf, nerf_ms = timed(bare.render, k, c2w)
             trans, trans_ms = timed(hybrid.render, k, c2w, mode="transmittance")
             hard, hard_ms = timed(hybrid.render, k, c2w, mode="depth-test")
             covered = int(np.isfinite(trans["asset_depth"].numpy()).sum())
-            row = {"size": side, "view": i, "asset_pixels": covered, "gl_ms": trans["gl_ms"],
+            row = {"size": side, "view": i, "asset_pixels": covered, "gl_ms": gl_ms,
                    "nerf_alone_ms": nerf_ms, "transmittance_ms": trans_ms, "depth_test_ms": hard_ms,
                    "samples_nerf_alone": nerf["samples"], "samples_transmittance": trans["samples"],
                    "samples_depth_test": hard["samples"],

@@ -37,7 +37,7 @@ class TrainConfig:
     target_psnr: float = math.inf  # stop once validation PSNR reaches this
     seed: int = 0
     lr: float = 2e-2
-    lr_final: float = 3e-4  # learning rate at the end of the budget (exponential decay)
+    lr_final: float = 3e-3  # at the end of the budget (exponential decay); lego 5 min: 28.87 dB, 28.32 at 3e-4
     target_samples: int = 1 << 14  # field samples per step; the ray batch adapts to it (16k: best PSNR at 90 s)
     init_rays: int = 256
     max_rays: int = 1 << 14

@@ -1,7 +1,12 @@
 """Hybrid rendering on the built-in room, whose true geometry is known."""
 
+import shutil
+import subprocess
+import sys
+
 import numpy as np
 import pytest
+from PIL import Image
 
 from instantxr.renderer.artifact import read_transforms
 from instantxr.renderer.assets.placement import Placement, read_placements, write_placements
@@ -110,3 +115,26 @@ def test_placements_round_trip_and_reject_nonsense(tmp_path):
                 dict(translation=(1, 2))]:
         with pytest.raises(ArtifactError, match="asset 'x'"):
             Placement("x", "x.glb", **bad)
+
+
+def test_cli_asset_add_and_render(trained_scene, cube_file, tmp_path):
+    scene = tmp_path / "scene"
+    shutil.copytree(trained_scene, scene)
+
+    def cli(*args):
+        return subprocess.run([sys.executable, "-m", "instantxr.renderer.cli", *args], capture_output=True, text=True)
+
+    broken = tmp_path / "broken.glb"
+    broken.write_bytes(b"glTF" + bytes(40))
+    r = cli("asset", "add", str(scene), str(broken))
+    assert r.returncode == 2 and "broken.glb" in r.stderr and "Traceback" not in r.stderr
+    assert not (scene / "assets.json").exists()  # nothing half-written
+    r = cli("asset", "add", str(scene), str(cube_file), "--translation", *map(str, ON_TABLE["translation"]),
+            "--scale", "0.5")
+    assert r.returncode == 0, r.stderr
+    assert [p.name for p in read_placements(scene)] == ["cube"] and (scene / "assets" / "cube.glb").is_file()
+    for mode in ("transmittance", "depth-test"):
+        r = cli("render", str(scene), "--view", "0", "--mode", mode, "--out", str(tmp_path / mode))
+        assert r.returncode == 0 and "GL pass on" in r.stdout, r.stderr
+    a, b = (np.asarray(Image.open(tmp_path / m / "rgb.png")) for m in ("transmittance", "depth-test"))
+    assert a.shape == b.shape and (a != b).any()

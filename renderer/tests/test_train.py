@@ -129,7 +129,7 @@ def test_cli_errors_are_one_line_and_nonzero(tmp_path):
     assert r.returncode == 2 and "not a scene artifact" in r.stderr and "Traceback" not in r.stderr
     r = cli("render", str(tmp_path))
     assert r.returncode == 2 and "Traceback" not in r.stderr
-    for sub in ("example", "reconstruct", "train", "render", "eval"):
+    for sub in ("example", "reconstruct", "train", "render", "eval", "export", "asset"):
         assert cli(sub, "--help").returncode == 0
 
 

@@ -1,0 +1,295 @@
+"""The encoder (`instantxr encoder`): one session, its clients and its renderers, over aiohttp.
+
+    GET  /             the web client's static files (web/), when present
+    GET  /session      client WebSocket (token: ?token= or the hello message), client protocol
+    GET  /renderers    renderer WebSocket (Authorization: Bearer RENDERER_TOKEN), renderer protocol
+    GET  /status       JSON: clients, renderers, delivered fps, latency, frame counters, idle seconds
+
+Data flows one way: the newest pose -> Scheduler (requests to renderers) -> responses ->
+ReorderBuffer (strictly increasing indices, late frames dropped) -> H.264 -> every client.
+The pure parts live in scheduler.py, reorder.py and protocol.py; this file only moves bytes.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hmac
+import itertools
+import ssl
+import sys
+import time
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from aiohttp import WSMsgType, web
+
+from . import protocol as p
+from .reorder import ReorderBuffer
+from .scheduler import Scheduler, SchedulerConfig, View
+from .video import H264Encoder
+
+WEB = Path(__file__).resolve().parents[1] / "web"
+
+
+@dataclass
+class SessionConfig:
+    token: str
+    renderer_token: str = ""
+    eye_width: int = 640  # pixels per eye; the height follows the client's viewport aspect
+    fps: float = 30.0
+    mode: str = "frames"  # "frames" or "tiles"
+    deadline_frames: float = 6.0
+    preset: str = "ultrafast"
+    crf: int = 23
+    stereo: bool = True
+
+
+def token_ok(given: str | None, expected: str) -> bool:
+    return bool(expected) and given is not None and hmac.compare_digest(given.encode(), expected.encode())
+
+
+class Session:
+    def __init__(self, cfg: SessionConfig):
+        self.cfg = cfg
+        self.clients: set[web.WebSocketResponse] = set()
+        self.renderers: dict[str, web.WebSocketResponse] = {}
+        self.scheduler: Scheduler | None = None
+        self.reorder = ReorderBuffer()
+        self.video: H264Encoder | None = None
+        self.pose: p.Pose | None = None
+        self.want_key = True
+        self.t0 = time.monotonic()
+        self.last_client = time.monotonic()
+        self.sent: deque = deque(maxlen=512)  # (time sent, ms from pose arrival to packet sent, encoder ms)
+        self.pose_arrival: dict[int, float] = {}
+        self._ids = itertools.count()
+        self._out: asyncio.Queue = asyncio.Queue()
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="x264")  # one thread keeps packets in order
+        self.stream_config: str | None = None
+
+    # -- clients ----------------------------------------------------------------------------------------
+    def on_hello(self, hello: p.Hello) -> str:
+        """The first hello fixes the stream's views; later clients join the same stream."""
+        if self.scheduler is None:
+            eyes = hello.eyes if self.cfg.stereo else hello.eyes[:1]
+            views = []
+            for e in eyes:
+                w = self.cfg.eye_width
+                h = int(round(w * e.viewport[3] / e.viewport[2] / 2)) * 2
+                views.append(View(w, h, p.intrinsics_from_projection(e.projection, w, h)))
+            self.scheduler = Scheduler(SchedulerConfig(self.cfg.fps, self.cfg.mode,
+                                                       deadline_frames=self.cfg.deadline_frames), views)
+            for rid in self.renderers:
+                self.scheduler.add_renderer(rid)
+            width, height = sum(v.width for v in views), max(v.height for v in views)
+            self.video = H264Encoder(width, height, self.cfg.fps, self.cfg.preset, self.cfg.crf)
+            self.video.encode(np.zeros((height, width, 3), np.uint8), key=True)  # learns the codec string
+            self.stream_config = p.config_message(self.video.codec_string, self.video.width, self.video.height,
+                                                  len(views))
+        self.want_key = True
+        return self.stream_config
+
+    def on_pose(self, pose: p.Pose) -> None:
+        if self.pose is None or pose.seq > self.pose.seq:
+            self.pose = pose
+            self.pose_arrival[pose.seq] = time.monotonic()
+            if len(self.pose_arrival) > 1024:
+                for k in sorted(self.pose_arrival)[:512]:
+                    del self.pose_arrival[k]
+
+    # -- renderers --------------------------------------------------------------------------------------
+    def add_renderer(self, ws) -> str:
+        rid = f"r{next(self._ids)}"
+        self.renderers[rid] = ws
+        if self.scheduler is not None:
+            self.scheduler.add_renderer(rid)
+        return rid
+
+    def remove_renderer(self, rid: str) -> None:
+        self.renderers.pop(rid, None)
+        if self.scheduler is not None:
+            for i in self.scheduler.remove_renderer(rid):
+                self.reorder.cancel(i)
+
+    def on_response(self, rid: str, data: bytes) -> None:
+        r = p.decode_response(data)
+        if self.scheduler is None:
+            return
+        now = time.monotonic()
+        frame = self.scheduler.complete(rid, r, now)
+        if frame is not None:
+            self._release(self.reorder.push(frame.index, frame, now))
+        elif self.scheduler.failed(r.index):
+            self.reorder.cancel(r.index)
+
+    def _release(self, frames) -> None:
+        for _, frame in frames:
+            self._out.put_nowait((frame, time.monotonic()))
+
+    # -- the two loops ----------------------------------------------------------------------------------
+    async def tick(self) -> None:
+        """Issue frames at the target rate from the newest pose; skip overdue missing frames."""
+        n = 0
+        while True:
+            n += 1
+            await asyncio.sleep(max(0.0, self.t0 + n / self.cfg.fps - time.monotonic()))
+            now = time.monotonic()
+            s = self.scheduler
+            if s is not None and self.pose is not None and self.clients and self.renderers:
+                for rid, req in s.issue(now, self.pose.eyes, self.pose.seq, self.pose.t, now - self.t0):
+                    ws = self.renderers.get(rid)
+                    if ws is not None:
+                        if req.eye == 0 and req.tile[1] == 0:
+                            self.reorder.expect(req.index, s.deadline(req.index))
+                        await ws.send_bytes(p.encode_request(req))
+            self._release(self.reorder.poll(now))
+
+    async def stream(self) -> None:
+        """Encode released frames in order and send them to every client."""
+        loop = asyncio.get_running_loop()
+        while True:
+            frame, released = await self._out.get()
+            key, self.want_key = self.want_key, False
+            t0 = time.perf_counter()
+            data, is_key = await loop.run_in_executor(self._pool, self.video.encode, frame.rgb, key)
+            enc_ms = (time.perf_counter() - t0) * 1e3
+            packet = p.encode_video(frame.index, is_key, frame.pose_seq, frame.client_ms, data)
+            for ws in list(self.clients):
+                if not ws.closed:
+                    try:
+                        await ws.send_bytes(packet)
+                    except ConnectionError:
+                        pass
+            now = time.monotonic()
+            arrival = self.pose_arrival.get(frame.pose_seq, now)
+            self.sent.append((now, (now - arrival) * 1e3, enc_ms, (now - released) * 1e3))
+
+    def status(self) -> dict:
+        now = time.monotonic()
+        recent = [s for s in self.sent if now - s[0] < 5.0]
+        span = min(5.0, now - self.t0)
+        lat = sorted(s[1] for s in recent)
+        s = self.scheduler
+        return {
+            "clients": len(self.clients), "renderers": len(self.renderers),
+            "delivered_fps": round(len(recent) / span, 2) if span > 0 else 0.0,
+            "latency_ms_p50": round(lat[len(lat) // 2], 2) if lat else None,
+            "encoder_ms_p50": round(sorted(x[2] for x in recent)[len(recent) // 2], 2) if recent else None,
+            "idle_seconds": 0.0 if self.clients else round(now - self.last_client, 1),
+            "frames": {"issued": s.issued if s else 0, "not_issued": s.not_issued if s else 0,
+                       "released": self.reorder.stats.released, "skipped": self.reorder.stats.skipped,
+                       "late": self.reorder.stats.late},
+        }
+
+
+SESSION = web.AppKey("session", Session)
+
+
+async def client_ws(request: web.Request) -> web.WebSocketResponse:
+    session: Session = request.app[SESSION]
+    ws = web.WebSocketResponse(max_msg_size=p.MAX_CLIENT_MESSAGE, heartbeat=10)
+    await ws.prepare(request)
+    authed = token_ok(request.query.get("token"), session.cfg.token)
+
+    async def error(code: str, message: str) -> None:
+        await ws.send_str(p.error_message(code, message))
+
+    try:
+        async for msg in ws:
+            if msg.type not in (WSMsgType.TEXT, WSMsgType.BINARY):
+                continue
+            try:
+                m = p.decode_client(msg.data)
+            except p.ProtocolError as e:
+                await error("bad-message", str(e))
+                continue
+            if isinstance(m, p.Hello):
+                if not (authed or token_ok(m.token, session.cfg.token)):
+                    await error("bad-token", "wrong or missing session token")
+                    await ws.close(code=4401, message=b"bad token")
+                    break
+                authed = True
+                await ws.send_str(session.on_hello(m))
+                session.clients.add(ws)
+            elif not authed:
+                await error("hello-first", "send hello with the session token first")
+                await ws.close(code=4401, message=b"hello first")
+                break
+            elif isinstance(m, p.Pose):
+                session.on_pose(m)
+            elif isinstance(m, p.KeyframeRequest):
+                session.want_key = True
+            elif isinstance(m, p.Move):
+                for r in list(session.renderers.values()):
+                    await r.send_str(msg.data if isinstance(msg.data, str) else msg.data.decode())
+    finally:
+        session.clients.discard(ws)
+        session.last_client = time.monotonic()
+    return ws
+
+
+async def renderer_ws(request: web.Request) -> web.StreamResponse:
+    session: Session = request.app[SESSION]
+    given = request.headers.get("Authorization", "").removeprefix("Bearer ")
+    if session.cfg.renderer_token and not token_ok(given, session.cfg.renderer_token):
+        return web.Response(status=401, text="bad renderer token\n")
+    ws = web.WebSocketResponse(max_msg_size=64 << 20, heartbeat=10)
+    await ws.prepare(request)
+    rid = session.add_renderer(ws)
+    try:
+        async for msg in ws:
+            if msg.type == WSMsgType.BINARY:
+                try:
+                    session.on_response(rid, msg.data)
+                except p.ProtocolError as e:
+                    print(f"encoder: renderer {rid} sent a bad response ({e}); disconnecting it", file=sys.stderr)
+                    break
+    finally:
+        session.remove_renderer(rid)
+        await ws.close()
+    return ws
+
+
+async def status(request: web.Request) -> web.Response:
+    return web.json_response(request.app[SESSION].status())
+
+
+def make_app(cfg: SessionConfig) -> web.Application:
+    app = web.Application()
+    app[SESSION] = Session(cfg)
+    app.add_routes([web.get("/session", client_ws), web.get("/renderers", renderer_ws), web.get("/status", status)])
+    if (WEB / "index.html").is_file():
+        async def index(_):
+            return web.FileResponse(WEB / "index.html")
+
+        app.add_routes([web.get("/", index), web.static("/", WEB)])
+
+    async def loops(app):
+        s = app[SESSION]
+        tasks = [asyncio.create_task(s.tick()), asyncio.create_task(s.stream())]
+        yield
+        for t in tasks:
+            t.cancel()
+        s._pool.shutdown(wait=False)
+
+    app.cleanup_ctx.append(loops)
+    return app
+
+
+async def serve(cfg: SessionConfig, host: str, port: int, stop: asyncio.Event, cert: str | None = None,
+                key: str | None = None) -> web.AppRunner:
+    ctx = None
+    if cert:
+        ctx = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
+        ctx.load_cert_chain(cert, key)
+    runner = web.AppRunner(make_app(cfg))
+    await runner.setup()
+    await web.TCPSite(runner, host, port, ssl_context=ctx).start()
+    return runner
+
+
+def session_url(host: str, port: int, token: str, tls: bool) -> str:
+    return f"{'https' if tls else 'http'}://{host}:{port}/?token={token}"

@@ -1,0 +1,186 @@
+"""The encoder and renderer daemons over real loopback sockets, with real H.264."""
+
+import asyncio
+import json
+
+import numpy as np
+import pytest
+from aiohttp import ClientSession, WSMsgType
+
+from instantxr.encoder import protocol as p
+from instantxr.encoder.server import SessionConfig, serve
+from instantxr.encoder.video import H264Decoder
+from instantxr.renderer.camera import Intrinsics, gl_projection, look_at
+from instantxr.renderer.daemon import Daemon, PatternBackend
+
+TOKEN, RTOKEN = "session-token", "renderer-token"
+
+
+def col(m) -> list:
+    return np.asarray(m).T.reshape(-1).tolist()
+
+
+def hello(token=TOKEN) -> str:
+    proj = col(gl_projection(Intrinsics(80.0, 80.0, 80.0, 60.0, 160, 120), 0.1, 100.0))
+    return json.dumps({"type": "hello", "version": 1, "token": token,
+                       "eyes": [{"viewport": [0, 0, 160, 120], "projection": proj},
+                                {"viewport": [160, 0, 160, 120], "projection": proj}]})
+
+
+def pose(seq: int, yaw: float = 0.0) -> str:
+    c, s = np.cos(yaw), np.sin(yaw)
+    eyes = []
+    for dx in (-0.032, 0.032):
+        m = look_at((dx, 1.6, 0.0), (dx - s, 1.6, -c))
+        eyes.append(col(m))
+    return json.dumps({"type": "pose", "seq": seq, "t": 1000.0 + seq, "eyes": eyes})
+
+
+class Stack:
+    """An encoder and renderer daemons in this event loop, on a free loopback port."""
+
+    def __init__(self, port: int, renderers: int = 2, median_ms: float = 15.0, **cfg):
+        self.port, self.n, self.median_ms = port, renderers, median_ms
+        self.cfg = SessionConfig(TOKEN, RTOKEN, eye_width=160, fps=30.0, **cfg)
+        self.stops, self.tasks = [], []
+
+    async def __aenter__(self):
+        self.runner = await serve(self.cfg, "127.0.0.1", self.port, asyncio.Event())
+        for i in range(self.n):
+            await self.add_renderer(seed=i)
+        return self
+
+    async def add_renderer(self, seed=0):
+        stop = asyncio.Event()
+        d = Daemon(PatternBackend(self.median_ms, 0.2, seed), f"ws://127.0.0.1:{self.port}/renderers", RTOKEN)
+        self.stops.append(stop)
+        self.tasks.append(asyncio.create_task(d.run(stop)))
+
+    async def status(self, http):
+        async with http.get(f"http://127.0.0.1:{self.port}/status") as r:
+            return await r.json()
+
+    async def __aexit__(self, *exc):
+        for s in self.stops:
+            s.set()
+        await asyncio.gather(*self.tasks, return_exceptions=True)
+        await self.runner.cleanup()
+
+
+async def watch(http, port, seconds: float, turn: float = 0.0, token=TOKEN):
+    """A client: hello, poses at 100 Hz, collect what comes back."""
+    packets, texts = [], []
+    async with http.ws_connect(f"ws://127.0.0.1:{port}/session") as ws:
+        await ws.send_str(hello(token))
+
+        async def send_poses():
+            for seq in range(int(seconds * 100)):
+                await ws.send_str(pose(seq, turn * seq / (seconds * 100)))
+                await asyncio.sleep(0.01)
+
+        sender = asyncio.create_task(send_poses())
+        end = asyncio.get_running_loop().time() + seconds
+        while (left := end - asyncio.get_running_loop().time()) > 0:
+            try:
+                msg = await ws.receive(timeout=left)
+            except TimeoutError:
+                break
+            if msg.type == WSMsgType.BINARY:
+                packets.append(p.decode_video(msg.data))
+            elif msg.type == WSMsgType.TEXT:
+                texts.append(json.loads(msg.data))
+            else:
+                break
+        sender.cancel()
+    return packets, texts
+
+
+@pytest.fixture
+def port():
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_stereo_stream_decodes_in_order(port):
+    async def run():
+        async with Stack(port, renderers=2) as stack, ClientSession() as http:
+            packets, texts = await watch(http, port, 3.0)
+            return packets, texts, await stack.status(http)
+
+    packets, texts, status = asyncio.run(run())
+    assert texts[0]["type"] == "config" and texts[0]["width"] == 320 and texts[0]["codec"].startswith("avc1.")
+    assert len(packets) > 30, status  # ~30 fps for 3 s, less the start
+    idx = [pk[0] for pk in packets]
+    assert all(a < b for a, b in zip(idx, idx[1:], strict=False))
+    assert packets[0][1]  # the first packet a client gets is a key frame
+    dec = H264Decoder()
+    frames = [f for pk in packets for f in dec.decode(pk[4])]
+    assert len(frames) == len(packets) and frames[-1].shape == (120, 320, 3)
+    left, right = frames[-1][:, :160, 1].mean(), frames[-1][:, 160:, 1].mean()
+    assert abs(left - 60) < 12 and abs(right - 210) < 12  # each eye's own image, side by side
+    seq, client_ms = packets[-1][2], packets[-1][3]
+    assert client_ms == 1000.0 + seq  # the client clock of the pose the frame was rendered for
+
+
+def test_bad_token_and_bad_messages(port):
+    async def run():
+        async with Stack(port, renderers=1), ClientSession() as http:
+            async with http.ws_connect(f"ws://127.0.0.1:{port}/session") as ws:
+                await ws.send_str(hello("wrong"))
+                bad = json.loads((await ws.receive()).data)
+                closed = (await ws.receive()).type
+            async with http.ws_connect(f"ws://127.0.0.1:{port}/session") as ws:
+                await ws.send_str(pose(0))  # before hello
+                first = json.loads((await ws.receive()).data)
+            async with http.ws_connect(f"ws://127.0.0.1:{port}/session?token={TOKEN}") as ws:
+                replies = []
+                for junk in ["{", '{"type": "pose", "seq": 1, "t": 0, "eyes": [[NaN]]}', "x" * 20000]:
+                    await ws.send_str(junk)
+                for _ in range(2):
+                    replies.append(json.loads((await ws.receive()).data))
+                oversized = (await ws.receive()).type  # over the message limit: disconnected
+            packets, _ = await watch(http, port, 1.5)  # the server still serves everyone else
+            return bad, closed, first, replies, oversized, packets
+
+    bad, closed, first, replies, oversized, packets = asyncio.run(run())
+    assert bad["code"] == "bad-token" and closed in (WSMsgType.CLOSE, WSMsgType.CLOSED)
+    assert first["code"] == "hello-first"
+    assert [r["code"] for r in replies] == ["bad-message", "bad-message"]
+    assert oversized in (WSMsgType.CLOSE, WSMsgType.CLOSED, WSMsgType.ERROR)
+    assert len(packets) > 5
+
+
+def test_wrong_renderer_token_is_refused(port):
+    async def run():
+        async with Stack(port, renderers=0), ClientSession() as http:
+            with pytest.raises(Exception, match="401"):
+                async with http.ws_connect(f"ws://127.0.0.1:{port}/renderers",
+                                           headers={"Authorization": "Bearer nope"}):
+                    pass
+
+    asyncio.run(run())
+
+
+def test_a_renderer_dies_mid_stream_and_another_joins(port):
+    async def run():
+        async with Stack(port, renderers=2) as stack, ClientSession() as http:
+            async def chaos():
+                await asyncio.sleep(1.0)
+                stack.stops[0].set()  # renderer 0 leaves mid-stream
+                await asyncio.sleep(1.0)
+                await stack.add_renderer(seed=7)  # a new one joins
+
+            task = asyncio.create_task(chaos())
+            packets, _ = await watch(http, port, 4.0)
+            await task
+            return packets, await stack.status(http)
+
+    packets, status = asyncio.run(run())
+    idx = [pk[0] for pk in packets]
+    assert all(a < b for a, b in zip(idx, idx[1:], strict=False))
+    assert status["renderers"] == 2
+    late = [pk for pk in packets if pk[0] > idx[len(idx) * 3 // 4]]
+    assert len(late) > 5  # still streaming at the end

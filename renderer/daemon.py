@@ -1,0 +1,253 @@
+"""The renderer daemon (`instantxr renderer`): dials the encoder and renders the frames it asks for.
+
+Renderers connect to the encoder (ws://ENCODER/renderers), so they can join or leave at any
+time: a new pod is used as soon as it connects, a dead one costs only its own requests.
+Requests (encoder/protocol.py) arrive pipelined; one render thread owns the GL context and
+the model and takes them in order, dropping any that can no longer start within its
+budget. Each answer carries the tile's RGB8, depth in metres and timings. A malformed
+request is answered with an error and the connection goes on.
+
+Beside that, an HTTP port serves /healthz (200 once the scene is loaded: readiness) and
+/metrics (Prometheus text: requests, drops, errors, render milliseconds).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import queue
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from aiohttp import ClientSession, WSMsgType, web
+
+from instantxr.encoder import protocol as p
+
+
+@dataclass
+class Metrics:
+    requests: int = 0
+    rendered: int = 0
+    dropped: int = 0
+    errors: int = 0
+    render_ms_sum: float = 0.0
+    connected: bool = False
+
+    def text(self) -> str:
+        rows = [("requests_total", self.requests), ("rendered_total", self.rendered),
+                ("dropped_total", self.dropped), ("errors_total", self.errors),
+                ("render_ms_sum", round(self.render_ms_sum, 3)), ("connected", int(self.connected))]
+        return "".join(f"instantxr_renderer_{k} {v}\n" for k, v in rows)
+
+
+def scene_pose(c2w_xr: np.ndarray, scene_from_xr: np.ndarray) -> np.ndarray:
+    """An XR camera-to-world pose in scene units: position through the similarity, rotation kept orthonormal."""
+    s = np.cbrt(np.linalg.det(scene_from_xr[:3, :3]))
+    out = np.eye(4)
+    out[:3, :3] = scene_from_xr[:3, :3] / s @ c2w_xr[:3, :3]
+    out[:3, 3] = scene_from_xr[:3, :3] @ c2w_xr[:3, 3] + scene_from_xr[:3, 3]
+    return out
+
+
+class SceneBackend:
+    """Renders with the trained scene and its assets (HybridScene)."""
+
+    def __init__(self, scene: Path, device: str = "cpu"):
+        self.scene, self.device = scene, device
+        self.hybrid = None
+
+    def load(self) -> None:
+        from .compose import HybridScene
+
+        self.hybrid = HybridScene(self.scene, self.device)
+
+    def render(self, r: p.FrameRequest) -> tuple[bytes, bytes, float, float]:
+        from .camera import Intrinsics, Tile
+
+        h = self.hybrid
+        k = Intrinsics(*r.intrinsics, r.width, r.height)
+        c2w = scene_pose(r.c2w, h.manifest.scene_from_xr)
+        out = h.render(k, c2w, r.scene_time, Tile(*r.tile))
+        rgb = (out["rgb"].numpy() * 255 + 0.5).astype(np.uint8)
+        depth = out["depth"].numpy() / h.manifest.metres_to_scene
+        depth = np.where(out["opacity"].numpy() > 0.5, depth, np.inf).astype(np.float16)
+        return rgb.tobytes(), depth.tobytes(), out["gl_ms"], out["nerf_ms"]
+
+    def move(self, m: p.Move) -> None:
+        if m.asset in self.hybrid.assets:
+            self.hybrid.move(m.asset, m.translation, m.rotation, m.scale)
+
+
+class PatternBackend:
+    """A synthetic renderer for tests and benchmarks: a test pattern (eye, index and pose visible in
+    it) after a render time drawn from a lognormal distribution."""
+
+    def __init__(self, median_ms: float = 20.0, sigma: float = 0.0, seed: int = 0):
+        self.median_ms, self.sigma = median_ms, sigma
+        self.rng = np.random.default_rng(seed)
+
+    def load(self) -> None:
+        pass
+
+    def render(self, r: p.FrameRequest) -> tuple[bytes, bytes, float, float]:
+        t0 = time.perf_counter()
+        x, y, w, h = r.tile
+        yy, xx = np.mgrid[y : y + h, x : x + w]
+        img = pattern_image(xx, yy, r)
+        wait = self.median_ms * float(self.rng.lognormal(0.0, self.sigma)) / 1e3 if self.sigma else self.median_ms / 1e3
+        time.sleep(max(0.0, wait - (time.perf_counter() - t0)))
+        depth = np.full(w * h, 2.0, np.float16)
+        return img.tobytes(), depth.tobytes(), 0.0, (time.perf_counter() - t0) * 1e3
+
+    def move(self, m) -> None:
+        pass
+
+
+def pattern_image(xx: np.ndarray, yy: np.ndarray, r: p.FrameRequest) -> np.ndarray:
+    """Bars that slide with the pose's yaw, a block per eye: tests check eyes, order and turning."""
+    yaw = np.arctan2(r.c2w[0, 2], r.c2w[2, 2])
+    shift = yaw / (2 * np.pi) * r.width
+    bars = (((xx + shift) // 16) % 2 * 200 + 30).astype(np.uint8)
+    eye_mark = np.full_like(bars, 60 + 150 * r.eye)
+    return np.stack([bars, eye_mark, np.full_like(bars, r.index % 256)], -1).astype(np.uint8)
+
+
+@dataclass
+class Daemon:
+    backend: object
+    encoder_url: str
+    token: str = ""
+    metrics: Metrics = field(default_factory=Metrics)
+    ready: bool = False
+
+    def _render_loop(self, jobs: queue.Queue, loop: asyncio.AbstractEventLoop, send) -> None:
+        """The one thread that owns the GL context and the model."""
+        self.backend.load()
+        self.ready = True
+        while True:
+            job = jobs.get()
+            if job is None:
+                return
+            kind, arrived, payload = job
+            if kind == "move":
+                self.backend.move(payload)
+                continue
+            r: p.FrameRequest = payload
+            queued_ms = (time.monotonic() - arrived) * 1e3
+            base = dict(index=r.index, eye=r.eye, tile=r.tile, pose_seq=r.pose_seq, queue_ms=queued_ms)
+            if queued_ms > r.budget_ms:
+                self.metrics.dropped += 1
+                resp = p.FrameResponse(status=p.DROPPED, **base)
+            else:
+                try:
+                    rgb, depth, gl_ms, nerf_ms = self.backend.render(r)
+                    resp = p.FrameResponse(status=p.OK, rgb=rgb, depth=depth, gl_ms=gl_ms, nerf_ms=nerf_ms, **base)
+                    self.metrics.rendered += 1
+                    self.metrics.render_ms_sum += gl_ms + nerf_ms
+                except Exception as e:  # one bad frame must not take the renderer down
+                    self.metrics.errors += 1
+                    resp = p.FrameResponse(status=p.ERROR, rgb=f"render failed: {e}".encode(), **base)
+            if not loop.is_closed():
+                asyncio.run_coroutine_threadsafe(send(p.encode_response(resp)), loop)
+
+    async def run(self, stop: asyncio.Event) -> None:
+        """Stay connected to the encoder (reconnecting with backoff) until stop is set."""
+        loop = asyncio.get_running_loop()
+        jobs: queue.Queue = queue.Queue()
+        ws_box: list = [None]
+
+        async def send(data: bytes) -> None:
+            ws = ws_box[0]
+            if ws is not None and not ws.closed:
+                try:
+                    await ws.send_bytes(data)
+                except ConnectionError:
+                    pass
+
+        worker = threading.Thread(target=self._render_loop, args=(jobs, loop, send), daemon=True)
+        worker.start()
+        backoff = 0.2
+        async with ClientSession() as http:
+            while not stop.is_set():
+                if not self.ready:
+                    await asyncio.sleep(0.05)
+                    continue
+                try:
+                    async with http.ws_connect(self.encoder_url, headers={"Authorization": f"Bearer {self.token}"},
+                                               max_msg_size=1 << 20, heartbeat=10) as ws:
+                        ws_box[0], backoff = ws, 0.2
+                        self.metrics.connected = True
+                        await self._serve(ws, jobs, stop)
+                except (TimeoutError, OSError, ConnectionError) as e:
+                    if not stop.is_set():
+                        print(f"renderer: encoder {self.encoder_url} unreachable ({e}); retrying", file=sys.stderr)
+                finally:
+                    ws_box[0] = None
+                    self.metrics.connected = False
+                    while not jobs.empty():  # requests of a closed connection are nobody's any more
+                        try:
+                            jobs.get_nowait()
+                        except queue.Empty:
+                            break
+                if not stop.is_set():
+                    await asyncio.sleep(backoff)
+                    backoff = min(backoff * 2, 5.0)
+        jobs.put(None)  # the render thread finishes its frame and ends before the loop does
+        await loop.run_in_executor(None, worker.join, 30)
+
+    async def _serve(self, ws, jobs: queue.Queue, stop: asyncio.Event) -> None:
+        stopper = asyncio.ensure_future(stop.wait())
+        try:
+            while True:
+                recv = asyncio.ensure_future(ws.receive())
+                done, _ = await asyncio.wait({recv, stopper}, return_when=asyncio.FIRST_COMPLETED)
+                if stopper in done:
+                    recv.cancel()
+                    await ws.close()
+                    return
+                msg = recv.result()
+                if msg.type == WSMsgType.BINARY:
+                    self.metrics.requests += 1
+                    try:
+                        jobs.put(("frame", time.monotonic(), p.decode_request(msg.data)))
+                    except p.ProtocolError as e:
+                        self.metrics.errors += 1
+                        await ws.send_bytes(p.encode_response(p.FrameResponse(0, 0, (0, 0, 0, 0), p.ERROR,
+                                                                              str(e).encode())))
+                elif msg.type == WSMsgType.TEXT:
+                    try:
+                        m = p.decode_client(msg.data)
+                        if isinstance(m, p.Move):
+                            jobs.put(("move", time.monotonic(), m))
+                    except p.ProtocolError:
+                        self.metrics.errors += 1
+                elif msg.type in (WSMsgType.CLOSE, WSMsgType.CLOSED, WSMsgType.CLOSING, WSMsgType.ERROR):
+                    return
+        finally:
+            stopper.cancel()
+
+
+def http_app(daemon: Daemon) -> web.Application:
+    async def healthz(_):
+        return web.Response(text="ok\n" if daemon.ready else "loading\n", status=200 if daemon.ready else 503)
+
+    async def metrics(_):
+        return web.Response(text=daemon.metrics.text(), content_type="text/plain")
+
+    app = web.Application()
+    app.add_routes([web.get("/healthz", healthz), web.get("/metrics", metrics)])
+    return app
+
+
+async def serve(daemon: Daemon, host: str, port: int, stop: asyncio.Event) -> None:
+    runner = web.AppRunner(http_app(daemon))
+    await runner.setup()
+    site = web.TCPSite(runner, host, port)
+    await site.start()
+    try:
+        await daemon.run(stop)
+    finally:
+        await runner.cleanup()

@@ -1,0 +1,76 @@
+"""End to end on this machine: `instantxr up` with the trained room, a client, real H.264 frames of the scene."""
+
+import asyncio
+import json
+import re
+import subprocess
+import sys
+
+import numpy as np
+from aiohttp import ClientSession, WSMsgType
+
+from instantxr.encoder import protocol as p
+from instantxr.encoder.video import H264Decoder
+from instantxr.renderer.artifact import read_transforms
+from instantxr.renderer.camera import gl_projection
+from instantxr.renderer.compose import HybridScene
+
+
+def col(m) -> list:
+    return np.asarray(m).T.reshape(-1).tolist()
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_up_streams_the_scene(trained_scene):
+    poses = read_transforms(trained_scene / "transforms.json")
+    k = poses.intrinsics.scaled(64, 48)
+    c2w = poses.frames[0].c2w  # the room's XR transform is the identity: scene units are metres
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "instantxr.renderer.cli", "up", str(trained_scene),
+                             "--renderers", "2", "--eye-width", "64", "--fps", "10", "--port", str(port),
+                             "--stop-after", "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = ""
+        while "session ready" not in line:
+            line = proc.stdout.readline()
+            assert line or proc.poll() is None, proc.stderr.read()
+        token = re.search(r"token=([\w-]+)", line).group(1)
+
+        async def client():
+            proj = col(gl_projection(k, 0.05, 100.0))
+            eyes = [{"viewport": [0, 0, 64, 48], "projection": proj}] * 2
+            got = []
+            async with ClientSession() as http, http.ws_connect(f"ws://127.0.0.1:{port}/session") as ws:
+                await ws.send_str(json.dumps({"type": "hello", "version": 1, "token": token, "eyes": eyes}))
+                for seq in range(400):
+                    await ws.send_str(json.dumps({"type": "pose", "seq": seq, "t": seq * 10.0,
+                                                  "eyes": [col(c2w), col(c2w)]}))
+                    try:
+                        msg = await ws.receive(timeout=0.01)
+                    except TimeoutError:
+                        continue
+                    if msg.type == WSMsgType.BINARY:
+                        got.append(p.decode_video(msg.data))
+                    if len(got) >= 8:
+                        break
+            return got
+
+        packets = asyncio.run(client())
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+    assert proc.returncode == 0, proc.stderr.read()
+    assert len(packets) >= 8
+    dec = H264Decoder()
+    frame = [f for pk in packets for f in dec.decode(pk[4])][-1]
+    truth = (HybridScene(trained_scene).render(k, c2w)["rgb"].numpy() * 255).astype(np.float32)
+    for half in (frame[:, :64], frame[:, 64:]):
+        err = np.abs(half.astype(np.float32) - truth).mean()
+        assert err < 12, f"the stream does not show the scene (mean error {err:.1f} of 255)"
