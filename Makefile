@@ -9,7 +9,7 @@ IXR := $(VENV)/bin/instantxr
 APT_PACKAGES := libegl1 libgl1-mesa-dri libegl-mesa0 libgl1 g++
 STAMPS := .build/stamps
 
-.PHONY: demo test test-fast bench bench-nerf bench-compose lint deps clean
+.PHONY: demo test test-fast bench bench-nerf bench-compose bench-stream lint deps clean
 
 deps: $(STAMPS)/apt $(STAMPS)/venv $(STAMPS)/kernels
 
@@ -55,13 +55,16 @@ test: deps
 test-fast: deps
 	$(PY) -m pytest -m "not slow"
 
-bench: bench-nerf bench-compose
+bench: bench-nerf bench-compose bench-stream
 
 bench-nerf: deps
 	$(PY) -m instantxr.renderer.bench.nerf --out bench-out/nerf
 
 bench-compose: deps
 	$(PY) -m instantxr.renderer.bench.compose --out bench-out/compose
+
+bench-stream: deps
+	$(PY) -m instantxr.renderer.bench.stream --out bench-out/stream
 
 lint: deps
 	$(PY) -m ruff check renderer encoder tests

@@ -34,7 +34,7 @@ class View:
 class SchedulerConfig:
     fps: float = 30.0  # frames issued per second
     mode: str = "frames"  # "frames" (alternate frames over renderers) or "tiles" (split each frame)
-    in_flight: int = 2  # requests a renderer may hold at once: enough to hide the round trip
+    in_flight: int = 4  # requests a renderer may hold at once: two stereo frames, to hide the round trip
     deadline_frames: float = 6.0  # a frame this many intervals later than frames usually take is dropped
 
 
@@ -114,7 +114,7 @@ class Scheduler:
         h = max(v.height for v in self.views)
         rgb = np.zeros((h, sum(v.width for v in self.views), 3), np.uint8)
         self._frames[index] = _Frame(index, pose_seq, client_ms, now, set(parts), rgb)
-        budget_ms = self.cfg.deadline_frames * self.interval * 1e3
+        budget_ms = min((self.typical_latency + self.cfg.deadline_frames * self.interval) * 1e3, 1e9)
         out = []
         for (eye, tile), rid in zip(parts, owners, strict=True):
             v = self.views[eye]
@@ -125,8 +125,9 @@ class Scheduler:
 
     @property
     def typical_latency(self) -> float:
-        """Median issue-to-completion time of recent frames: what 'on time' means with N renderers pipelined."""
-        return float(np.median(self._latencies)) if self._latencies else 0.0
+        """The 90th percentile of recent frames' issue-to-answer times: what 'on time' means with N renderers
+        pipelined and their jitter. Unknown (inf) until a few frames have come back: nothing is dropped then."""
+        return float(np.percentile(self._latencies, 90)) if len(self._latencies) >= 3 else float("inf")
 
     def deadline(self, index: int) -> float:
         """When frame `index` stops being worth waiting for: later than usual by deadline_frames intervals."""
@@ -144,6 +145,7 @@ class Scheduler:
         if f is None:
             return None
         if r.status != OK:
+            self._latencies = self._latencies[-31:] + [now - f.issued]  # a drop notice still tells the pace
             self._frames.pop(r.index)
             for other in self._load.values():
                 other -= {k for k in other if k[0] == r.index}

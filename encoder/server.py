@@ -45,6 +45,7 @@ class SessionConfig:
     preset: str = "ultrafast"
     crf: int = 23
     stereo: bool = True
+    overlay: bool = False  # debug: frame index, pose sequence and render ms drawn into each frame
 
 
 def token_ok(given: str | None, expected: str) -> bool:
@@ -154,7 +155,8 @@ class Session:
             frame, released = await self._out.get()
             key, self.want_key = self.want_key, False
             t0 = time.perf_counter()
-            data, is_key = await loop.run_in_executor(self._pool, self.video.encode, frame.rgb, key)
+            rgb = draw_overlay(frame) if self.cfg.overlay else frame.rgb
+            data, is_key = await loop.run_in_executor(self._pool, self.video.encode, rgb, key)
             enc_ms = (time.perf_counter() - t0) * 1e3
             packet = p.encode_video(frame.index, is_key, frame.pose_seq, frame.client_ms, data)
             for ws in list(self.clients):
@@ -186,6 +188,15 @@ class Session:
 
 
 SESSION = web.AppKey("session", Session)
+
+
+def draw_overlay(frame) -> np.ndarray:
+    import cv2
+
+    img = frame.rgb.copy()
+    text = f"#{frame.index} pose {frame.pose_seq} render {frame.render_ms:.0f} ms"
+    cv2.putText(img, text, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 0), 1, cv2.LINE_AA)
+    return img
 
 
 async def client_ws(request: web.Request) -> web.WebSocketResponse:

@@ -184,7 +184,7 @@ def cmd_encoder(a) -> None:
     from instantxr.encoder.server import SessionConfig, serve, session_url
 
     cfg = SessionConfig(a.token, a.renderer_token, a.eye_width, a.fps, a.mode, a.deadline_frames, a.preset, a.crf,
-                        not a.mono)
+                        not a.mono, a.overlay)
 
     async def main(stop):
         runner = await serve(cfg, a.host, a.port, stop, a.cert, a.key)
@@ -302,6 +302,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--preset", default="ultrafast")
     s.add_argument("--crf", type=int, default=23)
     s.add_argument("--mono", action="store_true", help="one eye only")
+    s.add_argument("--overlay", action="store_true", help="debug overlay: index, pose and render ms in each frame")
     s.add_argument("--cert", help="TLS certificate (WebXR needs a secure context beyond localhost)")
     s.add_argument("--key", help="TLS private key")
     s.set_defaults(run=cmd_encoder)

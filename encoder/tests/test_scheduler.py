@@ -111,9 +111,7 @@ def simulate(n: int, mode: str, seconds: float = 20.0, seed: int = 0, render_s: 
             "skipped": buf.stats.skipped, "late": buf.stats.late, "not_issued": s.not_issued}
 
 
-# N = 16 delivers 76% with lognormal(sigma 0.25) render times at the default deadline: the frames
-# that render 1.5 sigma slow are later than 6 intervals of 6 ms. See the streaming benchmark.
-@pytest.mark.parametrize("n", [1, 2, 4, 8])
+@pytest.mark.parametrize("n", [1, 2, 4, 8, 16])
 def test_simulated_throughput_and_order(n):
     r = simulate(n, "frames")
     assert r["violations"] == 0

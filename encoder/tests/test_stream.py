@@ -184,3 +184,65 @@ def test_a_renderer_dies_mid_stream_and_another_joins(port):
     assert status["renderers"] == 2
     late = [pk for pk in packets if pk[0] > idx[len(idx) * 3 // 4]]
     assert len(late) > 5  # still streaming at the end
+
+
+def test_a_flood_of_poses_and_a_client_killed_mid_frame(port):
+    async def run():
+        async with Stack(port, renderers=2) as stack, ClientSession() as http:
+            ws = await http.ws_connect(f"ws://127.0.0.1:{port}/session")
+            await ws.send_str(hello())
+            for seq in range(2000):  # 1000 poses per second for 2 s, as fast as the socket takes them
+                await ws.send_str(pose(seq))
+                if seq % 100 == 0:
+                    await asyncio.sleep(0.1)
+            await ws.receive()  # config
+            await ws.receive()  # a frame is on its way
+            ws._response.connection.transport.abort()  # the client vanishes without a close
+            await asyncio.sleep(0.5)
+            after_kill = await stack.status(http)
+            packets, _ = await watch(http, port, 2.0)  # the session serves the next client
+            return after_kill, packets, await stack.status(http)
+
+    after_kill, packets, status = asyncio.run(run())
+    assert after_kill["clients"] == 0
+    assert len(packets) > 10 and status["renderers"] == 2
+
+
+def test_a_renderer_sending_garbage_is_disconnected_and_the_rest_go_on(port):
+    async def run():
+        async with Stack(port, renderers=1) as stack, ClientSession() as http:
+            rogue = await http.ws_connect(f"ws://127.0.0.1:{port}/renderers",
+                                          headers={"Authorization": f"Bearer {RTOKEN}"})
+            await rogue.send_bytes(b"IXRF" + bytes(10))  # a truncated response
+            closed = (await rogue.receive(timeout=5)).type
+            packets, _ = await watch(http, port, 1.5)
+            return closed, packets, await stack.status(http)
+
+    closed, packets, status = asyncio.run(run())
+    assert closed in (WSMsgType.CLOSE, WSMsgType.CLOSED) and status["renderers"] == 1 and len(packets) > 5
+
+
+def test_tls_when_given_a_certificate(port, tmp_path):
+    import shutil
+    import ssl
+    import subprocess
+
+    if shutil.which("openssl") is None:
+        pytest.skip("openssl is not installed: no certificate to test TLS with")
+    cert, key = tmp_path / "cert.pem", tmp_path / "key.pem"
+    subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "1", "-subj", "/CN=127.0.0.1",
+                    "-addext", "subjectAltName=IP:127.0.0.1", "-keyout", str(key), "-out", str(cert)],
+                   check=True, capture_output=True)
+
+    async def run():
+        runner = await serve(SessionConfig(TOKEN, RTOKEN, eye_width=160), "127.0.0.1", port, asyncio.Event(),
+                             str(cert), str(key))
+        try:
+            ctx = ssl.create_default_context(cafile=str(cert))
+            async with ClientSession() as http, http.ws_connect(f"wss://127.0.0.1:{port}/session", ssl=ctx) as ws:
+                await ws.send_str(hello())
+                return json.loads((await ws.receive()).data)
+        finally:
+            await runner.cleanup()
+
+    assert asyncio.run(run())["type"] == "config"

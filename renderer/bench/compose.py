@@ -131,9 +131,7 @@ def plot(results: dict, path: Path) -> None:
     b.set(xlabel="ms per frame", ylabel="fraction of asset pixels with the wrong occluder", xscale="log",
           title="composite error against time")
     b.legend(fontsize=8)
-    fig.suptitle(f"{results['machine']['cpu']} ({results['machine']['threads']} threads)", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    machine.save_figure(fig, results, path)
 
 
 if __name__ == "__main__":

@@ -27,3 +27,11 @@ def describe() -> dict:
 
 def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def save_figure(fig, results: dict, path) -> None:
+    """Title a benchmark's figure with the machine it ran on, and write it."""
+    m = results["machine"]
+    fig.suptitle(f"{m['cpu']} ({m['threads']} threads{', ' + m['gpu'] if m.get('gpu') else ''})", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)

@@ -125,9 +125,7 @@ def plot(results: dict, path: Path) -> None:
     b.set(xlabel="samples per ray", ylabel="ms per frame", xscale="log", yscale="log",
           title="render time against samples per ray (labels: PSNR)")
     b.legend(fontsize=7)
-    fig.suptitle(f"{results['machine']['cpu']} ({results['machine']['threads']} threads)", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    machine.save_figure(fig, results, path)
 
 
 def main(argv=None) -> None:
