@@ -36,6 +36,8 @@ class SchedulerConfig:
     mode: str = "frames"  # "frames" (alternate frames over renderers) or "tiles" (split each frame)
     in_flight: int = 4  # requests a renderer may hold at once: two stereo frames, to hide the round trip
     deadline_frames: float = 6.0  # a frame this many intervals later than frames usually take is dropped
+    pipeline_below_ms: float = 250.0  # a renderer slower than this per request gets one frame at a time:
+    # pipelining hides the round trip, worth a few ms, but doubles the latency of a slow renderer
 
 
 @dataclass
@@ -61,6 +63,7 @@ class Scheduler:
     _order: list[str] = field(default_factory=list)  # renderers in join order (round-robin tie break)
     _turn: int = 0
     _latencies: list = field(default_factory=list)  # seconds from issue to completion, recent frames
+    _render_ms: dict[str, float] = field(default_factory=dict)  # renderer -> moving average of its render time
 
     @property
     def interval(self) -> float:
@@ -74,6 +77,7 @@ class Scheduler:
     def remove_renderer(self, rid: str) -> list[int]:
         """A renderer left: the frames it owed are abandoned. Returns their indices (cancel them downstream)."""
         keys = self._load.pop(rid, set())
+        self._render_ms.pop(rid, None)
         if rid in self._order:
             self._order.remove(rid)
         lost = sorted({k[0] for k in keys})
@@ -83,11 +87,18 @@ class Scheduler:
             other -= {k for k in other if k[0] in lost}
         return lost
 
+    def capacity(self, rid: str) -> int:
+        """Requests this renderer may hold: the pipelined cap, or one frame's worth if it is slow."""
+        one_frame = len(self.views)
+        if self._render_ms.get(rid, 0.0) > self.cfg.pipeline_below_ms:
+            return one_frame
+        return max(self.cfg.in_flight, one_frame)
+
     def _free(self) -> list[str]:
         """Renderers with room, least busy first, ties in round-robin order."""
         n = len(self._order)
         ranked = [self._order[(self._turn + i) % n] for i in range(n)]
-        return sorted((r for r in ranked if len(self._load[r]) < self.cfg.in_flight), key=lambda r: len(self._load[r]))
+        return sorted((r for r in ranked if len(self._load[r]) < self.capacity(r)), key=lambda r: len(self._load[r]))
 
     def _tiles(self, view: View, n: int) -> list[tuple]:
         rows = np.linspace(0, view.height, n + 1).round().astype(int)
@@ -102,9 +113,9 @@ class Scheduler:
             owners = [free[i % len(free)] for i in range(len(parts))] if free else []
         else:
             parts = [(e, (0, 0, v.width, v.height)) for e, v in enumerate(self.views)]
-            fits = [r for r in free if len(self._load[r]) + len(parts) <= self.cfg.in_flight]
+            fits = [r for r in free if len(self._load[r]) + len(parts) <= self.capacity(r)]
             owners = [fits[0]] * len(parts) if fits else []
-        if not owners or any(len(self._load[r]) + owners.count(r) > self.cfg.in_flight for r in set(owners)):
+        if not owners or any(len(self._load[r]) + owners.count(r) > self.capacity(r) for r in set(owners)):
             self.not_issued += 1
             return []
         index = self.next_index
@@ -141,6 +152,9 @@ class Scheduler:
         if load is None or key not in load:
             return None  # not ours (a lost renderer's late answer, or a duplicate)
         load.discard(key)
+        if r.status == OK:
+            ms = r.gl_ms + r.nerf_ms
+            self._render_ms[rid] = ms if rid not in self._render_ms else 0.8 * self._render_ms[rid] + 0.2 * ms
         f = self._frames.get(r.index)
         if f is None:
             return None

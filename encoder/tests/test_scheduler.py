@@ -54,6 +54,18 @@ def test_frames_mode_spreads_frames_and_respects_in_flight():
     assert s.issue(5.0, POSE)  # room again
 
 
+def test_a_slow_renderer_gets_one_frame_at_a_time():
+    s = Scheduler(SchedulerConfig(mode="frames", in_flight=4), VIEWS)
+    s.add_renderer("a")
+    first = s.issue(0.0, POSE)
+    assert s.issue(0.1, POSE)  # pipelined: a second frame before the first is back
+    for rid, q in first:
+        r = answer(q)
+        r.nerf_ms = 4000.0  # it takes seconds per eye
+        s.complete(rid, r, 4.0)
+    assert s.capacity("a") == 2 and s.in_flight("a") == 2 and s.issue(4.0, POSE) == []
+
+
 def test_a_lost_renderer_costs_only_its_frames():
     s = Scheduler(SchedulerConfig(mode="tiles"), VIEWS)
     for r in ("a", "b"):

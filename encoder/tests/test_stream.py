@@ -137,9 +137,12 @@ def test_bad_token_and_bad_messages(port):
                 first = json.loads((await ws.receive()).data)
             async with http.ws_connect(f"ws://127.0.0.1:{port}/session?token={TOKEN}") as ws:
                 replies = []
+                rng = np.random.default_rng(0)
+                for _ in range(3):  # random bytes as binary messages
+                    await ws.send_bytes(rng.bytes(int(rng.integers(1, 4000))))
                 for junk in ["{", '{"type": "pose", "seq": 1, "t": 0, "eyes": [[NaN]]}', "x" * 20000]:
                     await ws.send_str(junk)
-                for _ in range(2):
+                for _ in range(5):
                     replies.append(json.loads((await ws.receive()).data))
                 oversized = (await ws.receive()).type  # over the message limit: disconnected
             packets, _ = await watch(http, port, 1.5)  # the server still serves everyone else
@@ -148,7 +151,7 @@ def test_bad_token_and_bad_messages(port):
     bad, closed, first, replies, oversized, packets = asyncio.run(run())
     assert bad["code"] == "bad-token" and closed in (WSMsgType.CLOSE, WSMsgType.CLOSED)
     assert first["code"] == "hello-first"
-    assert [r["code"] for r in replies] == ["bad-message", "bad-message"]
+    assert [r["code"] for r in replies] == ["bad-message"] * 5
     assert oversized in (WSMsgType.CLOSE, WSMsgType.CLOSED, WSMsgType.ERROR)
     assert len(packets) > 5
 
@@ -246,3 +249,12 @@ def test_tls_when_given_a_certificate(port, tmp_path):
             await runner.cleanup()
 
     assert asyncio.run(run())["type"] == "config"
+
+
+def test_debug_overlay_draws_into_a_copy():
+    from instantxr.encoder.scheduler import _Frame
+    from instantxr.encoder.server import draw_overlay
+
+    frame = _Frame(12, 3, 0.0, 0.0, set(), np.zeros((48, 320, 3), np.uint8), render_ms=41.0)
+    img = draw_overlay(frame)
+    assert img[:24, :200].max() > 0 and frame.rgb.max() == 0  # text top left; the frame itself untouched

@@ -169,7 +169,7 @@ def plot(results: dict, path: Path) -> None:
     a.legend()
     b.plot(ns, [r["overhead_beyond_x264_ms_p99"] for r in syn], "o-", label="encoder beyond x264, p99")
     b.plot(ns, [r["x264_ms_p99"] for r in syn], "x--", label="x264, p99")
-    b.set(xlabel="renderers", ylabel="ms", xscale="log", title="latency the encoder adds")
+    b.set(xlabel="renderers", ylabel="ms", xscale="log", yscale="log", title="latency the encoder adds")
     b.legend()
     for preset in sorted({r["preset"] for r in results["encoding"]}):
         rows = [r for r in results["encoding"] if r["preset"] == preset]
