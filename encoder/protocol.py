@@ -124,15 +124,23 @@ def _check_tile(tile, width: int, height: int) -> None:
         raise ProtocolError(f"tile {tuple(tile)} is not inside the {width}x{height} image")
 
 
+def _unpack_header(layout: struct.Struct, data: bytes, magic: bytes, what: str) -> tuple:
+    """The fixed header of a renderer-protocol message, its magic and version checked."""
+    if len(data) < layout.size:
+        raise ProtocolError(f"{what} truncated ({len(data)} bytes, the header alone is {layout.size})")
+    f = layout.unpack_from(data)
+    if f[0] != magic:
+        raise ProtocolError(f"not a {what}")
+    if f[1] != VERSION:
+        raise ProtocolError(f"{what}: protocol version {f[1]}, this side speaks {VERSION}")
+    return f
+
+
 def decode_request(data: bytes) -> FrameRequest:
+    f = _unpack_header(_REQ, data, b"IXRQ", "frame request")
     if len(data) != _REQ.size:
         raise ProtocolError(f"frame request is {len(data)} bytes, expected {_REQ.size}")
-    f = _REQ.unpack(data)
-    magic, version, _, index, seq, eye = f[:6]
-    if magic != b"IXRQ":
-        raise ProtocolError("not a frame request")
-    if version != VERSION:
-        raise ProtocolError(f"protocol version {version}, this renderer speaks {VERSION}")
+    index, seq, eye = f[3:6]
     tile, (width, height), intr = f[6:10], f[10:12], f[12:16]
     _check_tile(tile, width, height)
     if not all(math.isfinite(v) for v in intr) or intr[0] <= 0 or intr[1] <= 0:
@@ -151,14 +159,8 @@ def encode_response(r: FrameResponse) -> bytes:
 
 
 def decode_response(data: bytes) -> FrameResponse:
-    if len(data) < _RESP.size:
-        raise ProtocolError(f"frame response truncated ({len(data)} bytes)")
-    f = _RESP.unpack_from(data)
-    magic, version, status, index, seq, eye = f[:6]
-    if magic != b"IXRF":
-        raise ProtocolError("not a frame response")
-    if version != VERSION:
-        raise ProtocolError(f"protocol version {version}, this encoder speaks {VERSION}")
+    f = _unpack_header(_RESP, data, b"IXRF", "frame response")
+    status, index, seq, eye = f[2:6]
     tile, (q, g, n), (n_rgb, n_depth) = tuple(f[6:10]), f[10:13], f[13:15]
     if len(data) != _RESP.size + n_rgb + n_depth:
         raise ProtocolError(f"frame response is {len(data)} bytes, its header says {_RESP.size + n_rgb + n_depth}")

@@ -66,7 +66,3 @@ class ReorderBuffer:
         """The frame will never come (its renderer died and it is not re-issued): stop waiting for it."""
         if index in self._deadline and index not in self._ready:
             self._deadline[index] = float("-inf")
-
-    @property
-    def waiting(self) -> int:
-        return len(self._ready)

@@ -41,8 +41,10 @@ def test_wrong_version_and_truncation():
     data[4] = 9
     with pytest.raises(p.ProtocolError, match="version 9"):
         p.decode_request(bytes(data))
-    with pytest.raises(p.ProtocolError, match="bytes, expected"):
+    with pytest.raises(p.ProtocolError, match="truncated"):
         p.decode_request(bytes(data[:-1]))
+    with pytest.raises(p.ProtocolError, match="bytes, expected"):
+        p.decode_request(p.encode_request(request()) + b"\0")
 
 
 def test_response_round_trip_and_size_checks():
