@@ -119,9 +119,9 @@ class HybridScene:
             a_rgb = torch.from_numpy(layer.rgb.reshape(-1, 3)).to(self.dev)
             a_depth = torch.from_numpy(layer.depth.reshape(-1)).to(self.dev)  # axis depth, inf uncovered
             if mode == "transmittance":
-                t_asset = a_depth / axis
+                t_asset = a_depth / axis  # along the ray; inf where no asset, so those rays run their full length
                 out = render_infer(self.field, self.grid, o, d, self.rcfg, torch.where(cov[:, None], a_rgb, bg),
-                                   t_max=torch.where(cov, t_asset, torch.full_like(t_asset, torch.inf)))
+                                   t_max=t_asset)
                 weight = (1 - out.opacity) * cov
                 # Expected depth over NeRF and asset together: the NeRF part given its opacity, plus the asset.
                 t_sum = out.depth * out.opacity + weight * torch.where(cov, t_asset, 0.0)
