@@ -30,8 +30,7 @@ from .assets.placement import Placement, read_placements
 from .assets.raster import Draw, Rasteriser
 from .camera import Intrinsics, Tile
 from .nerf import checkpoint
-from .nerf.data import pixel_rays
-from .nerf.render import render_infer
+from .nerf.render import render_infer, tile_rays
 
 MODES = ("transmittance", "depth-test")
 
@@ -104,11 +103,8 @@ class HybridScene:
         layer = self.draw_assets(k, c2w, scene_time, tile)
         t1 = time.perf_counter()
 
-        vv, uu = torch.meshgrid(torch.arange(t.y, t.y + t.h), torch.arange(t.x, t.x + t.w), indexing="ij")
-        n = uu.numel()
-        pose = torch.as_tensor(np.asarray(c2w), dtype=torch.float32).expand(n, 4, 4)
-        o, d, axis = pixel_rays(k, pose, uu.reshape(-1).float(), vv.reshape(-1).float())
-        o, d, axis = o.to(self.dev), d.to(self.dev), axis.to(self.dev)
+        o, d, axis = tile_rays(k, torch.as_tensor(np.asarray(c2w), dtype=torch.float32, device=self.dev), tile)
+        n = o.shape[0]
         bg = torch.full((1, 3), 1.0 if white_bg else 0.0, device=self.dev)
         self.field.eval()
         if layer is None:

@@ -130,9 +130,10 @@ class RadianceField(nn.Module):
         return (x - self.aabb[0]) / (self.aabb[1] - self.aabb[0])
 
     def compile(self) -> RadianceField:
-        """Run the MLP heads through torch.compile (measured on the 2-core CPU: field forward +
-        backward 32.7 -> 23.2 ms per 16k samples; compiling costs ~35 s once per machine, ~4 s
-        from the cache). The hash grid stays a fused kernel outside the graph."""
+        """Run the MLP heads through torch.compile (measured on the 2-core CPU, interleaved A/B:
+        field forward + backward 29.9 -> 23.6 ms median per 16k samples, 7% less time per training
+        sample; compiling costs ~35 s once per machine, seconds from the cache that `make` warms).
+        The hash grid stays a fused kernel outside the graph."""
         self._heads_impl = torch.compile(self._heads, dynamic=True)
         return self
 

@@ -136,13 +136,20 @@ def _render_chunk(field, grid, rays_o, rays_d, near, far, cfg: RenderConfig, bg)
     return RayBundle(colour + trans[:, None] * bg, opacity, depth, n_samples)
 
 
-def render_view(field, grid, rcfg: RenderConfig, k, c2w, white_bg: bool = False, tile=None) -> dict:
-    """Render one view (or a tile of it): rgb [h, w, 3] float, depth [h, w] along the axis, opacity."""
+def tile_rays(k, c2w: Tensor, tile: Tile | None = None):
+    """Rays of every pixel of a tile, rows first.  c2w [4, 4] -> o, d [n, 3], axis_per_unit [n]"""
     t = tile or Tile.full(k)
     dev = c2w.device
     vv, uu = torch.meshgrid(torch.arange(t.y, t.y + t.h, device=dev), torch.arange(t.x, t.x + t.w, device=dev),
                             indexing="ij")
-    o, d, axis = pixel_rays(k, c2w.expand(uu.numel(), 4, 4), uu.reshape(-1).float(), vv.reshape(-1).float())
+    return pixel_rays(k, c2w.expand(uu.numel(), 4, 4), uu.reshape(-1).float(), vv.reshape(-1).float())
+
+
+def render_view(field, grid, rcfg: RenderConfig, k, c2w, white_bg: bool = False, tile=None) -> dict:
+    """Render one view (or a tile of it): rgb [h, w, 3] float, depth [h, w] along the axis, opacity."""
+    t = tile or Tile.full(k)
+    dev = c2w.device
+    o, d, axis = tile_rays(k, c2w, tile)
     bg = torch.full((1, 3), 1.0 if white_bg else 0.0, device=dev)
     field.eval()
     out = render_infer(field, grid, o, d, rcfg, bg)
