@@ -6,14 +6,15 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 IXR := $(VENV)/bin/instantxr
-APT_PACKAGES := libegl1 libgl1-mesa-dri libegl-mesa0 libgl1 g++
+# chromium: the web client's tests run in Debian's browser (never one a test tool downloads)
+APT_PACKAGES := libegl1 libgl1-mesa-dri libegl-mesa0 libgl1 g++ chromium
 STAMPS := .build/stamps
 
 .PHONY: demo test test-fast bench bench-nerf bench-compose bench-stream lint deps clean
 
-deps: $(STAMPS)/apt $(STAMPS)/venv $(STAMPS)/kernels
+deps: $(STAMPS)/apt $(STAMPS)/venv $(STAMPS)/kernels $(STAMPS)/npm
 
-$(STAMPS)/apt:
+$(STAMPS)/apt: Makefile
 	@mkdir -p $(STAMPS)
 	@missing=$$(for p in $(APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
 	if [ -n "$$missing" ]; then echo "apt: installing $$missing"; \
@@ -33,6 +34,12 @@ $(STAMPS)/kernels: $(STAMPS)/venv $(wildcard renderer/nerf/csrc/*) renderer/nerf
 	$(PY) -m instantxr.renderer.nerf.build
 	@touch $@
 
+# three.js for the page, playwright-core and IWER for its tests: exactly the versions in the lock file.
+$(STAMPS)/npm: web/package.json web/package-lock.json
+	@mkdir -p $(STAMPS)
+	cd web && npm ci --no-audit --no-fund --loglevel=error
+	@touch $@
+
 DEMO := demo-out
 demo: deps
 	$(IXR) example $(DEMO)/photos
@@ -50,6 +57,7 @@ demo: deps
 
 test: deps
 	$(PY) -m ruff check renderer encoder tests
+	cd web && npm test --silent
 	$(PY) -m pytest
 
 test-fast: deps

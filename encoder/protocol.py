@@ -19,17 +19,27 @@ Renderer protocol (encoder <-> renderer, binary WebSocket messages, little-endia
 Client protocol (headset <-> encoder). Client to encoder, JSON text messages, at most
 MAX_CLIENT_MESSAGE bytes; matrices are 16 numbers column-major, as WebXR and three.js give them:
 
-    {"type": "hello", "version": 1, "token": str,
+    {"type": "hello", "version": 1, "token": str, "stats": bool (optional: per-frame timing wanted),
      "eyes": [{"viewport": [x, y, w, h], "projection": [16]}, ...]}         1 or 2 eyes
     {"type": "pose", "seq": int, "t": client clock ms, "eyes": [[16], ...]} world-from-eye per eye
     {"type": "keyframe"}
     {"type": "move", "asset": str, "translation": [3], "rotation": [4], "scale": number}
 
 Encoder to client: JSON {"type": "config", "codec": str, "width", "height", "layout": "side-by-side",
-"eyes": n} and {"type": "error", "code": str, "message": str}; video as binary messages:
+"eyes": n, "projections": [[16], ...] (each eye's projection the stream is rendered with),
+"start": {"position": [3], "yaw", "pitch"} (optional: where a desktop viewer begins, XR metres)},
+{"type": "error", "code": str, "message": str} (codes: bad-message, bad-token, hello-first,
+session-ended), and, after each video packet to a client that asked for stats,
+{"type": "timing", "index", "pose_seq", "arrival": epoch ms the pose reached the encoder,
+"queue_ms" (arrival to request), "render_ms" (request to answer), "renderer_ms" (the renderer's own
+time), "reorder_ms", "encode_ms", "sent": epoch ms}. The client clock `t` is the client's choice;
+the web client uses epoch ms (performance.timeOrigin + now()), so on one machine the pose's way up
+is arrival - t. Video as binary messages:
 
-    "IXRV" u8 flags (1 = key frame) u8[3] pad  u32 index  u64 pose_seq  f64 client clock ms echoed
-    u32 payload length, then the H.264 access unit (Annex B)
+    "IXRV" u8 flags (1 = key frame, 2 = rendered for this client's own pose)  u8[3] pad  u32 index
+    u64 pose_seq  f64 client clock ms echoed  u32 payload length, then the H.264 access unit (Annex B).
+    Every client watching a session gets the same frames; only the one whose pose drove a frame may
+    place it by its own pose history and count its motion-to-photon (pose sequences are per client).
 """
 
 from __future__ import annotations
@@ -38,6 +48,7 @@ import json
 import math
 import struct
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -178,7 +189,7 @@ def decode_response(data: bytes) -> FrameResponse:
 # -- client protocol -----------------------------------------------------------------------------------
 
 _VIDEO = struct.Struct("<4sB3xIQdI")
-KEY = 1
+KEY, OWN_POSE = 1, 2
 
 
 @dataclass
@@ -191,6 +202,7 @@ class Eye:
 class Hello:
     token: str
     eyes: list[Eye]
+    stats: bool = False
 
 
 @dataclass
@@ -272,7 +284,10 @@ def decode_client(text) -> Hello | Pose | KeyframeRequest | Move:
             if abs(proj[3, 2] + 1) > 1e-6 or proj[0, 0] <= 0 or proj[1, 1] <= 0:
                 raise ProtocolError(f"hello.eyes[{i}].projection is not a perspective projection")
             out.append(Eye(tuple(int(v) for v in vp), proj))
-        return Hello(token, out)
+        stats = m.get("stats", False)
+        if not isinstance(stats, bool):
+            raise ProtocolError("hello.stats must be true or false")
+        return Hello(token, out, stats)
     if kind == "keyframe":
         return KeyframeRequest()
     if kind == "move":
@@ -295,22 +310,40 @@ def intrinsics_from_projection(proj: np.ndarray, w: int, h: int) -> tuple:
     return (proj[0, 0] * w / 2, proj[1, 1] * h / 2, (1 - proj[0, 2]) * w / 2, (1 + proj[1, 2]) * h / 2)
 
 
-def encode_video(index: int, key: bool, pose_seq: int, client_ms: float, payload: bytes) -> bytes:
-    return _VIDEO.pack(b"IXRV", KEY if key else 0, index, pose_seq, client_ms, len(payload)) + payload
+class VideoPacket(NamedTuple):
+    index: int
+    key: bool
+    pose_seq: int
+    client_ms: float
+    payload: bytes
+    own: bool = False
 
 
-def decode_video(data: bytes) -> tuple[int, bool, int, float, bytes]:
+def encode_video(index: int, key: bool, pose_seq: int, client_ms: float, payload: bytes, own: bool = False) -> bytes:
+    flags = (KEY if key else 0) | (OWN_POSE if own else 0)
+    return _VIDEO.pack(b"IXRV", flags, index, pose_seq, client_ms, len(payload)) + payload
+
+
+def decode_video(data: bytes) -> VideoPacket:
     if len(data) < _VIDEO.size:
         raise ProtocolError("video packet truncated")
     magic, flags, index, seq, client_ms, n = _VIDEO.unpack_from(data)
     if magic != b"IXRV" or len(data) != _VIDEO.size + n:
         raise ProtocolError("not a video packet, or its length is wrong")
-    return index, bool(flags & KEY), seq, client_ms, data[_VIDEO.size :]
+    return VideoPacket(index, bool(flags & KEY), seq, client_ms, data[_VIDEO.size :], bool(flags & OWN_POSE))
 
 
-def config_message(codec: str, width: int, height: int, eyes: int) -> str:
-    return json.dumps({"type": "config", "codec": codec, "width": width, "height": height,
-                       "layout": "side-by-side", "eyes": eyes})
+def config_message(codec: str, width: int, height: int, projections: list, start: dict | None = None) -> str:
+    m = {"type": "config", "codec": codec, "width": width, "height": height, "layout": "side-by-side",
+         "eyes": len(projections), "projections": [np.asarray(pr, float).T.reshape(16).tolist() for pr in projections]}
+    if start:
+        m["start"] = start
+    return json.dumps(m)
+
+
+def timing_message(index: int, pose_seq: int, **stages: float) -> str:
+    return json.dumps({"type": "timing", "index": index, "pose_seq": pose_seq,
+                       **{k: round(v, 3) for k, v in stages.items()}})
 
 
 def error_message(code: str, message: str) -> str:

@@ -29,6 +29,9 @@ class ReorderBuffer:
     _ready: dict[int, Any] = field(default_factory=dict)  # arrived, waiting for the ones before them
     _issued_to: int = 0  # one past the highest index issued
 
+    def __post_init__(self):
+        self._issued_to = max(self._issued_to, self.next_index)  # a buffer may start mid-stream
+
     def expect(self, index: int, deadline: float) -> None:
         """The scheduler issued frame `index`; it must arrive by `deadline` to be shown."""
         if index < self._issued_to:

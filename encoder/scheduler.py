@@ -49,6 +49,7 @@ class _Frame:
     parts: set  # (eye, tile) still to come
     rgb: np.ndarray  # [h, sum of widths, 3] side by side
     render_ms: float = 0.0
+    completed: float = 0.0
 
 
 @dataclass
@@ -172,6 +173,7 @@ class Scheduler:
         if f.parts:
             return None
         self._latencies = self._latencies[-31:] + [now - f.issued]
+        f.completed = now
         return self._frames.pop(r.index)
 
     def failed(self, index: int) -> bool:

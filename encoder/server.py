@@ -46,6 +46,7 @@ class SessionConfig:
     crf: int = 23
     stereo: bool = True
     overlay: bool = False  # debug: frame index, pose sequence and render ms drawn into each frame
+    start: dict | None = None  # where a desktop viewer starts: {"position": [3], "yaw": rad, "pitch": rad}
 
 
 def token_ok(given: str | None, expected: str) -> bool:
@@ -65,41 +66,57 @@ class Session:
         self.t0 = time.monotonic()
         self.last_client = time.monotonic()
         self.sent: deque = deque(maxlen=512)  # (time sent, ms from pose arrival to packet sent, encoder ms)
-        self.pose_arrival: dict[int, float] = {}
+        self.pose_arrival: dict[tuple, tuple] = {}  # (seq, client ms) -> (monotonic, epoch, client) arrival
+        self.last_seq: dict[object, int] = {}  # client -> its newest pose sequence (sequences are per client)
+        self.pose_times: deque = deque(maxlen=256)  # monotonic arrival of recent poses (the pose rate)
+        self.stats_clients: set[web.WebSocketResponse] = set()
         self._ids = itertools.count()
         self._out: asyncio.Queue = asyncio.Queue()
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="x264")  # one thread keeps packets in order
         self.stream_config: str | None = None
+        self.shape: tuple[int, int] | None = None  # (height, width) of the side-by-side frame
 
     # -- clients ----------------------------------------------------------------------------------------
-    def on_hello(self, hello: p.Hello) -> str:
-        """The first hello fixes the stream's views; later clients join the same stream."""
-        if self.scheduler is None:
-            eyes = hello.eyes if self.cfg.stereo else hello.eyes[:1]
-            views = []
-            for e in eyes:
-                w = self.cfg.eye_width
-                h = int(round(w * e.viewport[3] / e.viewport[2] / 2)) * 2
-                views.append(View(w, h, p.intrinsics_from_projection(e.projection, w, h)))
-            self.scheduler = Scheduler(SchedulerConfig(self.cfg.fps, self.cfg.mode,
-                                                       deadline_frames=self.cfg.deadline_frames), views)
-            for rid in self.renderers:
-                self.scheduler.add_renderer(rid)
-            width, height = sum(v.width for v in views), max(v.height for v in views)
-            self.video = H264Encoder(width, height, self.cfg.fps, self.cfg.preset, self.cfg.crf)
-            self.video.encode(np.zeros((height, width, 3), np.uint8), key=True)  # learns the codec string
-            self.stream_config = p.config_message(self.video.codec_string, self.video.width, self.video.height,
-                                                  len(views))
+    def on_hello(self, hello: p.Hello, sole: bool = True) -> str:
+        """The first hello fixes the stream's views; later clients join that stream. A hello from the only
+        client watching (a desktop page entering VR, a resized window) re-shapes the stream to its views."""
+        eyes = hello.eyes if self.cfg.stereo else hello.eyes[:1]
+        views = []
+        for e in eyes:
+            w = self.cfg.eye_width
+            h = int(round(w * e.viewport[3] / e.viewport[2] / 2)) * 2
+            views.append(View(w, h, p.intrinsics_from_projection(e.projection, w, h)))
+        if self.scheduler is None or (sole and views != self.scheduler.views):
+            self._configure(views, [e.projection for e in eyes])
         self.want_key = True
         return self.stream_config
 
-    def on_pose(self, pose: p.Pose) -> None:
-        if self.pose is None or pose.seq > self.pose.seq:
+    def _configure(self, views: list[View], projections: list[np.ndarray]) -> None:
+        # Frame indices go on where the old stream stopped, so the client sees one increasing sequence;
+        # frames of the old shape still in flight are dropped before encoding (stream()).
+        start = self.scheduler.next_index if self.scheduler else 0
+        self.scheduler = Scheduler(SchedulerConfig(self.cfg.fps, self.cfg.mode,
+                                                   deadline_frames=self.cfg.deadline_frames), views, next_index=start)
+        for rid in self.renderers:
+            self.scheduler.add_renderer(rid)
+        self.reorder = ReorderBuffer(next_index=start)
+        width, height = sum(v.width for v in views), max(v.height for v in views)
+        self.shape = (height, width)
+        self.video = H264Encoder(width, height, self.cfg.fps, self.cfg.preset, self.cfg.crf)
+        self.video.encode(np.zeros((height, width, 3), np.uint8), key=True)  # learns the codec string
+        self.stream_config = p.config_message(self.video.codec_string, self.video.width, self.video.height,
+                                              projections, self.cfg.start)
+
+    def on_pose(self, pose: p.Pose, client: object = None) -> None:
+        """The newest pose from any client drives the stream; a client's stale (reordered) pose does not."""
+        now = time.monotonic()
+        self.pose_times.append(now)
+        if pose.seq > self.last_seq.get(client, -1):
+            self.last_seq[client] = pose.seq
             self.pose = pose
-            self.pose_arrival[pose.seq] = time.monotonic()
+            self.pose_arrival[(pose.seq, pose.t)] = (now, time.time(), client)
             if len(self.pose_arrival) > 1024:
-                for k in sorted(self.pose_arrival)[:512]:
-                    del self.pose_arrival[k]
+                del self.pose_arrival[next(iter(self.pose_arrival))]
 
     # -- renderers --------------------------------------------------------------------------------------
     def add_renderer(self, ws) -> str:
@@ -153,20 +170,31 @@ class Session:
         loop = asyncio.get_running_loop()
         while True:
             frame, released = await self._out.get()
+            if frame.rgb.shape[:2] != self.shape:
+                continue  # rendered for the stream's previous shape
             key, self.want_key = self.want_key, False
             t0 = time.perf_counter()
             rgb = draw_overlay(frame) if self.cfg.overlay else frame.rgb
             data, is_key = await loop.run_in_executor(self._pool, self.video.encode, rgb, key)
             enc_ms = (time.perf_counter() - t0) * 1e3
-            packet = p.encode_video(frame.index, is_key, frame.pose_seq, frame.client_ms, data)
+            now, epoch = time.monotonic(), time.time()
+            arrival, arrival_epoch, owner = self.pose_arrival.get((frame.pose_seq, frame.client_ms),
+                                                                  (frame.issued, epoch, None))
+            packets = [p.encode_video(frame.index, is_key, frame.pose_seq, frame.client_ms, data, own)
+                       for own in (False, True)]
+            timing = p.timing_message(frame.index, frame.pose_seq, arrival=arrival_epoch * 1e3,
+                                      queue_ms=(frame.issued - arrival) * 1e3,
+                                      render_ms=(frame.completed - frame.issued) * 1e3, renderer_ms=frame.render_ms,
+                                      reorder_ms=(released - frame.completed) * 1e3, encode_ms=enc_ms,
+                                      sent=epoch * 1e3)
             for ws in list(self.clients):
                 if not ws.closed:
                     try:
-                        await ws.send_bytes(packet)
+                        await ws.send_bytes(packets[ws is owner])
+                        if ws in self.stats_clients:
+                            await ws.send_str(timing)
                     except ConnectionError:
                         pass
-            now = time.monotonic()
-            arrival = self.pose_arrival.get(frame.pose_seq, now)
             self.sent.append((now, (now - arrival) * 1e3, enc_ms, (now - released) * 1e3))
 
     def status(self) -> dict:
@@ -175,8 +203,13 @@ class Session:
         span = min(5.0, now - self.t0)
         lat = sorted(s[1] for s in recent)
         s = self.scheduler
+        poses = [t for t in self.pose_times if now - t < 2.0]
+        last = None if self.pose is None else {"seq": self.pose.seq, "t": self.pose.t,
+                                                "eye_positions": [e[:3, 3].round(5).tolist() for e in self.pose.eyes]}
         return {
             "clients": len(self.clients), "renderers": len(self.renderers),
+            "pose_hz": round((len(poses) - 1) / (poses[-1] - poses[0]), 1) if len(poses) > 2 else 0.0,
+            "last_pose": last,
             "delivered_fps": round(len(recent) / span, 2) if span > 0 else 0.0,
             "latency_ms_p50": round(lat[len(lat) // 2], 2) if lat else None,
             "encoder_ms_p50": round(sorted(x[2] for x in recent)[len(recent) // 2], 2) if recent else None,
@@ -188,6 +221,7 @@ class Session:
 
 
 SESSION = web.AppKey("session", Session)
+BAD_TOKEN, SESSION_ENDED = 4401, 4410  # WebSocket close codes the client treats as final (no reconnect)
 
 
 def draw_overlay(frame) -> np.ndarray:
@@ -220,17 +254,19 @@ async def client_ws(request: web.Request) -> web.WebSocketResponse:
             if isinstance(m, p.Hello):
                 if not (authed or token_ok(m.token, session.cfg.token)):
                     await error("bad-token", "wrong or missing session token")
-                    await ws.close(code=4401, message=b"bad token")
+                    await ws.close(code=BAD_TOKEN, message=b"bad token")
                     break
                 authed = True
-                await ws.send_str(session.on_hello(m))
+                await ws.send_str(session.on_hello(m, sole=session.clients <= {ws}))
                 session.clients.add(ws)
+                if m.stats:
+                    session.stats_clients.add(ws)
             elif not authed:
                 await error("hello-first", "send hello with the session token first")
-                await ws.close(code=4401, message=b"hello first")
+                await ws.close(code=BAD_TOKEN, message=b"hello first")
                 break
             elif isinstance(m, p.Pose):
-                session.on_pose(m)
+                session.on_pose(m, ws)
             elif isinstance(m, p.KeyframeRequest):
                 session.want_key = True
             elif isinstance(m, p.Move):
@@ -238,6 +274,8 @@ async def client_ws(request: web.Request) -> web.WebSocketResponse:
                     await r.send_str(msg.data if isinstance(msg.data, str) else msg.data.decode())
     finally:
         session.clients.discard(ws)
+        session.stats_clients.discard(ws)
+        session.last_seq.pop(ws, None)
         session.last_client = time.monotonic()
     return ws
 
@@ -286,6 +324,16 @@ def make_app(cfg: SessionConfig) -> web.Application:
             t.cancel()
         s._pool.shutdown(wait=False)
 
+    async def end(app):
+        """The session is over (the encoder stops): tell clients so they stop reconnecting."""
+        for ws in list(app[SESSION].clients):
+            try:
+                await ws.send_str(p.error_message("session-ended", "this session has ended"))
+                await ws.close(code=SESSION_ENDED, message=b"session ended")
+            except ConnectionError:
+                pass
+
+    app.on_shutdown.append(end)
     app.cleanup_ctx.append(loops)
     return app
 

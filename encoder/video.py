@@ -26,6 +26,11 @@ def _available(name: str) -> bool:
         return False
 
 
+# The stream says how its colours were made (cv2's RGB2YUV_I420 is BT.601, limited range, of sRGB pixels):
+# without it a browser guesses BT.709 and greens come out 15% dark.
+VUI = "colorprim=bt709:transfer=iec61966-2-1:colormatrix=smpte170m:range=tv"
+
+
 class H264Encoder:
     def __init__(self, width: int, height: int, fps: float = 30.0, preset: str = "ultrafast", crf: int = 23,
                  codec: str = "auto"):
@@ -43,7 +48,7 @@ class H264Encoder:
         self.ctx.framerate = Fraction(round(fps * 1000), 1000)
         if name == "libx264":
             self.ctx.options = {"preset": preset, "tune": "zerolatency", "crf": str(crf),
-                                "x264-params": "repeat-headers=1:keyint=100000:min-keyint=100000:scenecut=0"}
+                                "x264-params": "repeat-headers=1:keyint=100000:min-keyint=100000:scenecut=0:" + VUI}
         else:
             self.ctx.options = {"preset": "p1", "tune": "ull", "zerolatency": "1", "forced-idr": "1", "g": "100000"}
         self.frames = 0

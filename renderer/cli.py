@@ -183,8 +183,12 @@ def cmd_renderer(a) -> None:
 def cmd_encoder(a) -> None:
     from instantxr.encoder.server import SessionConfig, serve, session_url
 
+    start = None
+    if a.start:
+        x, y, z, yaw, pitch = (float(v) for v in a.start.split(","))
+        start = {"position": [x, y, z], "yaw": yaw, "pitch": pitch}
     cfg = SessionConfig(a.token, a.renderer_token, a.eye_width, a.fps, a.mode, a.deadline_frames, a.preset, a.crf,
-                        not a.mono, a.overlay)
+                        not a.mono, a.overlay, start)
 
     async def main(stop):
         runner = await serve(cfg, a.host, a.port, stop, a.cert, a.key)
@@ -198,12 +202,14 @@ def cmd_encoder(a) -> None:
 def cmd_up(a) -> None:
     from instantxr.encoder.up import up
 
-    scene = None
+    scene, start = None, None
     if a.synthetic is None:
         from .artifact import read_manifest
+        from .daemon import start_view
 
         scene = Path(a.scene)
         read_manifest(scene)
+        start = start_view(scene)
         if not (scene / "model.pt").exists():
             print(f"{scene}: not trained yet; training for {a.train_seconds:g} s first", file=sys.stderr)
             from .nerf.train import TrainConfig, Trainer
@@ -212,7 +218,7 @@ def cmd_up(a) -> None:
             t.run()
             t.save()
     sys.exit(up(scene, a.renderers, a.host, a.port, a.eye_width, a.fps, a.mode, a.token, a.synthetic, a.device,
-                stop_after=a.stop_after))
+                stop_after=a.stop_after, start=start))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -305,6 +311,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--overlay", action="store_true", help="debug overlay: index, pose and render ms in each frame")
     s.add_argument("--cert", help="TLS certificate (WebXR needs a secure context beyond localhost)")
     s.add_argument("--key", help="TLS private key")
+    s.add_argument("--start", metavar="X,Y,Z,YAW,PITCH", help="where a desktop viewer starts (XR metres, radians)")
     s.set_defaults(run=cmd_encoder)
 
     s = sub.add_parser("up", help="run a session on this machine: the encoder and N renderers")

@@ -52,6 +52,18 @@ def scene_pose(c2w_xr: np.ndarray, scene_from_xr: np.ndarray) -> np.ndarray:
     return out
 
 
+def start_view(scene: Path) -> tuple[list[float], float, float]:
+    """Where a desktop viewer starts: the first training camera, in XR metres, as (position, yaw, pitch)
+    with the same conventions as the web client's desktop controls (yaw about +y from -z, pitch up)."""
+    from .artifact import read_manifest, read_transforms
+
+    m = read_manifest(scene)
+    c2w_scene = read_transforms(scene / "transforms.json").frames[0].c2w
+    c2w = scene_pose(c2w_scene, np.linalg.inv(m.scene_from_xr))
+    fwd = -c2w[:3, 2]
+    return c2w[:3, 3].round(4).tolist(), float(np.arctan2(-fwd[0], -fwd[2])), float(np.arcsin(np.clip(fwd[1], -1, 1)))
+
+
 class SceneBackend:
     """Renders with the trained scene and its assets (HybridScene)."""
 
@@ -107,10 +119,12 @@ class PatternBackend:
 
 
 def pattern_image(xx: np.ndarray, yy: np.ndarray, r: p.FrameRequest) -> np.ndarray:
-    """Bars that slide with the pose's yaw, a block per eye: tests check eyes, order and turning."""
+    """Bars that slide with the pose's yaw (red), a mark per eye (green), the frame index (blue); the top
+    eighth of the image is a flat red 128, so a client that flips the image shows it at the bottom."""
     yaw = np.arctan2(r.c2w[0, 2], r.c2w[2, 2])
     shift = yaw / (2 * np.pi) * r.width
     bars = (((xx + shift) // 16) % 2 * 200 + 30).astype(np.uint8)
+    bars[yy < r.height // 8] = 128
     eye_mark = np.full_like(bars, 60 + 150 * r.eye)
     return np.stack([bars, eye_mark, np.full_like(bars, r.index % 256)], -1).astype(np.uint8)
 

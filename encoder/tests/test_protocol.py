@@ -109,7 +109,8 @@ def test_bad_client_messages(msg, reason):
 
 def test_video_packet_round_trip():
     data = p.encode_video(41, True, 7, 1234.5, b"\0\0\0\1\x67abc")
-    assert p.decode_video(data) == (41, True, 7, 1234.5, b"\0\0\0\1\x67abc")
+    assert p.decode_video(data) == (41, True, 7, 1234.5, b"\0\0\0\1\x67abc", False)
+    assert p.decode_video(p.encode_video(3, False, 9, 0.5, b"x", own=True)) == (3, False, 9, 0.5, b"x", True)
     with pytest.raises(p.ProtocolError):
         p.decode_video(data[:-1])
 

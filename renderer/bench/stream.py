@@ -96,7 +96,7 @@ async def session_run(n: int, args_for, eye: int, fps: float, seconds: float, st
                 except TimeoutError:
                     continue
                 if msg.type == WSMsgType.BINARY:
-                    idx, key, pseq, client_ms, _ = p.decode_video(msg.data)
+                    idx, key, pseq, client_ms, *_ = p.decode_video(msg.data)
                     now = time.monotonic()
                     if now - t_start > warmup:
                         got.append((now, idx, (now * 1e3 - client_ms)))

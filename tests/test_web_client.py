@@ -1,0 +1,222 @@
+"""The headset client in a real browser: Debian's Chromium, headless, driven by web/tests/driver.mjs
+(playwright-core), with IWER emulating a Quest 3 for WebXR, against the real encoder on loopback.
+Screenshots are kept in test-out/web/."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+ROOT = Path(__file__).resolve().parents[1]
+DRIVER = ROOT / "web" / "tests" / "driver.mjs"
+OUT = ROOT / "test-out" / "web"
+CHROMIUM = Path("/usr/bin/chromium")
+
+pytestmark = pytest.mark.skipif(
+    not (CHROMIUM.exists() and shutil.which("node") and (ROOT / "web/node_modules/playwright-core").exists()),
+    reason="needs Debian's chromium, node and web/node_modules (make deps installs them)")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "instantxr.renderer.cli", *args]
+
+
+class Up:
+    """`instantxr up` in the background; the session URL once it is ready."""
+
+    def __init__(self, *args: str, timeout: float = 120):
+        self.port = free_port()
+        self.proc = subprocess.Popen(cli("up", *args, "--port", str(self.port), "--token", "test-token"),
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + timeout
+        line = ""
+        while "session ready" not in line:
+            line = self.proc.stdout.readline()
+            if not line and self.proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"instantxr up did not start: {self.proc.stderr.read()}")
+        self.url = re.search(r"(http://\S+)", line).group(1)
+
+    def status(self) -> dict:
+        with urllib.request.urlopen(f"http://127.0.0.1:{self.port}/status", timeout=5) as r:
+            return json.loads(r.read())
+
+    def stop(self) -> None:
+        self.proc.send_signal(signal.SIGTERM)
+        self.proc.wait(timeout=30)
+
+
+@pytest.fixture(scope="module")
+def synthetic():
+    """Synthetic renderers (a test pattern after 20 ms), 320 pixels per eye at 30 fps."""
+    up = Up("--synthetic", "20", "--renderers", "2", "--eye-width", "320", "--fps", "30")
+    yield up
+    up.stop()
+
+
+def drive(url: str, scenario: str, *extra: str, timeout: float = 120) -> dict:
+    out = OUT / scenario
+    out.mkdir(parents=True, exist_ok=True)
+    r = subprocess.run(["node", str(DRIVER), "--url", url, "--scenario", scenario, "--out", str(out), *extra],
+                       capture_output=True, text=True, timeout=timeout, cwd=ROOT / "web")
+    result = json.loads((out / "result.json").read_text())
+    assert r.returncode == 0 and result["ok"], f"{result.get('failure')}\n{r.stderr}\n{result.get('console')}"
+    return result
+
+
+def screenshot(scenario: str, name: str) -> np.ndarray:
+    return np.asarray(Image.open(OUT / scenario / name).convert("RGB")).astype(np.float32)
+
+
+def eye_mark(img: np.ndarray, x0: int, x1: int) -> float:
+    """The green channel low in the eye's viewport (the HUD sits near the middle)."""
+    return float(np.median(img[-60:-10, x0 + 10 : x1 - 10, 1]))
+
+
+def test_vr_poses_for_both_eyes_at_100hz_and_each_eye_sees_its_own_image(synthetic):
+    r = drive(synthetic.url, "xr")
+    s = synthetic.status()
+    assert 80 <= s["pose_hz"] <= 125, f"the encoder receives poses at {s['pose_hz']} Hz"
+    left, right = (np.array(p) for p in s["last_pose"]["eye_positions"])
+    assert abs(np.linalg.norm(right - left) - r["ipd"]) < 1e-3, "the two eyes are one IPD apart"
+    assert np.allclose((left + right) / 2, [0.3, 1.6, -0.2], atol=1e-3), "the head moved where IWER put it"
+    assert r["config"]["eyes"] == 2 and r["presenting"]
+    img = screenshot("xr", "xr.png")
+    w = img.shape[1]
+    assert abs(eye_mark(img, 0, w // 2) - 60) < 8, "left eye shows the left image"
+    assert abs(eye_mark(img, w // 2, w) - 210) < 8, "right eye shows the right image"
+    for x0 in (0, w // 2):  # the pattern's flat band is at the top: the image is not upside down
+        top, low = img[5:30, x0 + 20 : x0 + w // 2 - 20, 0], img[-40:-10, x0 + 20 : x0 + w // 2 - 20, 0]
+        assert abs(np.median(top) - 128) < 12 and top.std() < 10 and low.std() > 60
+    assert r["summary"]["shown"] >= 8 and r["summary"]["m2pMs"] > 0
+
+
+def edges(row: np.ndarray) -> np.ndarray:
+    """Columns where the bars change (red channel crosses its midpoint)."""
+    hi = row > 130
+    return np.nonzero(hi[1:] != hi[:-1])[0] + 0.5
+
+
+def test_reprojection_keeps_a_frozen_frame_where_it_was_rendered(synthetic):
+    """Freeze the picture, turn the head 10 degrees left: the image must slide right by the angle (through
+    each eye's projection), as the world would, not stay glued to the screen."""
+    r = drive(synthetic.url, "reproject")
+    before, after = screenshot("reproject", "before.png"), screenshot("reproject", "after.png")
+    theta = math.radians(r["turnedDeg"])
+    for view in r["views"]:
+        x0, _, vw, vh = (int(v) for v in view["viewport"])
+        P = view["projection"]
+        f, cx = P[0] * vw / 2, (1 - P[8]) * vw / 2
+        y = before.shape[0] // 2 + 120  # below the HUD
+        e0, e1 = edges(before[y, x0 : x0 + vw, 0]), edges(after[y, x0 : x0 + vw, 0])
+        # the centre row of a yawed camera maps columns by angle: x' = cx + f tan(atan((x - cx) / f) + theta)
+        want = cx + f * np.tan(np.arctan((e0 - cx) / f) + theta)
+        want = want[(want > 5) & (want < vw - 5)]
+        assert len(want) >= 8 and len(e1) >= 8
+        miss = np.abs(want[:, None] - e1[None, :]).min(1)
+        assert np.median(miss) < 2.5, f"edges off by {np.median(miss):.1f} px (shift should be ~{want[0]-e0[0]:.0f})"
+        assert np.mean(e1[: len(want)]) > np.mean(e0[: len(want)]), "turning left moves the image right"
+
+
+def test_desktop_mode_walks_and_shows_the_stream(synthetic):
+    r = drive(synthetic.url, "desktop")
+    assert not r["presenting"] and r["config"]["eyes"] >= 1
+    assert r["walked"][14] < -0.1, "W walked forward (-z)"
+    img = screenshot("desktop", "desktop.png")
+    assert abs(eye_mark(img, 0, img.shape[1]) - 60) < 15
+    assert r["hud"] == "block" and r["summary"]["shown"] >= 8
+    assert r["message"] == ""
+
+
+def test_a_wrong_token_says_so_and_does_not_retry(synthetic):
+    url = synthetic.url.replace("test-token", "wrong")
+    r = drive(url, "refused")
+    assert r["state"] == "refused" and "not valid" in r["message"]
+    assert r["summary"]["shown"] == 0
+
+
+def test_a_browser_without_h264_says_so(synthetic):
+    r = drive(synthetic.url, "nocodec")
+    assert "cannot decode" in r["message"] and "H.264" in r["message"]
+
+
+def test_the_client_reconnects_after_the_encoder_dies_and_stops_when_the_session_ends(tmp_path):
+    """Kill the encoder (no goodbye): the page says it is reconnecting, and comes back to a new encoder on
+    the same address; a clean stop (SIGTERM) then ends the session: no more reconnecting."""
+    port = free_port()
+    enc_args = cli("encoder", "--port", str(port), "--token", "t", "--renderer-token", "r", "--eye-width", "160")
+    enc = subprocess.Popen(enc_args)
+    ren = subprocess.Popen(cli("renderer", "--synthetic", "20", "--encoder", f"ws://127.0.0.1:{port}/renderers",
+                               "--token", "r", "--port", "0"))
+    driver = None
+    try:
+        out = OUT / "lifecycle"
+        out.mkdir(parents=True, exist_ok=True)
+        driver = subprocess.Popen(["node", str(DRIVER), "--url", f"http://127.0.0.1:{port}/?token=t", "--scenario",
+                                   "lifecycle", "--out", str(out)], stdout=subprocess.PIPE, text=True, cwd=ROOT / "web")
+
+        def wait_phase(name):
+            for line in driver.stdout:
+                if line.strip() == f"phase: {name}":
+                    return
+            raise AssertionError(f"driver ended before '{name}': {(out / 'result.json').read_text()}")
+
+        wait_phase("streaming")
+        enc.kill()
+        enc.wait()
+        wait_phase("reconnecting")
+        time.sleep(1.0)
+        enc = subprocess.Popen(enc_args)
+        wait_phase("resumed")
+        enc.send_signal(signal.SIGTERM)
+        assert driver.wait(timeout=60) == 0, (out / "result.json").read_text()
+        r = json.loads((out / "result.json").read_text())
+        assert "reconnecting" in r["reconnectingMessage"].lower()
+        assert r["state"] == "ended" and "ended" in r["message"]
+    finally:
+        for pr in (driver, enc, ren):
+            if pr and pr.poll() is None:
+                pr.kill()
+
+
+@pytest.mark.slow
+def test_end_to_end_the_built_in_scene_in_the_browser(trained_scene):
+    """`instantxr up` on the trained room; the desktop page shows what HybridScene renders from its pose."""
+    from instantxr.encoder.protocol import intrinsics_from_projection
+    from instantxr.renderer.camera import Intrinsics
+    from instantxr.renderer.compose import HybridScene
+
+    up = Up(str(trained_scene), "--renderers", "1", "--eye-width", "96", "--fps", "5")
+    try:
+        r = drive(up.url, "still", "--frames", "2", "--seconds", "150", "--no-hud", "--width", "480",
+                  "--height", "360", timeout=200)
+    finally:
+        up.stop()
+    cfg, last = r["config"], r["lastShown"]
+    assert last is not None and last["eyes"], "a frame rendered for this page's own pose was shown"
+    proj = np.asarray(cfg["projections"][0]).reshape(4, 4).T
+    w, h = 96, cfg["height"]
+    fx, fy, cx, cy = intrinsics_from_projection(proj, w, h)
+    c2w = np.asarray(last["eyes"][0]).reshape(4, 4).T
+    truth = HybridScene(trained_scene).render(Intrinsics(fx, fy, cx, cy, w, h), c2w)["rgb"].numpy() * 255
+    shot = Image.open(OUT / "still" / "still.png").convert("RGB").resize((w, h), Image.BOX)
+    err = np.abs(np.asarray(shot, np.float32) - truth).mean()
+    assert err < 14, f"the page does not show the scene (mean error {err:.1f} of 255)"

@@ -1,0 +1,159 @@
+// The headset client: the session URL (/?token=...) opens this page. Data flows one way: the XR (or
+// desktop) pose of each frame -> the session worker, which sends it up every 10 ms and decodes what comes
+// back -> the display, which places each frame by the pose it was rendered for. window.instantxr exposes
+// the state to tests and the benchmark.
+
+import { Display } from './display.js';
+import { Hud, Stats } from './hud.js';
+import { clock, DesktopControls } from './poses.js';
+import * as protocol from './protocol.js';
+
+const $ = (id) => document.getElementById(id);
+const token = new URLSearchParams(location.search).get('token') ?? '';
+const display = new Display($('view'));
+const controls = new DesktopControls(display.camera, $('view'));
+const hud = new Hud(display.camera);
+const stats = new Stats();
+const worker = new Worker(new URL('./session-worker.js', import.meta.url), { type: 'module' });
+
+const app = { stats, display, state: 'starting', error: null, config: null, posesSent: 0, keyRequests: 0,
+  presenting: false, helloEyes: null, renderEyes: {}, freeze: (on) => worker.postMessage({ type: 'freeze', on }) };
+window.instantxr = app;
+
+const NOT_VALID = 'This session link is not valid (wrong or expired token).';
+const FATAL = { 'bad-token': NOT_VALID, 'hello-first': NOT_VALID, 'session-ended': 'This session has ended.' };
+
+function message(text, kind = 'info') {
+  const el = $('message');
+  el.textContent = text;
+  el.className = text ? kind : '';
+  hud.alert = kind === 'error' ? text : '';
+}
+
+worker.onmessage = ({ data }) => {
+  const m = data.m;
+  if (data.type === 'frame') {
+    app.renderEyes[data.meta.poseSeq] = data.eyes; // kept for the last few frames only (tests read them)
+    delete app.renderEyes[data.meta.poseSeq - 2000];
+    display.show(data.frame, data.eyes, data.meta);
+  } else if (data.type === 'config') {
+    app.config = m;
+    display.configure(m);
+    if (m.start && !controls.touched) controls.place(m.start.position, m.start.yaw, m.start.pitch);
+    message('');
+    // Asked here as well as in the worker, so the page can say so before any frame is due.
+    VideoDecoder.isConfigSupported({ codec: m.codec, codedWidth: m.width, codedHeight: m.height })
+      .then((s) => s.supported || unsupported(m.codec, `this browser cannot decode ${m.codec}`));
+  } else if (data.type === 'timing') {
+    stats.onTiming(m);
+  } else if (data.type === 'error') {
+    app.error = m;
+    if (FATAL[m.code]) message(FATAL[m.code], 'error');
+    else console.warn('instantxr: encoder says', m.code, m.message);
+  } else if (data.type === 'state') {
+    app.state = data.name;
+    if (data.name === 'reconnecting') message(`Connection lost; reconnecting in ${(data.detail / 1000).toFixed(1)} s`);
+    if (data.name === 'ended') message(FATAL['session-ended'], 'error');
+    if (data.name === 'refused') message(NOT_VALID, 'error');
+  } else if (data.type === 'unsupported') {
+    unsupported(data.codec, data.reason);
+  } else if (data.type === 'counters') {
+    Object.assign(app, { posesSent: data.posesSent, keyRequests: data.keyRequests });
+    stats.clientDrops = data.clientDrops;
+  }
+};
+
+function unsupported(codec, reason) {
+  app.error = { code: 'codec-unsupported', message: reason };
+  message(`This browser cannot decode the stream (H.264, ${codec}): ${reason}. Use a current Chromium-based ` +
+    'browser (Quest Browser, Chrome, Edge).', 'error');
+}
+
+/** The stream's views follow what is drawn: the desktop camera, or each XR eye. A change says hello again. */
+function setHelloEyes(eyes) {
+  if (JSON.stringify(eyes) === JSON.stringify(app.helloEyes)) return;
+  const first = app.helloEyes === null;
+  app.helloEyes = eyes;
+  const hello = protocol.hello(token, eyes);
+  if (first) {
+    const scheme = location.protocol === 'https:' ? 'wss:' : 'ws:';
+    worker.postMessage({ type: 'open', url: `${scheme}//${location.host}/session`, hello });
+  } else {
+    worker.postMessage({ type: 'hello', hello });
+  }
+}
+
+// -- the frame loop ----------------------------------------------------------------------------------
+let lastTime = 0;
+let hudAt = 0;
+display.renderer.setAnimationLoop((time, xrFrame) => {
+  const dt = lastTime ? (time - lastTime) / 1000 : 0;
+  lastTime = time;
+  const xr = display.renderer.xr;
+  let eyes = null;
+  if (xrFrame) {
+    const pose = xrFrame.getViewerPose(xr.getReferenceSpace());
+    const cams = xr.getCamera().cameras;
+    if (pose) {
+      eyes = pose.views.map((v) => Array.from(v.transform.matrix));
+      if (cams.length === pose.views.length && cams.every((c) => c.viewport.z > 0 && c.viewport.w > 0)) {
+        setHelloEyes(pose.views.map((v, i) => ({ projection: Array.from(v.projectionMatrix),
+          viewport: [0, 0, cams[i].viewport.z, cams[i].viewport.w] })));
+      }
+    }
+  } else {
+    controls.update(dt);
+    eyes = [Array.from(display.camera.matrixWorld.elements)];
+    setHelloEyes([{ projection: Array.from(display.camera.projectionMatrix.elements),
+      viewport: [0, 0, window.innerWidth, window.innerHeight] }]);
+  }
+  app.presenting = xr.isPresenting;
+  if (eyes) {
+    worker.postMessage({ type: 'pose', eyes, t: clock() });
+    display.place(eyes, xr.isPresenting);
+  }
+  const shown = display.draw();
+  if (shown) stats.onShown(shown, clock());
+  if (time - hudAt > 250) {
+    hudAt = time;
+    hud.update(stats.summary(), app.state, xr.isPresenting);
+  }
+});
+
+// -- page controls -----------------------------------------------------------------------------------
+window.addEventListener('resize', () => display.resize());
+window.addEventListener('keydown', (e) => {
+  if (e.code === 'KeyH') hud.toggle();
+});
+
+const enter = $('enter-vr');
+async function setUpVR() {
+  if (!navigator.xr || !(await navigator.xr.isSessionSupported('immersive-vr').catch(() => false))) {
+    enter.textContent = 'VR not available: desktop mode (drag to look, WASD to walk, H for the HUD)';
+    enter.disabled = true;
+    setTimeout(() => enter.classList.add('faded'), 6000);
+    return;
+  }
+  enter.textContent = 'Enter VR';
+  enter.disabled = false;
+  enter.onclick = async () => {
+    if (display.renderer.xr.isPresenting) {
+      display.renderer.xr.getSession().end();
+      return;
+    }
+    const session = await navigator.xr.requestSession('immersive-vr', { requiredFeatures: ['local-floor'] });
+    session.addEventListener('squeeze', () => hud.toggle());
+    session.addEventListener('end', () => {
+      enter.textContent = 'Enter VR';
+    });
+    await display.renderer.xr.setSession(session);
+    enter.textContent = 'Exit VR';
+  };
+}
+setUpVR();
+if (!('VideoDecoder' in window)) {
+  app.error = { code: 'codec-unsupported', message: 'no WebCodecs' };
+  message('This browser has no WebCodecs VideoDecoder; use a current Chromium (Quest Browser, Chrome, Edge).',
+    'error');
+}
+if (!token) message('No session token in the address: open the link the session printed.', 'error');

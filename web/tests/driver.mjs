@@ -1,0 +1,214 @@
+// Drives the web client in Debian's Chromium (headless, playwright-core, never a downloaded browser),
+// optionally with IWER emulating a Quest 3, and writes what it saw to OUT/result.json plus screenshots.
+// The assertions live with the servers they need, in tests/test_web_client.py and the e2e benchmark.
+//
+//   node web/tests/driver.mjs --url URL --scenario NAME --out DIR [--seconds S] [--frames N] [--no-hud]
+//
+// Scenarios: desktop, still (desktop, no input), xr, reproject, lifecycle (prints each phase on stdout for
+// the test that stops and restarts the encoder), refused (waits for a final error), nocodec (a browser
+// whose decoder refuses H.264), bench (VR with the head turning, motion-to-photon records).
+
+import { mkdirSync, readFileSync, writeFileSync } from 'node:fs';
+import { createRequire } from 'node:module';
+import { join } from 'node:path';
+import { parseArgs } from 'node:util';
+import { chromium } from 'playwright-core';
+
+const { values: args } = parseArgs({ options: {
+  url: { type: 'string' }, scenario: { type: 'string', default: 'desktop' }, out: { type: 'string', default: '.' },
+  seconds: { type: 'string', default: '10' }, width: { type: 'string', default: '640' },
+  height: { type: 'string', default: '360' }, frames: { type: 'string', default: '8' },
+  'no-hud': { type: 'boolean', default: false },
+} });
+const phase = (name) => console.log(`phase: ${name}`);
+const require = createRequire(import.meta.url);
+const IWER = readFileSync(require.resolve('iwer/build/iwer.min.js'), 'utf8');
+const IPD = 0.063;
+
+// Chromium as this machine runs it: no sandbox (root), no GPU (SwiftShader WebGL), no background traffic
+// (the network is closed; Chromium's own connections would be refused, many at a time).
+const FLAGS = ['--no-sandbox', '--disable-gpu', '--enable-unsafe-swiftshader', '--disable-quic', '--no-first-run',
+  '--disable-background-networking', '--disable-component-update', '--disable-sync',
+  '--autoplay-policy=no-user-gesture-required'];
+
+const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+
+async function until(page, predicate, arg, timeoutMs, what) {
+  try {
+    await page.waitForFunction(predicate, arg, { timeout: timeoutMs, polling: 50 });
+  } catch (e) {
+    const s = await page.evaluate(() => ({ state: window.instantxr?.state, error: window.instantxr?.error,
+      shown: window.instantxr?.stats.shown, message: document.getElementById('message')?.textContent }));
+    throw new Error(`timed out waiting for ${what}: ${JSON.stringify(s)}`);
+  }
+}
+
+const snapshot = (page) => page.evaluate(() => {
+  const a = window.instantxr;
+  const last = a.stats.records.at(-1);
+  return { state: a.state, error: a.error, config: a.config, presenting: a.presenting, posesSent: a.posesSent,
+    keyRequests: a.keyRequests, summary: a.stats.summary(), records: a.stats.records,
+    lastShown: last ? { ...last, eyes: a.renderEyes[last.poseSeq] } : null,
+    camera: Array.from(a.display.camera.matrixWorld.elements),
+    projection: Array.from(a.display.camera.projectionMatrix.elements),
+    message: document.getElementById('message').textContent, hud: a.display && document.getElementById('hud') ?
+      getComputedStyle(document.getElementById('hud')).display : null };
+});
+
+async function enterVR(page) {
+  await until(page, () => !document.getElementById('enter-vr').disabled, null, 10000, 'the Enter VR button');
+  await page.click('#enter-vr');
+  await until(page, () => window.instantxr.presenting, null, 10000, 'the immersive session');
+}
+
+/** Turn the emulated head by `deg` about the vertical (positive: to the left), from where it looks now. */
+const turnHead = (page, deg) => page.evaluate((d) => {
+  const q = window.__xrDevice.quaternion;
+  const h = (d * Math.PI) / 360;
+  const [x, y, z, w] = [q.x, q.y, q.z, q.w];
+  const [s, c] = [Math.sin(h), Math.cos(h)]; // (0, s, 0, c) * q: a turn about the world's vertical
+  window.__xrDevice.quaternion.set(c * x + s * z, c * y + s * w, c * z - s * x, c * w - s * y);
+}, deg);
+
+const frames = (page, n) => page.evaluate((k) => new Promise((resolve) => {
+  const s = window.instantxr.display.renderer.xr.getSession?.();
+  const raf = s ? (f) => s.requestAnimationFrame(f) : requestAnimationFrame;
+  let left = k;
+  const step = () => (--left <= 0 ? resolve() : raf(step));
+  raf(step);
+}), n);
+
+const shownAtLeast = (page, n, what, ms = 30000) =>
+  until(page, (k) => window.instantxr.stats.shown >= k, n, ms, what);
+const shownCount = (page) => page.evaluate(() => window.instantxr.stats.shown);
+
+const scenarios = {
+  async still(page, out) {
+    await shownAtLeast(page, +args.frames, 'frames', +args.seconds * 1000);
+    await sleep(300);
+    await page.screenshot({ path: join(out, 'still.png') });
+    return snapshot(page);
+  },
+
+  async lifecycle(page, out) {
+    await shownAtLeast(page, 3, 'frames');
+    phase('streaming');
+    await until(page, () => window.instantxr.state === 'reconnecting', null, 30000, 'the client to notice');
+    const message = await page.textContent('#message');
+    await page.screenshot({ path: join(out, 'reconnecting.png') });
+    phase('reconnecting');
+    await shownAtLeast(page, (await shownCount(page)) + 3, 'frames after reconnecting', 60000);
+    phase('resumed');
+    await until(page, () => window.instantxr.state === 'ended', null, 30000, 'the session to end');
+    await page.screenshot({ path: join(out, 'ended.png') });
+    return { reconnectingMessage: message, ...(await snapshot(page)) };
+  },
+
+  async refused(page, out) {
+    await until(page, () => ['refused', 'ended'].includes(window.instantxr.state), null, 15000, 'a final error');
+    await sleep(1500); // long enough for a reconnect attempt, which must not happen
+    await page.screenshot({ path: join(out, 'refused.png') });
+    return snapshot(page);
+  },
+
+  async nocodec(page, out) {
+    await until(page, () => window.instantxr.error?.code === 'codec-unsupported', null, 15000, 'the codec error');
+    await page.screenshot({ path: join(out, 'nocodec.png') });
+    return snapshot(page);
+  },
+
+  async desktop(page, out) {
+    await until(page, (n) => window.instantxr.stats.shown >= n, +args.frames, 30000, 'frames on the desktop');
+    await page.keyboard.down('KeyW'); // walk forward a little: the pose must follow
+    await sleep(300);
+    await page.keyboard.up('KeyW');
+    const before = await snapshot(page);
+    const n = before.summary.shown;
+    await until(page, (k) => window.instantxr.stats.shown >= k + 3, n, 30000, 'frames after walking');
+    await page.screenshot({ path: join(out, 'desktop.png') });
+    return { walked: before.camera, ...(await snapshot(page)) };
+  },
+
+  async xr(page, out) {
+    await enterVR(page);
+    await until(page, () => window.instantxr.config?.eyes === 2, null, 15000, 'a stereo stream');
+    await until(page, (n) => window.instantxr.stats.shown >= n, +args.frames, 30000, 'frames in VR');
+    await page.evaluate(() => window.__xrDevice.position.set(0.3, 1.6, -0.2)); // step and turn: poses follow
+    await turnHead(page, 20);
+    const n = (await snapshot(page)).summary.shown;
+    const sent0 = (await snapshot(page)).posesSent;
+    const t0 = Date.now();
+    await until(page, (k) => window.instantxr.stats.shown >= k + 4, n, 30000, 'frames after moving');
+    await page.screenshot({ path: join(out, 'xr.png') });
+    const s = await snapshot(page);
+    return { ...s, poseRateHz: ((s.posesSent - sent0) * 1000) / (Date.now() - t0), ipd: IPD };
+  },
+
+  /** Freeze the picture, turn the head: the frozen frame must stay put in the world (move on screen). */
+  async reproject(page, out) {
+    await enterVR(page);
+    await until(page, () => window.instantxr.config?.eyes === 2, null, 15000, 'a stereo stream');
+    await until(page, (n) => window.instantxr.stats.shown >= n, +args.frames, 30000, 'frames in VR');
+    await page.evaluate(() => window.instantxr.freeze(true));
+    await sleep(200); // frames already decoding still land
+    await frames(page, 3);
+    await page.screenshot({ path: join(out, 'before.png') });
+    await turnHead(page, 10);
+    await frames(page, 3);
+    await page.screenshot({ path: join(out, 'after.png') });
+    const s = await snapshot(page);
+    const views = await page.evaluate(() => window.instantxr.display.renderer.xr.getCamera().cameras.map((c) => ({
+      projection: Array.from(c.projectionMatrix.elements), viewport: c.viewport.toArray() })));
+    return { ...s, turnedDeg: 10, views };
+  },
+
+  /** Motion-to-photon records for the benchmark: keep the head moving for --seconds. */
+  async bench(page, out) {
+    await enterVR(page);
+    await until(page, () => window.instantxr.config?.eyes === 2, null, 15000, 'a stereo stream');
+    await until(page, (n) => window.instantxr.stats.shown >= n, 3, 60000, 'frames in VR');
+    await page.evaluate(() => { window.instantxr.stats.records.length = 0; window.instantxr.stats.keep = 1e6; });
+    const t0 = Date.now();
+    while (Date.now() - t0 < +args.seconds * 1000) {
+      await turnHead(page, 1);
+      await sleep(50);
+    }
+    await page.screenshot({ path: join(out, 'bench.png') });
+    return snapshot(page);
+  },
+};
+
+const out = args.out;
+mkdirSync(out, { recursive: true });
+const browser = await chromium.launch({ executablePath: process.env.CHROMIUM ?? '/usr/bin/chromium', args: FLAGS });
+const console_ = [];
+let result;
+try {
+  const page = await browser.newPage({ viewport: { width: +args.width, height: +args.height } });
+  page.on('console', (m) => console_.push(`${m.type()}: ${m.text()}`));
+  page.on('pageerror', (e) => console_.push(`pageerror: ${e.message}`));
+  if (args.scenario === 'nocodec') { // as a Chromium built without H.264 answers
+    await page.addInitScript(() => {
+      VideoDecoder.isConfigSupported = async (config) => ({ supported: false, config });
+    });
+  }
+  if (['xr', 'reproject', 'bench'].includes(args.scenario)) {
+    await page.addInitScript(`${IWER}
+      const device = new IWER.XRDevice(IWER.metaQuest3);
+      device.ipd = ${IPD};
+      device.stereoEnabled = true; // IWER draws one view by default; a headset has two
+      device.installRuntime({ forceInstall: true }); // headless Chromium has a navigator.xr without VR
+      window.__xrDevice = device;`);
+  }
+  await page.goto(args.url);
+  if (args['no-hud']) await page.keyboard.press('KeyH');
+  result = { ok: true, ...(await scenarios[args.scenario](page, out)) };
+} catch (e) {
+  result = { ok: false, failure: String(e.stack ?? e) };
+} finally {
+  result.console = console_;
+  writeFileSync(join(out, 'result.json'), JSON.stringify(result, null, 1));
+  await browser.close();
+}
+console.log(JSON.stringify({ ok: result.ok, failure: result.failure, shown: result.summary?.shown }));
+process.exit(result.ok ? 0 : 1);
