@@ -10,7 +10,7 @@ IXR := $(VENV)/bin/instantxr
 APT_PACKAGES := libegl1 libgl1-mesa-dri libegl-mesa0 libgl1 g++ chromium
 STAMPS := .build/stamps
 
-.PHONY: demo test test-fast bench bench-nerf bench-compose bench-stream lint deps clean
+.PHONY: demo test test-fast bench bench-nerf bench-compose bench-stream bench-e2e lint deps clean
 
 deps: $(STAMPS)/apt $(STAMPS)/venv $(STAMPS)/kernels $(STAMPS)/npm
 
@@ -63,7 +63,7 @@ test: deps
 test-fast: deps
 	$(PY) -m pytest -m "not slow"
 
-bench: bench-nerf bench-compose bench-stream
+bench: bench-nerf bench-compose bench-stream bench-e2e
 
 bench-nerf: deps
 	$(PY) -m instantxr.renderer.bench.nerf --out bench-out/nerf
@@ -73,6 +73,10 @@ bench-compose: deps
 
 bench-stream: deps
 	$(PY) -m instantxr.renderer.bench.stream --out bench-out/stream
+
+# Motion-to-photon through the web client in Chromium (IWER headset), N = 1, 2, 4 synthetic renderers.
+bench-e2e: deps
+	$(PY) -m instantxr.renderer.bench.e2e --out bench-out/e2e
 
 lint: deps
 	$(PY) -m ruff check renderer encoder tests

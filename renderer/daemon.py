@@ -95,7 +95,7 @@ class SceneBackend:
 
 class PatternBackend:
     """A synthetic renderer for tests and benchmarks: a test pattern (eye, index and pose visible in
-    it) after a render time drawn from a lognormal distribution."""
+    it) after a render time drawn from a lognormal distribution (per whole eye; a tile takes its share)."""
 
     def __init__(self, median_ms: float = 20.0, sigma: float = 0.0, seed: int = 0):
         self.median_ms, self.sigma = median_ms, sigma
@@ -109,7 +109,10 @@ class PatternBackend:
         x, y, w, h = r.tile
         yy, xx = np.mgrid[y : y + h, x : x + w]
         img = pattern_image(xx, yy, r)
-        wait = self.median_ms * float(self.rng.lognormal(0.0, self.sigma)) / 1e3 if self.sigma else self.median_ms / 1e3
+        # median_ms is a whole eye's render time; a tile costs its share of the pixels, as a NeRF's would
+        share = w * h / (r.width * r.height)
+        jitter = float(self.rng.lognormal(0.0, self.sigma)) if self.sigma else 1.0
+        wait = self.median_ms * share * jitter / 1e3
         time.sleep(max(0.0, wait - (time.perf_counter() - t0)))
         depth = np.full(w * h, 2.0, np.float16)
         return img.tobytes(), depth.tobytes(), 0.0, (time.perf_counter() - t0) * 1e3
