@@ -142,8 +142,15 @@ def test_desktop_mode_walks_and_shows_the_stream(synthetic):
     assert r["walked"][14] < -0.1, "W walked forward (-z)"
     img = screenshot("desktop", "desktop.png")
     assert abs(eye_mark(img, 0, img.shape[1]) - 60) < 15
-    assert r["hud"] == "block" and r["summary"]["shown"] >= 8
-    assert r["message"] == ""
+    assert r["hud"] == "block" and r["hudAfterToggle"] == "none", "H toggles the HUD"
+    assert r["summary"]["shown"] >= 8 and r["message"] == ""
+
+
+def test_after_a_gap_the_client_asks_for_a_key_frame_and_resumes_on_it(synthetic):
+    r = drive(synthetic.url, "gap")
+    assert r["keyRequests"] > r["keyRequestsBefore"], "a key frame was requested"
+    assert r["resumed"] and r["resumed"][0]["key"], "the first frame shown after the gap is a key frame"
+    assert len(r["resumed"]) >= 5
 
 
 def test_a_wrong_token_says_so_and_does_not_retry(synthetic):

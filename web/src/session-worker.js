@@ -84,6 +84,7 @@ self.onmessage = ({ data }) => {
     hello = data.hello;
     open(data.url);
   } else if (data.type === 'freeze') {
+    if (frozen && !data.on) decoder.needKey('resumed after a gap'); // the packets skipped meanwhile are gone
     frozen = data.on;
   }
 };

@@ -117,6 +117,19 @@ const scenarios = {
     return snapshot(page);
   },
 
+  /** Skip packets for a while (as a stalled tab would): the client must ask for a key frame and resume on it. */
+  async gap(page, out) {
+    await shownAtLeast(page, +args.frames, 'frames');
+    await page.evaluate(() => window.instantxr.freeze(true));
+    await sleep(500);
+    const before = await snapshot(page);
+    await page.evaluate(() => window.instantxr.freeze(false));
+    await shownAtLeast(page, before.summary.shown + 5, 'frames after the gap');
+    const after = await snapshot(page);
+    return { keyRequestsBefore: before.keyRequests, resumed: after.records.filter((r) => r.index > before.records.at(-1).index),
+      ...after };
+  },
+
   async desktop(page, out) {
     await until(page, (n) => window.instantxr.stats.shown >= n, +args.frames, 30000, 'frames on the desktop');
     await page.keyboard.down('KeyW'); // walk forward a little: the pose must follow
@@ -126,7 +139,11 @@ const scenarios = {
     const n = before.summary.shown;
     await until(page, (k) => window.instantxr.stats.shown >= k + 3, n, 30000, 'frames after walking');
     await page.screenshot({ path: join(out, 'desktop.png') });
-    return { walked: before.camera, ...(await snapshot(page)) };
+    const shown = await snapshot(page);
+    await page.keyboard.press('KeyH');
+    await sleep(400); // the HUD redraws at 4 Hz
+    const hudAfterToggle = await page.evaluate(() => getComputedStyle(document.getElementById('hud')).display);
+    return { walked: before.camera, hudAfterToggle, ...shown };
   },
 
   async xr(page, out) {
