@@ -7,10 +7,17 @@ VENV := .venv
 PY := $(VENV)/bin/python
 IXR := $(VENV)/bin/instantxr
 # chromium: the web client's tests run in Debian's browser (never one a test tool downloads)
-APT_PACKAGES := libegl1 libgl1-mesa-dri libegl-mesa0 libgl1 g++ chromium
+# etcd-server: the operator's tests run a real kube-apiserver on it
+APT_PACKAGES := libegl1 libgl1-mesa-dri libegl-mesa0 libgl1 g++ chromium etcd-server
 STAMPS := .build/stamps
+# Built once per machine, outside the clone, so every checkout shares them (a cold Kubernetes build is ~10 min).
+CACHE ?= $(HOME)/.cache/instantxr
+KUBE_BIN := $(CACHE)/kube-v1.37.2
+ENVTEST := $(CACHE)/envtest-v1.37.2
+CONTROLLER_GEN := $(CACHE)/bin/controller-gen-v0.23.0
 
-.PHONY: demo test test-fast bench bench-nerf bench-compose bench-stream bench-e2e lint deps clean
+.PHONY: demo test test-fast bench bench-nerf bench-compose bench-stream bench-e2e lint deps clean \
+  operator-generate operator-test
 
 deps: $(STAMPS)/apt $(STAMPS)/venv $(STAMPS)/kernels $(STAMPS)/npm
 
@@ -40,6 +47,43 @@ $(STAMPS)/npm: web/package.json web/package-lock.json
 	cd web && npm ci --no-audit --no-fund --loglevel=error
 	@touch $@
 
+# Kubernetes from source (tests/cluster/kube): kube-apiserver and friends at v1.37.2; etcd from Debian.
+$(STAMPS)/kube: tests/cluster/kube/go.mod tests/cluster/kube/build.sh
+	@mkdir -p $(STAMPS)
+	KUBE_BIN=$(KUBE_BIN) tests/cluster/kube/build.sh
+	@touch $@
+
+# envtest's binaries (KUBEBUILDER_ASSETS): the apiserver and controller-manager built above, Debian's etcd.
+$(STAMPS)/envtest: $(STAMPS)/kube $(STAMPS)/apt
+	@mkdir -p $(ENVTEST)
+	ln -sf $(KUBE_BIN)/kube-apiserver $(KUBE_BIN)/kube-controller-manager $(KUBE_BIN)/kubectl $(ENVTEST)/
+	ln -sf $$(command -v etcd) $(ENVTEST)/etcd
+	@touch $@
+
+$(CONTROLLER_GEN):
+	@mkdir -p $(dir $@)
+	cd operator && GOBIN=$(CACHE)/bin go install sigs.k8s.io/controller-tools/cmd/controller-gen@v0.23.0
+	mv $(CACHE)/bin/controller-gen $@
+
+# DeepCopy methods, the CRDs (into the chart) and the operator's ClusterRole, all from the Go types and markers.
+GEN_CRDS := charts/instantxr/crds
+operator-generate: $(CONTROLLER_GEN)
+	cd operator && $(CONTROLLER_GEN) object:headerFile=hack/boilerplate.go.txt paths=./api/...
+	cd operator && $(CONTROLLER_GEN) crd:allowDangerousTypes=true paths=./api/... output:crd:dir=../$(GEN_CRDS)
+	cd operator && $(CONTROLLER_GEN) rbac:roleName=instantxr-operator paths=./internal/... output:rbac:dir=config/rbac
+
+# The generated files must match the types (regenerated into a scratch folder and compared), then vet,
+# unit tests and the envtest suite against a real API server.
+operator-test: $(STAMPS)/envtest $(STAMPS)/venv $(CONTROLLER_GEN)
+	@rm -rf .build/gen && mkdir -p .build/gen
+	cd operator && $(CONTROLLER_GEN) crd:allowDangerousTypes=true paths=./api/... output:crd:dir=../.build/gen/crds
+	cd operator && $(CONTROLLER_GEN) rbac:roleName=instantxr-operator paths=./internal/... output:rbac:dir=../.build/gen/rbac
+	@diff -r .build/gen/crds $(GEN_CRDS) && diff -r .build/gen/rbac operator/config/rbac || \
+	  { echo "operator: generated files are stale: run make operator-generate"; exit 1; }
+	cd operator && test -z "$$(gofmt -l .)" || { gofmt -l operator; echo "operator: gofmt"; exit 1; }
+	cd operator && go vet ./...
+	cd operator && KUBEBUILDER_ASSETS=$(ENVTEST) go test -count=1 ./...
+
 DEMO := demo-out
 demo: deps
 	$(IXR) example $(DEMO)/photos
@@ -58,6 +102,7 @@ demo: deps
 test: deps
 	$(PY) -m ruff check renderer encoder tests
 	cd web && npm test --silent
+	$(MAKE) --no-print-directory operator-test
 	$(PY) -m pytest
 
 test-fast: deps

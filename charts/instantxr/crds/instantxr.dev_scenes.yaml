@@ -1,0 +1,384 @@
+---
+apiVersion: apiextensions.k8s.io/v1
+kind: CustomResourceDefinition
+metadata:
+  annotations:
+    controller-gen.kubebuilder.io/version: v0.23.0
+  name: scenes.instantxr.dev
+spec:
+  group: instantxr.dev
+  names:
+    categories:
+    - instantxr
+    kind: Scene
+    listKind: SceneList
+    plural: scenes
+    shortNames:
+    - scn
+    singular: scene
+  scope: Namespaced
+  versions:
+  - additionalPrinterColumns:
+    - jsonPath: .status.phase
+      name: Phase
+      type: string
+    - jsonPath: .status.conditions[?(@.type=="Ready")].status
+      name: Ready
+      type: string
+    - format: float
+      jsonPath: .status.metrics.psnr
+      name: PSNR
+      type: number
+    - jsonPath: .status.metrics.registeredImages
+      name: Images
+      priority: 1
+      type: integer
+    - jsonPath: .status.artifact
+      name: Artifact
+      priority: 1
+      type: string
+    - jsonPath: .metadata.creationTimestamp
+      name: Age
+      type: date
+    name: v1alpha1
+    schema:
+      openAPIV3Schema:
+        description: 'Scene is a place made walkable: photos (and glTF assets) in,
+          a trained NeRF scene artifact out.'
+        properties:
+          apiVersion:
+            description: |-
+              APIVersion defines the versioned schema of this representation of an object.
+              Servers should convert recognized schemas to the latest internal value, and
+              may reject unrecognized values.
+              More info: https://git.k8s.io/community/contributors/devel/sig-architecture/api-conventions.md#resources
+            type: string
+          kind:
+            description: |-
+              Kind is a string value representing the REST resource this object represents.
+              Servers may infer this from the endpoint the client submits requests to.
+              Cannot be updated.
+              In CamelCase.
+              More info: https://git.k8s.io/community/contributors/devel/sig-architecture/api-conventions.md#types-kinds
+            type: string
+          metadata:
+            type: object
+          spec:
+            description: SceneSpec is what to build.
+            properties:
+              assets:
+                items:
+                  description: Asset is a glTF model placed in the scene.
+                  properties:
+                    name:
+                      description: Name identifies the asset (clients move it by this
+                        name).
+                      maxLength: 63
+                      pattern: ^[a-z0-9]([-a-z0-9]*[a-z0-9])?$
+                      type: string
+                    source:
+                      description: Source is an http(s) URL of a .glb or .gltf file,
+                        or a path inside the photo set (photos/...).
+                      maxLength: 2048
+                      minLength: 1
+                      type: string
+                    transform:
+                      description: Transform places an asset in XR "local-floor" metres.
+                      properties:
+                        rotation:
+                          description: Rotation quaternion x, y, z, w.
+                          items:
+                            type: number
+                          maxItems: 4
+                          minItems: 4
+                          type: array
+                        scale:
+                          exclusiveMinimum: true
+                          minimum: 0
+                          type: number
+                        translation:
+                          items:
+                            type: number
+                          maxItems: 3
+                          minItems: 3
+                          type: array
+                      type: object
+                  required:
+                  - name
+                  - source
+                  type: object
+                maxItems: 64
+                type: array
+                x-kubernetes-list-map-keys:
+                - name
+                x-kubernetes-list-type: map
+              photos:
+                description: 'PhotoSource is where the photos come from: an archive
+                  to download or a folder on a volume, never both.'
+                properties:
+                  hasPoses:
+                    description: 'HasPoses says the photo set carries its camera poses
+                      (transforms.json): structure from motion is skipped.'
+                    type: boolean
+                  pvc:
+                    description: PVC holding the photo folder already.
+                    properties:
+                      claimName:
+                        minLength: 1
+                        type: string
+                      path:
+                        description: Path inside the volume.
+                        pattern: ^[^.][^\s]*$
+                        type: string
+                        x-kubernetes-validations:
+                        - message: path must stay inside the volume
+                          rule: '!self.contains(''..'')'
+                    required:
+                    - claimName
+                    type: object
+                  sha256:
+                    description: SHA256 of the archive, hex; the download is refused
+                      if it differs.
+                    pattern: ^[a-f0-9]{64}$
+                    type: string
+                  url:
+                    description: URL of a .tar.gz, .tar or .zip archive of the photos
+                      (an images/ folder, optionally transforms.json).
+                    maxLength: 2048
+                    pattern: ^https?://[^\s/$.?#][^\s]*$
+                    type: string
+                type: object
+                x-kubernetes-validations:
+                - message: give exactly one of url or pvc
+                  rule: has(self.url) != has(self.pvc)
+                - message: an archive url needs its sha256
+                  rule: '!has(self.url) || has(self.sha256)'
+              resources:
+                description: Resources of the reconstruct and train containers; GPUs
+                  as nvidia.com/gpu limits.
+                properties:
+                  claims:
+                    description: |-
+                      Claims lists the names of resources, defined in spec.resourceClaims,
+                      that are used by this container.
+
+                      This field depends on the
+                      DynamicResourceAllocation feature gate.
+
+                      This field is immutable. It can only be set for containers.
+                    items:
+                      description: ResourceClaim references one entry in PodSpec.ResourceClaims.
+                      properties:
+                        name:
+                          description: |-
+                            Name must match the name of one entry in pod.spec.resourceClaims of
+                            the Pod where this field is used. It makes that resource available
+                            inside a container.
+                          type: string
+                        request:
+                          description: |-
+                            Request is the name chosen for a request in the referenced claim.
+                            If empty, everything from the claim is made available, otherwise
+                            only the result of this request.
+                          type: string
+                      required:
+                      - name
+                      type: object
+                    type: array
+                    x-kubernetes-list-map-keys:
+                    - name
+                    x-kubernetes-list-type: map
+                  limits:
+                    additionalProperties:
+                      anyOf:
+                      - type: integer
+                      - type: string
+                      pattern: ^(\+|-)?(([0-9]+(\.[0-9]*)?)|(\.[0-9]+))(([KMGTPE]i)|[numkMGTPE]|([eE](\+|-)?(([0-9]+(\.[0-9]*)?)|(\.[0-9]+))))?$
+                      x-kubernetes-int-or-string: true
+                    description: |-
+                      Limits describes the maximum amount of compute resources allowed.
+                      More info: https://kubernetes.io/docs/concepts/configuration/manage-resources-containers/
+                    type: object
+                  requests:
+                    additionalProperties:
+                      anyOf:
+                      - type: integer
+                      - type: string
+                      pattern: ^(\+|-)?(([0-9]+(\.[0-9]*)?)|(\.[0-9]+))(([KMGTPE]i)|[numkMGTPE]|([eE](\+|-)?(([0-9]+(\.[0-9]*)?)|(\.[0-9]+))))?$
+                      x-kubernetes-int-or-string: true
+                    description: |-
+                      Requests describes the minimum amount of compute resources required.
+                      If Requests is omitted for a container, it defaults to Limits if that is explicitly specified,
+                      otherwise to an implementation-defined value. Requests cannot exceed Limits.
+                      More info: https://kubernetes.io/docs/concepts/configuration/manage-resources-containers/
+                    type: object
+                type: object
+              storage:
+                default: {}
+                description: StorageSpec is the volume the scene's artifacts (photos,
+                  poses, weights) live on.
+                properties:
+                  accessMode:
+                    default: ReadWriteOnce
+                    description: ReadWriteOnce keeps renderers on one node; ReadWriteMany
+                      lets them spread.
+                    enum:
+                    - ReadWriteOnce
+                    - ReadWriteMany
+                    - ReadWriteOncePod
+                    type: string
+                  size:
+                    anyOf:
+                    - type: integer
+                    - type: string
+                    default: 10Gi
+                    pattern: ^(\+|-)?(([0-9]+(\.[0-9]*)?)|(\.[0-9]+))(([KMGTPE]i)|[numkMGTPE]|([eE](\+|-)?(([0-9]+(\.[0-9]*)?)|(\.[0-9]+))))?$
+                    x-kubernetes-int-or-string: true
+                  storageClassName:
+                    type: string
+                type: object
+              training:
+                default:
+                  duration: 10m
+                description: TrainingBudget bounds training; it stops at whichever
+                  limit comes first.
+                properties:
+                  duration:
+                    description: Wall-clock budget, e.g. "10m".
+                    type: string
+                    x-kubernetes-validations:
+                    - message: duration must be positive
+                      rule: duration(self) > duration('0s')
+                  steps:
+                    format: int64
+                    maximum: 10000000
+                    minimum: 1
+                    type: integer
+                  targetPSNR:
+                    description: Stop once held-out PSNR reaches this (dB).
+                    maximum: 80
+                    minimum: 1
+                    type: number
+                type: object
+                x-kubernetes-validations:
+                - message: give at least one of steps, duration or targetPSNR
+                  rule: has(self.steps) || has(self.duration) || has(self.targetPSNR)
+            required:
+            - photos
+            type: object
+          status:
+            description: SceneStatus is what has been built.
+            properties:
+              artifact:
+                description: 'Artifact is where the trained scene is: pvc://CLAIM/PATH.'
+                type: string
+              conditions:
+                items:
+                  description: Condition contains details for one aspect of the current
+                    state of this API Resource.
+                  properties:
+                    lastTransitionTime:
+                      description: |-
+                        lastTransitionTime is the last time the condition transitioned from one status to another.
+                        This should be when the underlying condition changed.  If that is not known, then using the time when the API field changed is acceptable.
+                      format: date-time
+                      type: string
+                    message:
+                      description: |-
+                        message is a human readable message indicating details about the transition.
+                        This may be an empty string.
+                      maxLength: 32768
+                      type: string
+                    observedGeneration:
+                      description: |-
+                        observedGeneration represents the .metadata.generation that the condition was set based upon.
+                        For instance, if .metadata.generation is currently 12, but the .status.conditions[x].observedGeneration is 9, the condition is out of date
+                        with respect to the current state of the instance.
+                      format: int64
+                      minimum: 0
+                      type: integer
+                    reason:
+                      description: |-
+                        reason contains a programmatic identifier indicating the reason for the condition's last transition.
+                        Producers of specific condition types may define expected values and meanings for this field,
+                        and whether the values are considered a guaranteed API.
+                        The value should be a CamelCase string.
+                        This field may not be empty.
+                      maxLength: 1024
+                      minLength: 1
+                      pattern: ^[A-Za-z]([A-Za-z0-9_,:]*[A-Za-z0-9_])?$
+                      type: string
+                    status:
+                      description: status of the condition, one of True, False, Unknown.
+                      enum:
+                      - "True"
+                      - "False"
+                      - Unknown
+                      type: string
+                    type:
+                      description: type of condition in CamelCase or in foo.example.com/CamelCase.
+                      maxLength: 316
+                      pattern: ^([a-z0-9]([-a-z0-9]*[a-z0-9])?(\.[a-z0-9]([-a-z0-9]*[a-z0-9])?)*/)?(([A-Za-z0-9][-A-Za-z0-9_.]*)?[A-Za-z0-9])$
+                      type: string
+                  required:
+                  - lastTransitionTime
+                  - message
+                  - reason
+                  - status
+                  - type
+                  type: object
+                type: array
+                x-kubernetes-list-map-keys:
+                - type
+                x-kubernetes-list-type: map
+              metrics:
+                description: SceneMetrics are what training reported.
+                properties:
+                  psnr:
+                    type: number
+                  registeredImages:
+                    format: int32
+                    type: integer
+                  steps:
+                    format: int64
+                    type: integer
+                  trainingSeconds:
+                    type: number
+                type: object
+              observedGeneration:
+                format: int64
+                type: integer
+              phase:
+                type: string
+              stages:
+                items:
+                  description: |-
+                    StageStatus records a stage's last run: the hash of its inputs names its output folder, so a stage whose
+                    inputs did not change is never run again.
+                  properties:
+                    done:
+                      type: boolean
+                    inputHash:
+                      type: string
+                    job:
+                      type: string
+                    name:
+                      type: string
+                    skipped:
+                      type: boolean
+                  required:
+                  - inputHash
+                  - name
+                  type: object
+                type: array
+                x-kubernetes-list-map-keys:
+                - name
+                x-kubernetes-list-type: map
+            type: object
+        required:
+        - spec
+        type: object
+    served: true
+    storage: true
+    subresources:
+      status: {}

@@ -1,0 +1,135 @@
+package v1alpha1
+
+import (
+	corev1 "k8s.io/api/core/v1"
+	metav1 "k8s.io/apimachinery/pkg/apis/meta/v1"
+)
+
+// IngressSpec exposes the session's encoder outside the cluster (WebXR needs HTTPS beyond localhost).
+type IngressSpec struct {
+	// +optional
+	ClassName *string `json:"className,omitempty"`
+	// +kubebuilder:validation:Pattern=`^[a-z0-9]([-a-z0-9.]*[a-z0-9])?$`
+	Host string `json:"host"`
+	// Secret with the TLS certificate for the host.
+	// +optional
+	TLSSecretName string `json:"tlsSecretName,omitempty"`
+}
+
+// XRSessionSpec is one live stream of a Scene.
+type XRSessionSpec struct {
+	// SceneRef names a Scene in the same namespace.
+	// +kubebuilder:validation:MinLength=1
+	SceneRef string `json:"sceneRef"`
+	// Renderers is the number of renderer pods; changing it scales the session live.
+	// +kubebuilder:validation:Minimum=0
+	// +kubebuilder:validation:Maximum=64
+	// +kubebuilder:default=1
+	// +optional
+	Renderers int32 `json:"renderers,omitempty"`
+	// EyeWidth is the rendered width of one eye in pixels; the height follows the headset's aspect.
+	// +kubebuilder:validation:Minimum=64
+	// +kubebuilder:validation:Maximum=4096
+	// +kubebuilder:default=640
+	// +optional
+	EyeWidth int32 `json:"eyeWidth,omitempty"`
+	// +kubebuilder:validation:Minimum=1
+	// +kubebuilder:validation:Maximum=120
+	// +kubebuilder:default=30
+	// +optional
+	FPS int32 `json:"fps,omitempty"`
+	// +kubebuilder:default=true
+	// +optional
+	Stereo *bool `json:"stereo,omitempty"`
+	// frames: whole frames alternate over renderers (throughput); tiles: each frame is split (latency).
+	// +kubebuilder:validation:Enum=frames;tiles
+	// +kubebuilder:default=frames
+	// +optional
+	Mode string `json:"mode,omitempty"`
+	// IdleTimeout: with no client for this long the session does what onIdle says.
+	// +kubebuilder:default="5m"
+	// +optional
+	IdleTimeout *metav1.Duration `json:"idleTimeout,omitempty"`
+	// OnIdle: ScaleToZero stops the renderers until a client connects again; End ends the session.
+	// +kubebuilder:validation:Enum=ScaleToZero;End
+	// +kubebuilder:default=ScaleToZero
+	// +optional
+	OnIdle string `json:"onIdle,omitempty"`
+	// Resources of each renderer pod (GPUs as nvidia.com/gpu limits); the chart's defaults apply when empty.
+	// +optional
+	Resources *corev1.ResourceRequirements `json:"resources,omitempty"`
+	// +optional
+	Ingress *IngressSpec `json:"ingress,omitempty"`
+}
+
+// Condition types of an XRSession (besides Ready).
+const (
+	SceneReady     = "SceneReady"
+	EncoderReady   = "EncoderReady"
+	RenderersReady = "RenderersReady"
+)
+
+// XRSession phases.
+const (
+	PhaseWaitingForScene = "WaitingForScene"
+	PhaseStarting        = "Starting"
+	PhaseStreaming       = "Ready"
+	PhaseIdle            = "Idle"
+	PhaseEnded           = "Ended"
+)
+
+// XRSessionStatus is the session as it runs.
+type XRSessionStatus struct {
+	// +optional
+	Phase string `json:"phase,omitempty"`
+	// URL of the session page; the token that opens it is in the Secret named by tokenSecret (key "url" has both).
+	// +optional
+	URL string `json:"url,omitempty"`
+	// +optional
+	TokenSecret string `json:"tokenSecret,omitempty"`
+	// +optional
+	ReadyRenderers int32 `json:"readyRenderers,omitempty"`
+	// Clients watching, as the encoder last said.
+	// +optional
+	Clients int32 `json:"clients,omitempty"`
+	// +optional
+	LastActive *metav1.Time `json:"lastActive,omitempty"`
+	// +listType=map
+	// +listMapKey=type
+	// +optional
+	Conditions []metav1.Condition `json:"conditions,omitempty"`
+	// +optional
+	ObservedGeneration int64 `json:"observedGeneration,omitempty"`
+}
+
+// XRSession streams a Ready Scene to headsets: an encoder pod and N renderer pods behind it.
+// +kubebuilder:object:root=true
+// +kubebuilder:subresource:status
+// +kubebuilder:subresource:scale:specpath=.spec.renderers,statuspath=.status.readyRenderers
+// +kubebuilder:resource:shortName=xrs,categories=instantxr
+// +kubebuilder:printcolumn:name="Scene",type=string,JSONPath=`.spec.sceneRef`
+// +kubebuilder:printcolumn:name="Phase",type=string,JSONPath=`.status.phase`
+// +kubebuilder:printcolumn:name="Renderers",type=string,JSONPath=`.status.readyRenderers`
+// +kubebuilder:printcolumn:name="Wanted",type=integer,JSONPath=`.spec.renderers`
+// +kubebuilder:printcolumn:name="Clients",type=integer,JSONPath=`.status.clients`,priority=1
+// +kubebuilder:printcolumn:name="URL",type=string,JSONPath=`.status.url`
+// +kubebuilder:printcolumn:name="Age",type=date,JSONPath=`.metadata.creationTimestamp`
+type XRSession struct {
+	metav1.TypeMeta   `json:",inline"`
+	metav1.ObjectMeta `json:"metadata,omitempty"`
+
+	Spec   XRSessionSpec   `json:"spec"`
+	Status XRSessionStatus `json:"status,omitempty"`
+}
+
+// XRSessionList is a list of XRSessions.
+// +kubebuilder:object:root=true
+type XRSessionList struct {
+	metav1.TypeMeta `json:",inline"`
+	metav1.ListMeta `json:"metadata,omitempty"`
+	Items           []XRSession `json:"items"`
+}
+
+func init() {
+	SchemeBuilder.Register(&XRSession{}, &XRSessionList{})
+}

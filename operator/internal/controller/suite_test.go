@@ -1,0 +1,147 @@
+package controller
+
+// The reconcilers against a real kube-apiserver and etcd (envtest; binaries built on this machine, found
+// through KUBEBUILDER_ASSETS), plus a real kube-controller-manager running only its garbage collector (and pvc-protection), so
+// owner references are checked by deleting things. No kubelet: pods never run here, so Job and Deployment
+// progress is written into their status by the tests, as the Job and Deployment controllers would.
+
+import (
+	"context"
+	"fmt"
+	"os"
+	"os/exec"
+	"path/filepath"
+	"testing"
+	"time"
+
+	"go.uber.org/zap/zapcore"
+	corev1 "k8s.io/api/core/v1"
+	"k8s.io/apimachinery/pkg/runtime"
+	utilruntime "k8s.io/apimachinery/pkg/util/runtime"
+	clientgoscheme "k8s.io/client-go/kubernetes/scheme"
+	ctrl "sigs.k8s.io/controller-runtime"
+	"sigs.k8s.io/controller-runtime/pkg/client"
+	"sigs.k8s.io/controller-runtime/pkg/envtest"
+	"sigs.k8s.io/controller-runtime/pkg/log/zap"
+	metricsserver "sigs.k8s.io/controller-runtime/pkg/metrics/server"
+
+	v1 "instantxr.dev/operator/api/v1alpha1"
+	"instantxr.dev/operator/internal/objects"
+)
+
+var (
+	k8s    client.Client // as a user would talk to the API server
+	scheme = runtime.NewScheme()
+	probe  = &localProbe{}
+)
+
+// localProbe points the session controller at encoders the tests run on loopback.
+type localProbe struct{ url string }
+
+func (p *localProbe) Activity(ctx context.Context, x *v1.XRSession) (Activity, error) {
+	if p.url == "" {
+		return Activity{}, fmt.Errorf("no encoder for %s", x.Name)
+	}
+	return HTTPProbe{BaseURL: func(*v1.XRSession) string { return p.url }}.Activity(ctx, x)
+}
+
+func TestMain(m *testing.M) {
+	if os.Getenv("KUBEBUILDER_ASSETS") == "" {
+		fmt.Println("skipping the envtest suite: KUBEBUILDER_ASSETS is not set (make operator-test builds the binaries)")
+		os.Exit(0)
+	}
+	ctrl.SetLogger(zap.New(zap.UseDevMode(true), zap.Level(zapcore.Level(zapLevel()))))
+	utilruntime.Must(clientgoscheme.AddToScheme(scheme))
+	utilruntime.Must(v1.AddToScheme(scheme))
+	env := &envtest.Environment{
+		CRDDirectoryPaths:     []string{filepath.Join("..", "..", "..", "charts", "instantxr", "crds")},
+		ErrorIfCRDPathMissing: true,
+	}
+	env.ControlPlane.GetAPIServer().Configure().Set("endpoint-reconciler-type", "none")
+	cfg, err := env.Start()
+	if err != nil {
+		fmt.Println("envtest:", err)
+		os.Exit(1)
+	}
+	gc, err := startGarbageCollector(env.KubeConfig)
+	if err != nil {
+		fmt.Println("kube-controller-manager:", err)
+		_ = env.Stop()
+		os.Exit(1)
+	}
+	k8s, err = client.New(cfg, client.Options{Scheme: scheme})
+	utilruntime.Must(err)
+
+	mgr, err := ctrl.NewManager(cfg, ctrl.Options{Scheme: scheme, Metrics: metricsserver.Options{BindAddress: "0"}})
+	utilruntime.Must(err)
+	rec := mgr.GetEventRecorder("instantxr-operator")
+	conf := objects.Config{}.Defaults()
+	utilruntime.Must((&SceneReconciler{Client: mgr.GetClient(), Scheme: scheme, Recorder: rec, Config: conf}).
+		SetupWithManager(mgr))
+	utilruntime.Must((&XRSessionReconciler{Client: mgr.GetClient(), Scheme: scheme, Recorder: rec, Config: conf,
+		Probe: probe, PollInterval: 200 * time.Millisecond}).SetupWithManager(mgr))
+	ctx, cancel := context.WithCancel(context.Background())
+	go func() { utilruntime.Must(mgr.Start(ctx)) }()
+
+	code := m.Run()
+	cancel()
+	_ = gc.Process.Kill()
+	_ = gc.Wait()
+	_ = env.Stop()
+	os.Exit(code)
+}
+
+func zapLevel() int8 {
+	if os.Getenv("OPERATOR_TEST_VERBOSE") != "" {
+		return -1
+	}
+	return 1 // errors only
+}
+
+// startGarbageCollector runs kube-controller-manager with only its garbage collector (and the controller that
+// lets a deleted volume claim go) against envtest.
+func startGarbageCollector(kubeconfig []byte) (*exec.Cmd, error) {
+	dir, err := os.MkdirTemp("", "kcm")
+	if err != nil {
+		return nil, err
+	}
+	kc := filepath.Join(dir, "kubeconfig")
+	if err := os.WriteFile(kc, kubeconfig, 0o600); err != nil {
+		return nil, err
+	}
+	bin := filepath.Join(os.Getenv("KUBEBUILDER_ASSETS"), "kube-controller-manager")
+	cmd := exec.Command(bin, "--kubeconfig", kc, "--controllers", "garbagecollector,pvc-protection", "--leader-elect=false",
+		"--secure-port", "0", "--use-service-account-credentials=false")
+	log, _ := os.Create(filepath.Join(dir, "kcm.log"))
+	cmd.Stdout, cmd.Stderr = log, log
+	return cmd, cmd.Start()
+}
+
+// eventually retries check until it returns nil or the timeout passes.
+func eventually(t *testing.T, timeout time.Duration, what string, check func() error) {
+	t.Helper()
+	deadline := time.Now().Add(timeout)
+	var err error
+	for time.Now().Before(deadline) {
+		if err = check(); err == nil {
+			return
+		}
+		time.Sleep(50 * time.Millisecond)
+	}
+	t.Fatalf("%s: %v", what, err)
+}
+
+var nsCount int
+
+// namespace makes a fresh namespace for one test.
+func namespace(t *testing.T) string {
+	t.Helper()
+	nsCount++
+	ns := fmt.Sprintf("t%d-%d", nsCount, time.Now().UnixNano()%100000)
+	obj := &corev1.Namespace{}
+	obj.Name = ns
+	if err := k8s.Create(context.Background(), obj); err != nil {
+		t.Fatal(err)
+	}
+	return ns
+}

@@ -1,0 +1,283 @@
+package controller
+
+import (
+	"context"
+	"encoding/json"
+	"fmt"
+	"net"
+	"net/http"
+	"os"
+	"os/exec"
+	"path/filepath"
+	"strings"
+	"testing"
+	"time"
+
+	"golang.org/x/net/websocket"
+	appsv1 "k8s.io/api/apps/v1"
+	corev1 "k8s.io/api/core/v1"
+	metav1 "k8s.io/apimachinery/pkg/apis/meta/v1"
+	"k8s.io/apimachinery/pkg/types"
+	"sigs.k8s.io/controller-runtime/pkg/client"
+
+	v1 "instantxr.dev/operator/api/v1alpha1"
+)
+
+// readyScene makes a Scene and takes it through its stages.
+func readyScene(t *testing.T, ns, name string) *v1.Scene {
+	t.Helper()
+	must(t, k8s.Create(context.Background(), newScene(ns, name)))
+	for _, stage := range []string{"fetch", "reconstruct", "train"} {
+		finishJob(t, stageJob(t, ns, name, stage), 0, `{"registered": 20, "steps": 2000, "val_psnr": 25}`)
+	}
+	return waitScene(t, ns, name, "Ready", func(s *v1.Scene) bool { return s.Status.Phase == v1.PhaseReady })
+}
+
+func newSession(ns, name, scene string, renderers int32) *v1.XRSession {
+	return &v1.XRSession{ObjectMeta: metav1.ObjectMeta{Namespace: ns, Name: name},
+		Spec: v1.XRSessionSpec{SceneRef: scene, Renderers: renderers}}
+}
+
+func getSession(t *testing.T, ns, name string) *v1.XRSession {
+	t.Helper()
+	var x v1.XRSession
+	must(t, k8s.Get(context.Background(), types.NamespacedName{Namespace: ns, Name: name}, &x))
+	return &x
+}
+
+func waitSession(t *testing.T, ns, name, what string, ok func(*v1.XRSession) bool) *v1.XRSession {
+	t.Helper()
+	var x *v1.XRSession
+	eventually(t, 15*time.Second, what, func() error {
+		x = getSession(t, ns, name)
+		if !ok(x) {
+			b, _ := json.Marshal(x.Status)
+			return fmt.Errorf("status %s", b)
+		}
+		return nil
+	})
+	return x
+}
+
+func deployment(t *testing.T, ns, name string) (*appsv1.Deployment, error) {
+	var d appsv1.Deployment
+	err := k8s.Get(context.Background(), types.NamespacedName{Namespace: ns, Name: name}, &d)
+	return &d, err
+}
+
+// markReady does what the Deployment controller and kubelets would: all wanted replicas ready.
+func markReady(t *testing.T, ns, name string) {
+	t.Helper()
+	eventually(t, 10*time.Second, "marking "+name+" ready", func() error {
+		d, err := deployment(t, ns, name)
+		if err != nil {
+			return err
+		}
+		n := *d.Spec.Replicas
+		d.Status = appsv1.DeploymentStatus{ObservedGeneration: d.Generation, Replicas: n, ReadyReplicas: n,
+			AvailableReplicas: n, UpdatedReplicas: n}
+		return k8s.Status().Update(context.Background(), d)
+	})
+}
+
+func replicas(t *testing.T, ns, name string, want int32) {
+	t.Helper()
+	eventually(t, 15*time.Second, fmt.Sprintf("%s at %d replicas", name, want), func() error {
+		d, err := deployment(t, ns, name)
+		if err != nil {
+			return err
+		}
+		if *d.Spec.Replicas != want {
+			return fmt.Errorf("%d replicas", *d.Spec.Replicas)
+		}
+		return nil
+	})
+}
+
+func TestASessionWaitsForItsSceneThenRunsScalesAndIsCleanedUp(t *testing.T) {
+	ns := namespace(t)
+	probe.url = ""
+	must(t, k8s.Create(context.Background(), newSession(ns, "demo", "room", 2)))
+	x := waitSession(t, ns, "demo", "waiting for the scene", func(x *v1.XRSession) bool {
+		return x.Status.Phase == v1.PhaseWaitingForScene
+	})
+	if c := condition(x.Status.Conditions, v1.SceneReady); !strings.Contains(c.Message, `scene "room" does not exist`) {
+		t.Errorf("SceneReady %+v", c)
+	}
+	if _, err := deployment(t, ns, "demo-encoder"); err == nil {
+		t.Fatal("an encoder started before its scene was ready")
+	}
+
+	scene := readyScene(t, ns, "room")
+	eventually(t, 15*time.Second, "the encoder and renderers", func() error {
+		if _, err := deployment(t, ns, "demo-renderer"); err != nil {
+			return err
+		}
+		_, err := deployment(t, ns, "demo-encoder")
+		return err
+	})
+	enc, _ := deployment(t, ns, "demo-encoder")
+	args := strings.Join(enc.Spec.Template.Spec.Containers[0].Args, " ")
+	if !strings.Contains(args, "--eye-width 640 --fps 30 --mode frames") || !strings.Contains(args, "--token $(SESSION_TOKEN)") {
+		t.Errorf("encoder runs %q", args)
+	}
+	ren, _ := deployment(t, ns, "demo-renderer")
+	rc := ren.Spec.Template.Spec.Containers[0]
+	if *ren.Spec.Replicas != 2 || !strings.Contains(strings.Join(rc.Args, " "), "/data/"+filepath.Base(scene.Status.Artifact)) ||
+		!strings.Contains(strings.Join(rc.Args, " "), "ws://demo-encoder:8080/renderers") {
+		t.Errorf("renderers: %d replicas, %q", *ren.Spec.Replicas, rc.Args)
+	}
+	if v := ren.Spec.Template.Spec.Volumes[0].PersistentVolumeClaim; v == nil || v.ClaimName != "room-data" || !v.ReadOnly {
+		t.Errorf("renderer volume %+v", ren.Spec.Template.Spec.Volumes[0])
+	}
+	var svc corev1.Service
+	must(t, k8s.Get(context.Background(), types.NamespacedName{Namespace: ns, Name: "demo-encoder"}, &svc))
+	var sec corev1.Secret
+	must(t, k8s.Get(context.Background(), types.NamespacedName{Namespace: ns, Name: "demo-token"}, &sec))
+	tok := string(sec.Data["token"])
+	if len(tok) < 30 || string(sec.Data["url"]) != "http://demo-encoder."+ns+".svc:8080/?token="+tok {
+		t.Errorf("token secret %q / %q", tok, sec.Data["url"])
+	}
+
+	markReady(t, ns, "demo-encoder")
+	markReady(t, ns, "demo-renderer")
+	x = waitSession(t, ns, "demo", "Ready", func(x *v1.XRSession) bool { return x.Status.Phase == v1.PhaseStreaming })
+	if x.Status.ReadyRenderers != 2 || x.Status.URL != "http://demo-encoder."+ns+".svc:8080/" || x.Status.TokenSecret != "demo-token" {
+		t.Errorf("status %+v", x.Status)
+	}
+	if tok2 := string(sec.Data["token"]); tok2 != tok {
+		t.Error("the token changed")
+	}
+
+	// Scale live: more renderers, through the spec (or kubectl scale, through the scale subresource).
+	x.Spec.Renderers = 4
+	must(t, k8s.Update(context.Background(), x))
+	replicas(t, ns, "demo-renderer", 4)
+	waitSession(t, ns, "demo", "Starting while the new renderers come up", func(x *v1.XRSession) bool {
+		return x.Status.Phase == v1.PhaseStarting && x.Status.ObservedGeneration == x.Generation
+	})
+	markReady(t, ns, "demo-renderer")
+	waitSession(t, ns, "demo", "4 renderers ready", func(x *v1.XRSession) bool {
+		return x.Status.ReadyRenderers == 4 && x.Status.Phase == v1.PhaseStreaming
+	})
+	expectEvents(t, ns, "demo", "SceneReady", "TokenCreated", "PhaseReady")
+
+	must(t, k8s.Delete(context.Background(), x))
+	eventually(t, 30*time.Second, "the session's objects deleted with it", func() error {
+		var ds appsv1.DeploymentList
+		var ss corev1.SecretList
+		must(t, k8s.List(context.Background(), &ds, client.InNamespace(ns)))
+		must(t, k8s.List(context.Background(), &ss, client.InNamespace(ns), client.MatchingLabels{"instantxr.dev/session": "demo"}))
+		if len(ds.Items)+len(ss.Items) > 0 {
+			return fmt.Errorf("%d deployments, %d secrets left", len(ds.Items), len(ss.Items))
+		}
+		return nil
+	})
+}
+
+// startEncoder runs the real encoder (`instantxr encoder`) on loopback; the session controller's probe asks it
+// who is watching, as it asks an encoder pod in a cluster.
+func startEncoder(t *testing.T, token string) string {
+	t.Helper()
+	py := os.Getenv("INSTANTXR_PYTHON")
+	if py == "" {
+		py, _ = filepath.Abs(filepath.Join("..", "..", "..", ".venv", "bin", "python"))
+	}
+	if _, err := os.Stat(py); err != nil {
+		t.Skipf("needs the project's Python (%s) for a real encoder: run make deps", py)
+	}
+	l, err := net.Listen("tcp", "127.0.0.1:0")
+	must(t, err)
+	port := l.Addr().(*net.TCPAddr).Port
+	l.Close()
+	cmd := exec.Command(py, "-m", "instantxr.renderer.cli", "encoder", "--port", fmt.Sprint(port), "--token", token,
+		"--eye-width", "64")
+	cmd.Stderr = os.Stderr
+	must(t, cmd.Start())
+	t.Cleanup(func() { _ = cmd.Process.Kill(); _ = cmd.Wait() })
+	url := fmt.Sprintf("http://127.0.0.1:%d", port)
+	eventually(t, 30*time.Second, "the encoder", func() error {
+		resp, err := http.Get(url + "/status")
+		if err == nil {
+			resp.Body.Close()
+		}
+		return err
+	})
+	return url
+}
+
+// watchSession is a headset: it says hello with the token and stays until closed.
+func watchSession(t *testing.T, base, token string) *websocket.Conn {
+	t.Helper()
+	ws, err := websocket.Dial(strings.Replace(base, "http", "ws", 1)+"/session", "", base)
+	must(t, err)
+	proj := []float64{1, 0, 0, 0, 0, 1.33, 0, 0, 0, 0, -1, -1, 0, 0, -0.1, 0}
+	hello := map[string]any{"type": "hello", "version": 1, "token": token,
+		"eyes": []any{map[string]any{"viewport": []int{0, 0, 64, 48}, "projection": proj}}}
+	must(t, websocket.JSON.Send(ws, hello))
+	var config map[string]any
+	must(t, websocket.JSON.Receive(ws, &config))
+	if config["type"] != "config" {
+		t.Fatalf("the encoder answered %v", config)
+	}
+	return ws
+}
+
+func TestAnIdleSessionScalesToZeroAndComesBackWhenAClientConnects(t *testing.T) {
+	ns := namespace(t)
+	probe.url = startEncoder(t, "tok")
+	defer func() { probe.url = "" }()
+	readyScene(t, ns, "room")
+	x := newSession(ns, "idle", "room", 3)
+	x.Spec.IdleTimeout = &metav1.Duration{Duration: 1500 * time.Millisecond}
+	must(t, k8s.Create(context.Background(), x))
+	replicas(t, ns, "idle-renderer", 3)
+	markReady(t, ns, "idle-encoder")
+	markReady(t, ns, "idle-renderer")
+
+	replicas(t, ns, "idle-renderer", 0) // nobody watched for 1.5 s
+	x = waitSession(t, ns, "idle", "Idle", func(x *v1.XRSession) bool { return x.Status.Phase == v1.PhaseIdle })
+	if c := condition(x.Status.Conditions, v1.Ready); c.Reason != "Idle" {
+		t.Errorf("Ready while idle: %+v", c)
+	}
+
+	ws := watchSession(t, probe.url, "tok")
+	replicas(t, ns, "idle-renderer", 3) // a client: the renderers come back
+	waitSession(t, ns, "idle", "a client counted", func(x *v1.XRSession) bool {
+		return x.Status.Clients == 1 && x.Status.Phase != v1.PhaseIdle
+	})
+	time.Sleep(2 * time.Second) // longer than the timeout, but someone is watching
+	replicas(t, ns, "idle-renderer", 3)
+
+	ws.Close()
+	replicas(t, ns, "idle-renderer", 0)
+	expectEvents(t, ns, "idle", "PhaseIdle")
+}
+
+func TestAnIdleSessionThatShouldEndEnds(t *testing.T) {
+	ns := namespace(t)
+	probe.url = startEncoder(t, "tok")
+	defer func() { probe.url = "" }()
+	readyScene(t, ns, "room")
+	x := newSession(ns, "brief", "room", 1)
+	x.Spec.IdleTimeout = &metav1.Duration{Duration: time.Second}
+	x.Spec.OnIdle = "End"
+	must(t, k8s.Create(context.Background(), x))
+	replicas(t, ns, "brief-renderer", 1)
+	markReady(t, ns, "brief-encoder")
+	x = waitSession(t, ns, "brief", "Ended", func(x *v1.XRSession) bool { return x.Status.Phase == v1.PhaseEnded })
+	if c := condition(x.Status.Conditions, v1.Ready); c.Reason != "Ended" || x.Status.URL != "" {
+		t.Errorf("ended session: %+v", x.Status)
+	}
+	eventually(t, 10*time.Second, "its pods and service gone", func() error {
+		var ds appsv1.DeploymentList
+		var svcs corev1.ServiceList
+		must(t, k8s.List(context.Background(), &ds, client.InNamespace(ns)))
+		must(t, k8s.List(context.Background(), &svcs, client.InNamespace(ns)))
+		if len(ds.Items)+len(svcs.Items) > 0 {
+			return fmt.Errorf("%d deployments, %d services", len(ds.Items), len(svcs.Items))
+		}
+		return nil
+	})
+	expectEvents(t, ns, "brief", "Ended")
+}

@@ -1,0 +1,167 @@
+package objects
+
+import (
+	"strings"
+	"testing"
+	"time"
+
+	corev1 "k8s.io/api/core/v1"
+	"k8s.io/apimachinery/pkg/api/resource"
+	metav1 "k8s.io/apimachinery/pkg/apis/meta/v1"
+
+	v1 "instantxr.dev/operator/api/v1alpha1"
+)
+
+const sha = "0123456789abcdef0123456789abcdef0123456789abcdef0123456789abcdef"
+
+func scene() *v1.Scene {
+	steps := int64(3000)
+	return &v1.Scene{ObjectMeta: metav1.ObjectMeta{Name: "room", Namespace: "ns"}, Spec: v1.SceneSpec{
+		Photos:   v1.PhotoSource{URL: "https://x/room.tar.gz", SHA256: sha},
+		Training: v1.TrainingBudget{Steps: &steps, Duration: &metav1.Duration{Duration: 10 * time.Minute}},
+	}}
+}
+
+func TestAStageHashCoversItsInputsAndEveryEarlierStage(t *testing.T) {
+	a := Plan(scene())
+	if len(a) != 4 || a[0].Name != StageFetch || a[3].Name != StageAssets || !a[3].Skip || a[1].Skip {
+		t.Fatalf("plan %+v", a)
+	}
+	s := scene()
+	steps := int64(9000)
+	s.Spec.Training.Steps = &steps
+	b := Plan(s)
+	if a[0].Hash != b[0].Hash || a[1].Hash != b[1].Hash || a[2].Hash == b[2].Hash || a[3].Hash == b[3].Hash {
+		t.Error("a training change must rerun training and what follows, nothing before")
+	}
+	s = scene()
+	s.Spec.Photos.SHA256 = strings.Repeat("f", 64)
+	c := Plan(s)
+	for i := range c {
+		if c[i].Hash == a[i].Hash {
+			t.Errorf("new photos must rerun %s", c[i].Name)
+		}
+	}
+	s = scene()
+	s.Spec.Assets = []v1.Asset{{Name: "cube", Source: "https://x/cube.glb"}}
+	d := Plan(s)
+	if d[2].Hash != a[2].Hash || d[3].Hash == a[3].Hash || d[3].Skip {
+		t.Error("an asset change reruns only the assets stage")
+	}
+	s = scene()
+	s.Spec.Photos.HasPoses = true
+	if p := Plan(s); !p[1].Skip || p[2].Hash == a[2].Hash {
+		t.Error("given poses skip SfM (and change what training starts from)")
+	}
+}
+
+func TestStageJobs(t *testing.T) {
+	s := scene()
+	plan := Plan(s)
+	cfg := Config{NodeSelector: map[string]string{"gpu": "yes"}}.Defaults()
+	fetch := StageJob(s, plan, 0, cfg)
+	c := fetch.Spec.Template.Spec.Containers[0]
+	want := []string{"fetch", "https://x/room.tar.gz", "--sha256", sha, "--out", photosDir(plan), "--report", ReportPath}
+	if strings.Join(c.Args, " ") != strings.Join(want, " ") || c.Command[0] != "instantxr" || c.Image != cfg.RendererImage {
+		t.Errorf("fetch container %v %v %s", c.Command, c.Args, c.Image)
+	}
+	if c.TerminationMessagePolicy != corev1.TerminationMessageFallbackToLogsOnError || *fetch.Spec.BackoffLimit != 2 {
+		t.Error("failures must say why (the log's end when no report was written) and retry twice")
+	}
+	ps := fetch.Spec.Template.Spec
+	if !*ps.SecurityContext.RunAsNonRoot || *ps.AutomountServiceAccountToken || !*c.SecurityContext.ReadOnlyRootFilesystem ||
+		*c.SecurityContext.AllowPrivilegeEscalation || ps.NodeSelector["gpu"] != "yes" {
+		t.Error("workloads run non-root, read-only, without API credentials, where the config schedules them")
+	}
+	if !strings.HasPrefix(fetch.Name, "room-fetch-") || len(fetch.Name) != len("room-fetch-")+10 {
+		t.Errorf("job name %q", fetch.Name)
+	}
+	s.Spec.Resources = corev1.ResourceRequirements{Limits: corev1.ResourceList{"nvidia.com/gpu": resource.MustParse("1")}}
+	train := StageJob(s, plan, 2, cfg)
+	tc := train.Spec.Template.Spec.Containers[0]
+	if a := strings.Join(tc.Args, " "); !strings.Contains(a, "train "+posesDir(plan)+" "+SceneDir(plan)+" --steps 3000 --seconds 600") {
+		t.Errorf("train args %q", a)
+	}
+	if tc.Resources.Limits["nvidia.com/gpu"] != resource.MustParse("1") || *train.Spec.ActiveDeadlineSeconds != 600+1800 {
+		t.Error("training gets the scene's GPUs and a deadline past its budget")
+	}
+	if len(train.Spec.Template.Spec.InitContainers) != 0 {
+		t.Error("no pose import when SfM made the poses")
+	}
+}
+
+func TestPhotosOnAVolumeAreMountedReadOnly(t *testing.T) {
+	s := scene()
+	s.Spec.Photos = v1.PhotoSource{PVC: &v1.PVCPath{ClaimName: "uploads", Path: "room1"}, HasPoses: true}
+	plan := Plan(s)
+	job := StageJob(s, plan, 0, Config{}.Defaults())
+	vols := job.Spec.Template.Spec.Volumes
+	if len(vols) != 3 || vols[2].PersistentVolumeClaim.ClaimName != "uploads" || !vols[2].PersistentVolumeClaim.ReadOnly {
+		t.Errorf("volumes %+v", vols)
+	}
+	if a := job.Spec.Template.Spec.Containers[0].Args; a[1] != "/source/room1" {
+		t.Errorf("fetch args %v", a)
+	}
+	train := StageJob(s, plan, 2, Config{}.Defaults())
+	if ic := train.Spec.Template.Spec.InitContainers; len(ic) != 1 || ic[0].Args[len(ic[0].Args)-1] != "--require-poses" {
+		t.Errorf("init containers %+v", ic)
+	}
+}
+
+func TestNamesFitADNSLabelAndKeepTheirHash(t *testing.T) {
+	long := strings.Repeat("a", 80)
+	n := name(long, "train", "0123456789")
+	if len(n) > 63 || !strings.HasSuffix(n, "-train-0123456789") {
+		t.Errorf("%q (%d)", n, len(n))
+	}
+	if name("room", "data") != "room-data" {
+		t.Error(name("room", "data"))
+	}
+}
+
+func TestSessionObjects(t *testing.T) {
+	x := &v1.XRSession{ObjectMeta: metav1.ObjectMeta{Name: "s", Namespace: "ns"},
+		Spec: v1.XRSessionSpec{SceneRef: "room", Renderers: 3, EyeWidth: 800, FPS: 72, Mode: "tiles", Stereo: ptr(false)}}
+	cfg := Config{RendererResources: corev1.ResourceRequirements{Limits: corev1.ResourceList{
+		"nvidia.com/gpu": resource.MustParse("1")}}}.Defaults()
+	enc := EncoderDeployment(x, cfg)
+	a := strings.Join(enc.Spec.Template.Spec.Containers[0].Args, " ")
+	if !strings.Contains(a, "--eye-width 800 --fps 72 --mode tiles --mono") || *enc.Spec.Replicas != 1 {
+		t.Errorf("encoder %q", a)
+	}
+	if env := enc.Spec.Template.Spec.Containers[0].Env[0]; env.ValueFrom.SecretKeyRef.Name != "s-token" {
+		t.Error("the token comes from the session's secret, never the pod spec")
+	}
+	r := RendererDeployment(x, scene(), "/data/scene-abc", 3, cfg)
+	rc := r.Spec.Template.Spec.Containers[0]
+	if *r.Spec.Replicas != 3 || rc.Resources.Limits["nvidia.com/gpu"] != resource.MustParse("1") ||
+		rc.Args[1] != "/data/scene-abc" || !rc.VolumeMounts[0].ReadOnly {
+		t.Errorf("renderer %v %+v", rc.Args, rc.Resources)
+	}
+	x.Spec.Resources = &corev1.ResourceRequirements{Limits: corev1.ResourceList{"nvidia.com/gpu": resource.MustParse("2")}}
+	if g := RendererDeployment(x, scene(), "/d", 1, cfg).Spec.Template.Spec.Containers[0].Resources.Limits["nvidia.com/gpu"]; g != resource.MustParse("2") {
+		t.Error("the session's resources override the chart's defaults")
+	}
+	if ServiceURL(x) != "http://s-encoder.ns.svc:8080/" {
+		t.Error(ServiceURL(x))
+	}
+	x.Spec.Ingress = &v1.IngressSpec{Host: "xr.example.com", TLSSecretName: "tls"}
+	ing := Ingress(x, Config{IngressClass: "nginx"})
+	if ServiceURL(x) != "https://xr.example.com/" || *ing.Spec.IngressClassName != "nginx" || ing.Spec.TLS[0].SecretName != "tls" {
+		t.Errorf("ingress %+v", ing.Spec)
+	}
+	sec := Secret(x, "T", "R")
+	if sec.StringData[KeyURL] != "https://xr.example.com/?token=T" || sec.StringData[KeyRendererToken] != "R" {
+		t.Errorf("secret %+v", sec.StringData)
+	}
+}
+
+func TestReports(t *testing.T) {
+	r, ok := ParseReport(`{"steps": 10, "val_psnr": 25.5, "train_seconds": 3.5, "registered": 20}`)
+	if !ok || r.Steps != 10 || r.PSNR != 25.5 || r.Registered != 20 {
+		t.Errorf("%+v", r)
+	}
+	if _, ok := ParseReport("Traceback (most recent call last):"); ok {
+		t.Error("a crash log is not a report")
+	}
+}

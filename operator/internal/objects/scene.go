@@ -1,0 +1,221 @@
+package objects
+
+import (
+	"crypto/sha256"
+	"encoding/hex"
+	"encoding/json"
+	"fmt"
+	"path"
+	"strconv"
+
+	batchv1 "k8s.io/api/batch/v1"
+	corev1 "k8s.io/api/core/v1"
+	metav1 "k8s.io/apimachinery/pkg/apis/meta/v1"
+
+	v1 "instantxr.dev/operator/api/v1alpha1"
+)
+
+// Stage names, in the order they run.
+const (
+	StageFetch       = "fetch"
+	StageReconstruct = "reconstruct"
+	StageTrain       = "train"
+	StageAssets      = "assets"
+)
+
+// Stage is one step of a Scene's pipeline. Its hash covers its own inputs and every earlier stage's, and
+// names its output folder on the Scene's volume, so a spec change reruns exactly the stages it reaches.
+type Stage struct {
+	Name string
+	Hash string // hex sha256
+	// Skip: nothing to do for this spec (SfM when the photos carry poses, assets when there are none).
+	Skip bool
+}
+
+func digest(parts ...any) string {
+	h := sha256.New()
+	for _, p := range parts {
+		b, _ := json.Marshal(p) // plain data: never fails
+		h.Write(b)
+		h.Write([]byte{0})
+	}
+	return hex.EncodeToString(h.Sum(nil))
+}
+
+// Plan is the Scene's pipeline for its current spec.
+func Plan(s *v1.Scene) []Stage {
+	ph := s.Spec.Photos
+	fetch := digest("fetch/1", ph.URL, ph.SHA256, ph.PVC)
+	recon := digest("reconstruct/1", fetch, ph.HasPoses)
+	train := digest("train/1", recon, s.Spec.Training)
+	assets := digest("assets/1", train, s.Spec.Assets)
+	return []Stage{
+		{Name: StageFetch, Hash: fetch},
+		{Name: StageReconstruct, Hash: recon, Skip: ph.HasPoses},
+		{Name: StageTrain, Hash: train},
+		{Name: StageAssets, Hash: assets, Skip: len(s.Spec.Assets) == 0},
+	}
+}
+
+func short(hash string) string { return hash[:10] }
+
+// Folders on the Scene's volume, each named by the hash of what made it.
+func photosDir(p []Stage) string { return path.Join(DataMount, "photos-"+short(p[0].Hash)) }
+func posesDir(p []Stage) string  { return path.Join(DataMount, "poses-"+short(p[1].Hash)) }
+
+// SceneDir is the trained scene artifact's folder (the assets stage adds its models there).
+func SceneDir(p []Stage) string { return path.Join(DataMount, "scene-"+short(p[2].Hash)) }
+
+// DataClaim is the name of the PersistentVolumeClaim a Scene's artifacts live on.
+func DataClaim(s *v1.Scene) string { return name(s.Name, "data") }
+
+// ArtifactURI is where Ready status points: pvc://CLAIM/FOLDER.
+func ArtifactURI(s *v1.Scene, p []Stage) string {
+	return "pvc://" + DataClaim(s) + "/" + path.Base(SceneDir(p))
+}
+
+// JobName is the Job of a stage for one input hash.
+func JobName(s *v1.Scene, st Stage) string { return name(s.Name, st.Name, short(st.Hash)) }
+
+// DataPVC is the Scene's volume.
+func DataPVC(s *v1.Scene) *corev1.PersistentVolumeClaim {
+	st := s.Spec.Storage
+	mode := st.AccessMode
+	if mode == "" {
+		mode = corev1.ReadWriteOnce
+	}
+	pvc := &corev1.PersistentVolumeClaim{
+		ObjectMeta: metav1.ObjectMeta{Name: DataClaim(s), Namespace: s.Namespace,
+			Labels: labels("scene-data", map[string]string{LabelScene: s.Name})},
+		Spec: corev1.PersistentVolumeClaimSpec{
+			AccessModes:      []corev1.PersistentVolumeAccessMode{mode},
+			StorageClassName: st.StorageClassName,
+			Resources:        corev1.VolumeResourceRequirements{Requests: corev1.ResourceList{corev1.ResourceStorage: st.Size}},
+		},
+	}
+	if st.Size.IsZero() {
+		pvc.Spec.Resources.Requests[corev1.ResourceStorage] = mustQuantity("10Gi")
+	}
+	return pvc
+}
+
+// ReportPath is where every stage writes its one-line JSON result (the container's termination message).
+const ReportPath = "/dev/termination-log"
+
+// StageJob is the Job that runs one stage with the renderer image's `instantxr` commands.
+func StageJob(s *v1.Scene, plan []Stage, i int, cfg Config) *batchv1.Job {
+	st := plan[i]
+	vols := []corev1.Volume{{Name: "data", VolumeSource: corev1.VolumeSource{
+		PersistentVolumeClaim: &corev1.PersistentVolumeClaimVolumeSource{ClaimName: DataClaim(s)}}}}
+	mounts := []corev1.VolumeMount{{Name: "data", MountPath: DataMount}, {Name: "tmp", MountPath: "/tmp"}}
+	vols = append(vols, corev1.Volume{Name: "tmp", VolumeSource: corev1.VolumeSource{EmptyDir: &corev1.EmptyDirVolumeSource{}}})
+	var init []corev1.Container
+	var args []string
+	resources := corev1.ResourceRequirements{}
+	var deadline *int64
+	switch st.Name {
+	case StageFetch:
+		ph := s.Spec.Photos
+		if ph.PVC != nil {
+			vols = append(vols, corev1.Volume{Name: "source", VolumeSource: corev1.VolumeSource{
+				PersistentVolumeClaim: &corev1.PersistentVolumeClaimVolumeSource{ClaimName: ph.PVC.ClaimName, ReadOnly: true}}})
+			mounts = append(mounts, corev1.VolumeMount{Name: "source", MountPath: "/source", ReadOnly: true})
+			args = []string{"fetch", path.Join("/source", ph.PVC.Path)}
+		} else {
+			args = []string{"fetch", ph.URL, "--sha256", ph.SHA256}
+		}
+		args = append(args, "--out", photosDir(plan))
+	case StageReconstruct:
+		args = []string{"reconstruct", photosDir(plan), posesDir(plan), "--force-sfm"}
+		resources = s.Spec.Resources
+	case StageTrain:
+		if s.Spec.Photos.HasPoses { // the photos' own poses, imported (no SfM) before training, in the same pod
+			init = append(init, workload("import-poses", cfg, []string{"reconstruct", photosDir(plan), posesDir(plan),
+				"--require-poses"}, mounts, corev1.ResourceRequirements{}))
+		}
+		args = append([]string{"train", posesDir(plan), SceneDir(plan)}, trainArgs(s.Spec.Training)...)
+		resources = s.Spec.Resources
+		if d := s.Spec.Training.Duration; d != nil {
+			deadline = ptr(int64(d.Seconds()) + 1800) // the budget, plus loading and saving
+		}
+	case StageAssets:
+		spec, _ := json.Marshal(s.Spec.Assets)
+		args = []string{"asset", "sync", SceneDir(plan), "--photos", photosDir(plan), "--spec", string(spec)}
+	}
+	args = append(args, "--report", ReportPath)
+	c := workload(st.Name, cfg, args, mounts, resources)
+	return &batchv1.Job{
+		ObjectMeta: metav1.ObjectMeta{Name: JobName(s, st), Namespace: s.Namespace,
+			Labels:      labels("scene-"+st.Name, map[string]string{LabelScene: s.Name, LabelStage: st.Name}),
+			Annotations: map[string]string{"instantxr.dev/input-hash": st.Hash}},
+		Spec: batchv1.JobSpec{
+			BackoffLimit:          ptr(int32(2)), // the Job controller retries a failed pod with exponential backoff
+			ActiveDeadlineSeconds: deadline,
+			Template: corev1.PodTemplateSpec{
+				ObjectMeta: metav1.ObjectMeta{Labels: labels("scene-"+st.Name, map[string]string{LabelScene: s.Name})},
+				Spec: corev1.PodSpec{
+					RestartPolicy:                corev1.RestartPolicyNever,
+					InitContainers:               init,
+					Containers:                   []corev1.Container{c},
+					Volumes:                      vols,
+					SecurityContext:              podSecurity(),
+					ServiceAccountName:           cfg.ServiceAccount,
+					AutomountServiceAccountToken: ptr(false),
+					NodeSelector:                 cfg.NodeSelector,
+					Tolerations:                  cfg.Tolerations,
+				},
+			},
+		},
+	}
+}
+
+func workload(nm string, cfg Config, args []string, mounts []corev1.VolumeMount,
+	res corev1.ResourceRequirements) corev1.Container {
+	return corev1.Container{
+		Name: nm, Image: cfg.RendererImage, ImagePullPolicy: cfg.PullPolicy,
+		Command: []string{"instantxr"}, Args: args, VolumeMounts: mounts, Resources: res,
+		TerminationMessagePath: ReportPath, TerminationMessagePolicy: corev1.TerminationMessageFallbackToLogsOnError,
+		SecurityContext: containerSecurity(true),
+		Env:             []corev1.EnvVar{{Name: "HOME", Value: "/tmp"}}, // caches (torch, matplotlib) go to the emptyDir
+	}
+}
+
+func trainArgs(b v1.TrainingBudget) []string {
+	var a []string
+	if b.Steps != nil {
+		a = append(a, "--steps", strconv.FormatInt(*b.Steps, 10))
+	} else {
+		a = append(a, "--steps", "10000000") // bounded by time or quality instead
+	}
+	if b.Duration != nil {
+		a = append(a, "--seconds", strconv.FormatFloat(b.Duration.Seconds(), 'f', -1, 64))
+	}
+	if b.TargetPSNR != nil {
+		a = append(a, "--target-psnr", strconv.FormatFloat(*b.TargetPSNR, 'f', -1, 64))
+	}
+	return a
+}
+
+// Report is what a stage's command wrote to its termination message.
+type Report struct {
+	Registered int32   `json:"registered,omitempty"`
+	Steps      int64   `json:"steps,omitempty"`
+	PSNR       float64 `json:"val_psnr,omitempty"`
+	Seconds    float64 `json:"train_seconds,omitempty"`
+	Skipped    bool    `json:"skipped,omitempty"`
+}
+
+// ParseReport reads a termination message; an empty or non-JSON one (a crash's last log lines) gives ok false.
+func ParseReport(msg string) (Report, bool) {
+	var r Report
+	if err := json.Unmarshal([]byte(msg), &r); err != nil {
+		return Report{}, false
+	}
+	return r, true
+}
+
+// Describe is a short account of a stage for events and conditions.
+func Describe(st Stage) string { return fmt.Sprintf("%s (inputs %s)", st.Name, short(st.Hash)) }
+
+// SceneDirOf is the folder, as mounted, of an artifact URI pvc://CLAIM/FOLDER.
+func SceneDirOf(artifact string) string { return path.Join(DataMount, path.Base(artifact)) }

@@ -1,0 +1,168 @@
+package objects
+
+import (
+	"fmt"
+	"strconv"
+
+	appsv1 "k8s.io/api/apps/v1"
+	corev1 "k8s.io/api/core/v1"
+	networkingv1 "k8s.io/api/networking/v1"
+	metav1 "k8s.io/apimachinery/pkg/apis/meta/v1"
+	"k8s.io/apimachinery/pkg/util/intstr"
+
+	v1 "instantxr.dev/operator/api/v1alpha1"
+)
+
+// Names of a session's objects.
+func EncoderName(x *v1.XRSession) string  { return name(x.Name, "encoder") }
+func RendererName(x *v1.XRSession) string { return name(x.Name, "renderer") }
+func TokenSecret(x *v1.XRSession) string  { return name(x.Name, "token") }
+
+// Keys of the token Secret.
+const (
+	KeyToken         = "token"          // opens the session page
+	KeyRendererToken = "renderer-token" // lets a renderer join the encoder
+	KeyURL           = "url"            // the page with its token
+)
+
+// ServiceURL is how the session page is reached: through the Ingress when there is one, else in-cluster.
+func ServiceURL(x *v1.XRSession) string {
+	if in := x.Spec.Ingress; in != nil {
+		scheme := "http"
+		if in.TLSSecretName != "" {
+			scheme = "https"
+		}
+		return fmt.Sprintf("%s://%s/", scheme, in.Host)
+	}
+	return fmt.Sprintf("http://%s.%s.svc:%d/", EncoderName(x), x.Namespace, EncoderPort)
+}
+
+// Secret holds the session's tokens, made once by the reconciler.
+func Secret(x *v1.XRSession, token, rendererToken string) *corev1.Secret {
+	return &corev1.Secret{
+		ObjectMeta: metav1.ObjectMeta{Name: TokenSecret(x), Namespace: x.Namespace,
+			Labels: labels("session-token", map[string]string{LabelSession: x.Name})},
+		Type: corev1.SecretTypeOpaque,
+		StringData: map[string]string{KeyToken: token, KeyRendererToken: rendererToken,
+			KeyURL: ServiceURL(x) + "?token=" + token},
+	}
+}
+
+func secretEnv(x *v1.XRSession, env, key string) corev1.EnvVar {
+	return corev1.EnvVar{Name: env, ValueFrom: &corev1.EnvVarSource{SecretKeyRef: &corev1.SecretKeySelector{
+		LocalObjectReference: corev1.LocalObjectReference{Name: TokenSecret(x)}, Key: key}}}
+}
+
+func sessionPodSpec(cfg Config, c corev1.Container, vols []corev1.Volume) corev1.PodSpec {
+	return corev1.PodSpec{
+		Containers: []corev1.Container{c}, Volumes: vols, SecurityContext: podSecurity(),
+		ServiceAccountName: cfg.ServiceAccount, AutomountServiceAccountToken: ptr(false),
+		NodeSelector: cfg.NodeSelector, Tolerations: cfg.Tolerations,
+	}
+}
+
+// EncoderDeployment is the session server: the page, the client and renderer WebSockets, H.264.
+func EncoderDeployment(x *v1.XRSession, cfg Config) *appsv1.Deployment {
+	sel := map[string]string{LabelSession: x.Name, LabelComponent: "encoder"}
+	args := []string{"encoder", "--host", "0.0.0.0", "--port", strconv.Itoa(EncoderPort),
+		"--token", "$(SESSION_TOKEN)", "--renderer-token", "$(RENDERER_TOKEN)",
+		"--eye-width", strconv.Itoa(int(x.Spec.EyeWidth)), "--fps", strconv.Itoa(int(x.Spec.FPS)),
+		"--mode", x.Spec.Mode}
+	if x.Spec.Stereo != nil && !*x.Spec.Stereo {
+		args = append(args, "--mono")
+	}
+	probe := &corev1.Probe{ProbeHandler: corev1.ProbeHandler{HTTPGet: &corev1.HTTPGetAction{
+		Path: "/status", Port: intstr.FromInt32(EncoderPort)}}, PeriodSeconds: 5}
+	c := corev1.Container{
+		Name: "encoder", Image: cfg.EncoderImage, ImagePullPolicy: cfg.PullPolicy,
+		Command: []string{"instantxr"}, Args: args,
+		Env: []corev1.EnvVar{secretEnv(x, "SESSION_TOKEN", KeyToken), secretEnv(x, "RENDERER_TOKEN", KeyRendererToken),
+			{Name: "HOME", Value: "/tmp"}},
+		Ports:          []corev1.ContainerPort{{Name: "http", ContainerPort: EncoderPort}},
+		ReadinessProbe: probe, LivenessProbe: probe.DeepCopy(),
+		VolumeMounts:    []corev1.VolumeMount{{Name: "tmp", MountPath: "/tmp"}},
+		SecurityContext: containerSecurity(true),
+	}
+	vols := []corev1.Volume{{Name: "tmp", VolumeSource: corev1.VolumeSource{EmptyDir: &corev1.EmptyDirVolumeSource{}}}}
+	return &appsv1.Deployment{
+		ObjectMeta: metav1.ObjectMeta{Name: EncoderName(x), Namespace: x.Namespace, Labels: labels("encoder", sel)},
+		Spec: appsv1.DeploymentSpec{
+			Replicas: ptr(int32(1)), // one encoder per session: it owns the stream's order
+			Selector: &metav1.LabelSelector{MatchLabels: sel},
+			Strategy: appsv1.DeploymentStrategy{Type: appsv1.RecreateDeploymentStrategyType},
+			Template: corev1.PodTemplateSpec{ObjectMeta: metav1.ObjectMeta{Labels: labels("encoder", sel)},
+				Spec: sessionPodSpec(cfg, c, vols)},
+		},
+	}
+}
+
+// EncoderService fronts the encoder for clients (and the Ingress) and for the renderers.
+func EncoderService(x *v1.XRSession) *corev1.Service {
+	sel := map[string]string{LabelSession: x.Name, LabelComponent: "encoder"}
+	return &corev1.Service{
+		ObjectMeta: metav1.ObjectMeta{Name: EncoderName(x), Namespace: x.Namespace, Labels: labels("encoder", sel)},
+		Spec: corev1.ServiceSpec{Selector: sel, Ports: []corev1.ServicePort{{Name: "http", Port: EncoderPort,
+			TargetPort: intstr.FromString("http")}}},
+	}
+}
+
+// RendererDeployment is N renderer daemons dialling the encoder, the Scene's volume mounted read-only.
+func RendererDeployment(x *v1.XRSession, scene *v1.Scene, sceneDir string, replicas int32, cfg Config) *appsv1.Deployment {
+	sel := map[string]string{LabelSession: x.Name, LabelComponent: "renderer"}
+	res := cfg.RendererResources
+	if x.Spec.Resources != nil {
+		res = *x.Spec.Resources
+	}
+	probe := &corev1.Probe{ProbeHandler: corev1.ProbeHandler{HTTPGet: &corev1.HTTPGetAction{
+		Path: "/healthz", Port: intstr.FromInt32(RendererPort)}}, PeriodSeconds: 5}
+	c := corev1.Container{
+		Name: "renderer", Image: cfg.RendererImage, ImagePullPolicy: cfg.PullPolicy,
+		Command: []string{"instantxr"},
+		Args: []string{"renderer", sceneDir, "--encoder",
+			fmt.Sprintf("ws://%s:%d/renderers", EncoderName(x), EncoderPort), "--token", "$(RENDERER_TOKEN)",
+			"--host", "0.0.0.0", "--port", strconv.Itoa(RendererPort), "--device", cfg.RendererDevice},
+		Env:            []corev1.EnvVar{secretEnv(x, "RENDERER_TOKEN", KeyRendererToken), {Name: "HOME", Value: "/tmp"}},
+		Ports:          []corev1.ContainerPort{{Name: "metrics", ContainerPort: RendererPort}},
+		ReadinessProbe: probe, Resources: res,
+		VolumeMounts: []corev1.VolumeMount{{Name: "data", MountPath: DataMount, ReadOnly: true},
+			{Name: "tmp", MountPath: "/tmp"}},
+		SecurityContext: containerSecurity(true),
+	}
+	vols := []corev1.Volume{
+		{Name: "data", VolumeSource: corev1.VolumeSource{PersistentVolumeClaim: &corev1.PersistentVolumeClaimVolumeSource{
+			ClaimName: DataClaim(scene), ReadOnly: true}}},
+		{Name: "tmp", VolumeSource: corev1.VolumeSource{EmptyDir: &corev1.EmptyDirVolumeSource{}}},
+	}
+	return &appsv1.Deployment{
+		ObjectMeta: metav1.ObjectMeta{Name: RendererName(x), Namespace: x.Namespace, Labels: labels("renderer", sel)},
+		Spec: appsv1.DeploymentSpec{
+			Replicas: ptr(replicas),
+			Selector: &metav1.LabelSelector{MatchLabels: sel},
+			Template: corev1.PodTemplateSpec{ObjectMeta: metav1.ObjectMeta{Labels: labels("renderer", sel)},
+				Spec: sessionPodSpec(cfg, c, vols)},
+		},
+	}
+}
+
+// Ingress exposes the encoder's port at the session's host.
+func Ingress(x *v1.XRSession, cfg Config) *networkingv1.Ingress {
+	in := x.Spec.Ingress
+	class := in.ClassName
+	if class == nil && cfg.IngressClass != "" {
+		class = ptr(cfg.IngressClass)
+	}
+	prefix := networkingv1.PathTypePrefix
+	ing := &networkingv1.Ingress{
+		ObjectMeta: metav1.ObjectMeta{Name: EncoderName(x), Namespace: x.Namespace,
+			Labels: labels("encoder", map[string]string{LabelSession: x.Name})},
+		Spec: networkingv1.IngressSpec{IngressClassName: class, Rules: []networkingv1.IngressRule{{Host: in.Host,
+			IngressRuleValue: networkingv1.IngressRuleValue{HTTP: &networkingv1.HTTPIngressRuleValue{
+				Paths: []networkingv1.HTTPIngressPath{{Path: "/", PathType: &prefix, Backend: networkingv1.IngressBackend{
+					Service: &networkingv1.IngressServiceBackend{Name: EncoderName(x),
+						Port: networkingv1.ServiceBackendPort{Number: EncoderPort}}}}}}}}}},
+	}
+	if in.TLSSecretName != "" {
+		ing.Spec.TLS = []networkingv1.IngressTLS{{Hosts: []string{in.Host}, SecretName: in.TLSSecretName}}
+	}
+	return ing
+}
