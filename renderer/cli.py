@@ -9,6 +9,20 @@ import sys
 from pathlib import Path
 
 
+def report(a, result: dict) -> None:
+    """--report PATH: the command's result as one line of JSON (a Kubernetes Job's termination message)."""
+    if getattr(a, "report", None):
+        Path(a.report).write_text(json.dumps(result))
+
+
+def cmd_fetch(a) -> None:
+    from .fetch import fetch
+
+    r = fetch(a.source, Path(a.out), a.sha256)
+    print(f"{a.out}: {r['photos']} photos from {a.source}" + (" (already there)" if r["skipped"] else ""))
+    report(a, r)
+
+
 def cmd_example(a) -> None:
     from .example import write_example
 
@@ -17,11 +31,15 @@ def cmd_example(a) -> None:
 
 
 def cmd_reconstruct(a) -> None:
-    from .reconstruct import ReconstructOptions, reconstruct
+    from .artifact import ArtifactError
+    from .reconstruct import ReconstructOptions, given_pose_files, reconstruct
 
+    if a.require_poses and not given_pose_files(Path(a.photos)):
+        raise ArtifactError(f"{a.photos}: the photo set should carry its poses (transforms.json) and does not")
     m = reconstruct(Path(a.photos), Path(a.out), ReconstructOptions(max_side=a.max_side, force_sfm=a.force_sfm))
     print(f"scene artifact {a.out}: {m.extra.get('registered')} posed photos ({m.source}), "
           f"box {[[round(v, 3) for v in row] for row in m.aabb.tolist()]}")
+    report(a, {"registered": m.extra.get("registered"), "source": m.source})
 
 
 def train_config(a):
@@ -55,6 +73,7 @@ def cmd_train(a) -> None:
         if old.get("inputs_sha256") == manifest.inputs_sha256 and old.get("config_sha256") == config_sha:
             print(f"{out}: already trained from these inputs with this configuration "
                   f"(val PSNR {old['val_psnr']:.2f} dB); --force to retrain")
+            report(a, {k: old.get(k) for k in ("steps", "val_psnr", "train_seconds")} | {"skipped": True})
             return
     atomic_write_text(out / "train_config.json", config_json(cfg))  # the run's config, before it starts
     trainer = Trainer(out, cfg, resume=a.resume)
@@ -68,6 +87,7 @@ def cmd_train(a) -> None:
     atomic_write_text(metrics_path, json.dumps(metrics, indent=1))
     print(f"trained {res.steps} steps in {res.train_seconds:.1f}s (stopped: {res.stop_reason}); "
           f"validation PSNR {res.val_psnr:.2f} dB; model {out / 'model.pt'}")
+    report(a, {k: metrics[k] for k in ("steps", "val_psnr", "train_seconds", "stop_reason")})
 
 
 def parse_pose(text: str):
@@ -134,6 +154,23 @@ def cmd_asset_add(a) -> None:
     placement = Placement(name, str(dst.relative_to(scene)), a.translation, a.rotation, a.scale)
     write_placements(scene, [p for p in read_placements(scene) if p.name != name] + [placement])
     print(f"placed {name!r} ({dst.relative_to(scene)}) at {list(placement.translation)} m, scale {a.scale}")
+
+
+def cmd_asset_sync(a) -> None:
+    from .artifact import read_manifest
+    from .assets.sync import sync
+
+    scene = Path(a.scene)
+    read_manifest(scene)
+    try:
+        spec = json.loads(a.spec)
+    except json.JSONDecodeError as e:
+        from .artifact import ArtifactError
+
+        raise ArtifactError(f"--spec is not JSON ({e})") from e
+    placed = sync(scene, spec, Path(a.photos) if a.photos else None)
+    print(f"{scene}: {len(placed)} asset(s) placed: {', '.join(p.name for p in placed) or 'none'}")
+    report(a, {"assets": len(placed)})
 
 
 def cmd_export(a) -> None:
@@ -221,6 +258,9 @@ def cmd_up(a) -> None:
                 stop_after=a.stop_after, start=start))
 
 
+REPORT_HELP = "write the result (or the error) as one line to this file, e.g. /dev/termination-log"
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="instantxr", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -233,11 +273,20 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.set_defaults(run=cmd_example)
 
+    s = sub.add_parser("fetch", help="photos from an http(s) archive (checked by sha256), a local archive or a folder")
+    s.add_argument("source")
+    s.add_argument("--out", required=True, help="the folder to fill (made atomically; unchanged inputs: no-op)")
+    s.add_argument("--sha256", help="what a downloaded archive must hash to (required for URLs)")
+    s.add_argument("--report", help=REPORT_HELP)
+    s.set_defaults(run=cmd_fetch)
+
     s = sub.add_parser("reconstruct", help="photos -> posed scene artifact (SfM unless poses are given)")
     s.add_argument("photos")
     s.add_argument("out")
     s.add_argument("--max-side", type=int, default=800, help="longest image side kept (default 800)")
     s.add_argument("--force-sfm", action="store_true", help="run SfM even if the photos carry poses")
+    s.add_argument("--require-poses", action="store_true", help="fail unless the photo set carries its poses")
+    s.add_argument("--report", help=REPORT_HELP)
     s.set_defaults(run=cmd_reconstruct)
 
     s = sub.add_parser("train", help="train the radiance field of a scene artifact")
@@ -254,6 +303,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--march-steps", type=int, default=512, help="marching steps across the box diagonal")
     s.add_argument("--resume", action="store_true", help="continue from SCENE/model.pt")
     s.add_argument("--force", action="store_true", help="retrain even if inputs and config are unchanged")
+    s.add_argument("--report", help=REPORT_HELP)
     s.set_defaults(run=cmd_train)
 
     s = sub.add_parser("render", help="render RGB, metric depth and opacity of one view")
@@ -283,6 +333,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="unit quaternion")
     s.add_argument("--scale", type=float, default=1.0)
     s.set_defaults(run=cmd_asset_add)
+    s = asub.add_parser("sync", help="make SCENE's assets exactly a list (JSON: name, source, transform)")
+    s.add_argument("scene")
+    s.add_argument("--spec", required=True, help='[{"name": "cube", "source": URL or photos/..., "transform": {...}}]')
+    s.add_argument("--photos", help="the photo folder that photos/... sources are relative to")
+    s.add_argument("--report", help=REPORT_HELP)
+    s.set_defaults(run=cmd_asset_sync)
 
     s = sub.add_parser("renderer", help="renderer daemon: joins an encoder and renders the frames it asks for")
     s.add_argument("scene", nargs="?", help="scene artifact (omit with --synthetic)")
@@ -351,7 +407,13 @@ def main(argv=None) -> int:
     try:
         args.run(args)
     except ArtifactError as e:
-        print(f"instantxr {args.command}: error: {e}", file=sys.stderr)
+        msg = f"instantxr {args.command}: error: {e}"
+        print(msg, file=sys.stderr)
+        if getattr(args, "report", None):
+            try:
+                Path(args.report).write_text(msg)  # the Job's termination message says why
+            except OSError:
+                pass
         return 2
     except KeyboardInterrupt:
         print(f"instantxr {args.command}: interrupted", file=sys.stderr)

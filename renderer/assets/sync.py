@@ -1,0 +1,67 @@
+"""Make a scene's assets exactly a given list (`instantxr asset sync`, the operator's assets stage).
+
+Each entry is {"name", "source", "transform": {"translation", "rotation", "scale"}} as in a Scene's spec: the
+source is an http(s) URL of a .glb, or photos/PATH inside the photo set. Every model is fetched into
+SCENE/assets/, loaded once to prove it can be drawn, and only then is SCENE/assets.json replaced, so a bad
+asset leaves the previous layout in place and the error names it.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path, PurePosixPath
+
+from ..artifact import ArtifactError
+from ..fetch import download, is_url
+from .gltf import AssetError, load
+from .placement import Placement, write_placements
+
+MAX_MODEL_BYTES = 512 << 20
+
+
+def _source(entry: dict, dst_dir: Path, photos: Path | None) -> Path:
+    name, src = entry["name"], str(entry.get("source", ""))
+    suffix = PurePosixPath(src.split("?", 1)[0]).suffix.lower()
+    if suffix not in (".glb", ".gltf"):
+        raise ArtifactError(f"asset {name!r}: {src!r} is not a .glb or .gltf")
+    if is_url(src):
+        if suffix != ".glb":
+            raise ArtifactError(f"asset {name!r}: a downloaded model must be one .glb (a .gltf names other files)")
+        dst = dst_dir / f"{name}.glb"
+        download(src, dst, MAX_MODEL_BYTES)
+        return dst
+    rel = PurePosixPath(src)
+    if rel.parts[:1] != ("photos",) or ".." in rel.parts or photos is None:
+        raise ArtifactError(f"asset {name!r}: the source must be an http(s) URL or photos/PATH in the photo set")
+    path = Path(photos, *rel.parts[1:])
+    if not path.is_file():
+        raise ArtifactError(f"asset {name!r}: {src} is not in the photo set")
+    if suffix == ".gltf":  # it names its buffers and images beside it: bring its folder
+        folder = dst_dir / name
+        shutil.copytree(path.parent, folder, dirs_exist_ok=True)
+        return folder / path.name
+    dst = dst_dir / f"{name}.glb"
+    shutil.copyfile(path, dst)
+    return dst
+
+
+def sync(scene: Path, spec: list, photos: Path | None = None) -> list[Placement]:
+    if not isinstance(spec, list) or not all(isinstance(e, dict) and isinstance(e.get("name"), str) for e in spec):
+        raise ArtifactError("the asset list must be a JSON list of objects with a name")
+    names = [e["name"] for e in spec]
+    if len(set(names)) != len(names):
+        raise ArtifactError("asset names must be unique")
+    dst_dir = Path(scene) / "assets"
+    dst_dir.mkdir(exist_ok=True)
+    placed = []
+    for e in spec:
+        path = _source(e, dst_dir, photos)
+        try:
+            load(path, e["name"])
+        except AssetError as err:
+            raise ArtifactError(f"asset {e['name']!r}: {err}") from err
+        t = e.get("transform") or {}
+        placed.append(Placement(e["name"], str(path.relative_to(scene)), t.get("translation", (0.0, 0.0, 0.0)),
+                                t.get("rotation", (0.0, 0.0, 0.0, 1.0)), t.get("scale", 1.0)))
+    write_placements(scene, placed)
+    return placed
