@@ -60,6 +60,12 @@ $(STAMPS)/envtest: $(STAMPS)/kube $(STAMPS)/apt
 	ln -sf $$(command -v etcd) $(ENVTEST)/etcd
 	@touch $@
 
+# The operator's Go modules, fetched at install time so that no test reaches a registry.
+$(STAMPS)/gomod: operator/go.mod operator/go.sum
+	@mkdir -p $(STAMPS)
+	cd operator && go mod download
+	@touch $@
+
 $(CONTROLLER_GEN):
 	@mkdir -p $(dir $@)
 	cd operator && GOBIN=$(CACHE)/bin go install sigs.k8s.io/controller-tools/cmd/controller-gen@v0.23.0
@@ -74,7 +80,7 @@ operator-generate: $(CONTROLLER_GEN)
 
 # The generated files must match the types (regenerated into a scratch folder and compared), then vet,
 # unit tests and the envtest suite against a real API server.
-operator-test: $(STAMPS)/envtest $(STAMPS)/venv $(CONTROLLER_GEN)
+operator-test: $(STAMPS)/envtest $(STAMPS)/venv $(STAMPS)/gomod $(CONTROLLER_GEN)
 	@rm -rf .build/gen && mkdir -p .build/gen
 	cd operator && $(CONTROLLER_GEN) crd:allowDangerousTypes=true paths=./api/... output:crd:dir=../.build/gen/crds
 	cd operator && $(CONTROLLER_GEN) rbac:roleName=instantxr-operator paths=./internal/... output:rbac:dir=../.build/gen/rbac
