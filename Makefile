@@ -15,11 +15,15 @@ CACHE ?= $(HOME)/.cache/instantxr
 KUBE_BIN := $(CACHE)/kube-v1.37.2
 ENVTEST := $(CACHE)/envtest-v1.37.2
 CONTROLLER_GEN := $(CACHE)/bin/controller-gen-v0.23.0
+HELM := $(CACHE)/bin/helm-v4.3.2
+OPERATOR_BIN := .build/bin/instantxr-operator
 
-.PHONY: demo test test-fast bench bench-nerf bench-compose bench-stream bench-e2e lint deps clean \
+.PHONY: demo test test-fast bench bench-nerf bench-compose bench-stream bench-e2e lint deps deps-k8s clean \
   operator-generate operator-test
 
 deps: $(STAMPS)/apt $(STAMPS)/venv $(STAMPS)/kernels $(STAMPS)/npm
+# What the Kubernetes side's tests need (not the demo): Kubernetes built from source, controller-gen, helm.
+deps-k8s: $(STAMPS)/envtest $(STAMPS)/gomod $(CONTROLLER_GEN) $(HELM) $(OPERATOR_BIN)
 
 $(STAMPS)/apt: Makefile
 	@mkdir -p $(STAMPS)
@@ -66,6 +70,14 @@ $(STAMPS)/gomod: operator/go.mod operator/go.sum
 	cd operator && go mod download
 	@touch $@
 
+$(HELM):
+	@mkdir -p $(dir $@)
+	GOBIN=$(CACHE)/bin GOFLAGS=-mod=mod go install helm.sh/helm/v4/cmd/helm@v4.3.2
+	mv $(CACHE)/bin/helm $@
+
+$(OPERATOR_BIN): $(STAMPS)/gomod $(shell find operator -name '*.go' 2>/dev/null)
+	cd operator && CGO_ENABLED=0 go build -trimpath -o ../$@ ./cmd
+
 $(CONTROLLER_GEN):
 	@mkdir -p $(dir $@)
 	cd operator && GOBIN=$(CACHE)/bin go install sigs.k8s.io/controller-tools/cmd/controller-gen@v0.23.0
@@ -76,7 +88,7 @@ GEN_CRDS := charts/instantxr/crds
 operator-generate: $(CONTROLLER_GEN)
 	cd operator && $(CONTROLLER_GEN) object:headerFile=hack/boilerplate.go.txt paths=./api/...
 	cd operator && $(CONTROLLER_GEN) crd:allowDangerousTypes=true paths=./api/... output:crd:dir=../$(GEN_CRDS)
-	cd operator && $(CONTROLLER_GEN) rbac:roleName=instantxr-operator paths=./internal/... output:rbac:dir=config/rbac
+	cd operator && $(CONTROLLER_GEN) rbac:roleName=instantxr-operator paths=./internal/... output:rbac:dir=../charts/instantxr/files/rbac
 
 # The generated files must match the types (regenerated into a scratch folder and compared), then vet,
 # unit tests and the envtest suite against a real API server.
@@ -84,7 +96,7 @@ operator-test: $(STAMPS)/envtest $(STAMPS)/venv $(STAMPS)/gomod $(CONTROLLER_GEN
 	@rm -rf .build/gen && mkdir -p .build/gen
 	cd operator && $(CONTROLLER_GEN) crd:allowDangerousTypes=true paths=./api/... output:crd:dir=../.build/gen/crds
 	cd operator && $(CONTROLLER_GEN) rbac:roleName=instantxr-operator paths=./internal/... output:rbac:dir=../.build/gen/rbac
-	@diff -r .build/gen/crds $(GEN_CRDS) && diff -r .build/gen/rbac operator/config/rbac || \
+	@diff -r .build/gen/crds $(GEN_CRDS) && diff -r .build/gen/rbac charts/instantxr/files/rbac || \
 	  { echo "operator: generated files are stale: run make operator-generate"; exit 1; }
 	cd operator && test -z "$$(gofmt -l .)" || { gofmt -l operator; echo "operator: gofmt"; exit 1; }
 	cd operator && go vet ./...
@@ -105,11 +117,11 @@ demo: deps
 	  "composited in $(DEMO)/render (the paper's depth test in $(DEMO)/render-depth-test); the session ran" \
 	  "for 20 s; keep one open with: $(IXR) up $(DEMO)/scene --renderers 2"
 
-test: deps
+test: deps deps-k8s
 	$(PY) -m ruff check renderer encoder tests
 	cd web && npm test --silent
 	$(MAKE) --no-print-directory operator-test
-	$(PY) -m pytest
+	HELM=$(HELM) $(PY) -m pytest
 
 test-fast: deps
 	$(PY) -m pytest -m "not slow"

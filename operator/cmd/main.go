@@ -3,6 +3,7 @@ package main
 
 import (
 	"flag"
+	"fmt"
 	"os"
 
 	"k8s.io/apimachinery/pkg/runtime"
@@ -21,11 +22,12 @@ import (
 
 func main() {
 	var configPath, metricsAddr, probeAddr string
-	var leaderElect bool
+	var leaderElect, checkConfig bool
 	flag.StringVar(&configPath, "config", "", "operator configuration (images, renderer resources, scheduling): YAML")
 	flag.StringVar(&metricsAddr, "metrics-bind-address", ":8080", "address of the Prometheus metrics endpoint (0 turns it off)")
 	flag.StringVar(&probeAddr, "health-probe-bind-address", ":8081", "address of /healthz and /readyz")
 	flag.BoolVar(&leaderElect, "leader-elect", false, "elect a leader, so that only one replica reconciles")
+	flag.BoolVar(&checkConfig, "check-config", false, "read the configuration, print it as the operator sees it, exit")
 	opts := zap.Options{}
 	opts.BindFlags(flag.CommandLine)
 	flag.Parse()
@@ -44,6 +46,11 @@ func main() {
 		}
 	}
 	cfg = cfg.Defaults()
+	if checkConfig {
+		b, _ := yaml.Marshal(cfg)
+		fmt.Print(string(b))
+		return
+	}
 
 	scheme := runtime.NewScheme()
 	utilruntime.Must(clientgoscheme.AddToScheme(scheme))

@@ -52,7 +52,7 @@ func (r *SceneReconciler) Reconcile(ctx context.Context, req ctrl.Request) (ctrl
 		return ctrl.Result{}, nil // being deleted: the garbage collector removes what it owns; start nothing new
 	}
 	before := s.Status.DeepCopy()
-	if err := apply(ctx, r.Client, r.Scheme, &s, objects.DataPVC(&s)); err != nil {
+	if err := apply(ctx, r.Client, r.Scheme, &s, objects.DataPVC(&s, r.Config)); err != nil {
 		return ctrl.Result{}, fmt.Errorf("scene volume: %w", err)
 	}
 	plan := objects.Plan(&s)

@@ -75,7 +75,7 @@ func TestMain(m *testing.M) {
 	mgr, err := ctrl.NewManager(cfg, ctrl.Options{Scheme: scheme, Metrics: metricsserver.Options{BindAddress: "0"}})
 	utilruntime.Must(err)
 	rec := mgr.GetEventRecorder("instantxr-operator")
-	conf := objects.Config{}.Defaults()
+	conf := objects.Config{NetworkPolicies: true}.Defaults()
 	utilruntime.Must((&SceneReconciler{Client: mgr.GetClient(), Scheme: scheme, Recorder: rec, Config: conf}).
 		SetupWithManager(mgr))
 	utilruntime.Must((&XRSessionReconciler{Client: mgr.GetClient(), Scheme: scheme, Recorder: rec, Config: conf,

@@ -49,6 +49,7 @@ type XRSessionReconciler struct {
 // +kubebuilder:rbac:groups=apps,resources=deployments,verbs=get;list;watch;create;patch;delete
 // +kubebuilder:rbac:groups="",resources=services;secrets,verbs=get;list;watch;create;patch;delete
 // +kubebuilder:rbac:groups=networking.k8s.io,resources=ingresses,verbs=get;list;watch;create;patch;delete
+// +kubebuilder:rbac:groups=networking.k8s.io,resources=networkpolicies,verbs=get;list;watch;create;patch
 // +kubebuilder:rbac:groups=events.k8s.io,resources=events,verbs=create;patch
 
 func (r *XRSessionReconciler) Reconcile(ctx context.Context, req ctrl.Request) (ctrl.Result, error) {
@@ -95,6 +96,13 @@ func (r *XRSessionReconciler) Reconcile(ctx context.Context, req ctrl.Request) (
 	}
 	if err := r.ensureIngress(ctx, &x); err != nil {
 		return ctrl.Result{}, err
+	}
+	if r.Config.NetworkPolicies {
+		for _, np := range objects.NetworkPolicies(&x) {
+			if err := apply(ctx, r.Client, r.Scheme, &x, np); err != nil {
+				return ctrl.Result{}, err
+			}
+		}
 	}
 
 	var enc appsv1.Deployment
@@ -274,6 +282,7 @@ func (r *XRSessionReconciler) SetupWithManager(mgr ctrl.Manager) error {
 		Owns(&corev1.Service{}).
 		Owns(&corev1.Secret{}).
 		Owns(&networkingv1.Ingress{}).
+		Owns(&networkingv1.NetworkPolicy{}).
 		Watches(&v1.Scene{}, handler.EnqueueRequestsFromMapFunc(sessionsOf)).
 		Named("xrsession").
 		WithOptions(controllerOptions()).

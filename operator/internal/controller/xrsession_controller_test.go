@@ -16,6 +16,7 @@ import (
 	"golang.org/x/net/websocket"
 	appsv1 "k8s.io/api/apps/v1"
 	corev1 "k8s.io/api/core/v1"
+	networkingv1 "k8s.io/api/networking/v1"
 	metav1 "k8s.io/apimachinery/pkg/apis/meta/v1"
 	"k8s.io/apimachinery/pkg/types"
 	"sigs.k8s.io/controller-runtime/pkg/client"
@@ -137,6 +138,12 @@ func TestASessionWaitsForItsSceneThenRunsScalesAndIsCleanedUp(t *testing.T) {
 	tok := string(sec.Data["token"])
 	if len(tok) < 30 || string(sec.Data["url"]) != "http://demo-encoder."+ns+".svc:8080/?token="+tok {
 		t.Errorf("token secret %q / %q", tok, sec.Data["url"])
+	}
+
+	var nps networkingv1.NetworkPolicyList
+	must(t, k8s.List(context.Background(), &nps, client.InNamespace(ns)))
+	if len(nps.Items) != 2 {
+		t.Errorf("%d network policies, want the renderers' and the encoder's", len(nps.Items))
 	}
 
 	markReady(t, ns, "demo-encoder")

@@ -21,7 +21,11 @@ type Config struct {
 	NodeSelector   map[string]string   `json:"nodeSelector,omitempty"`
 	Tolerations    []corev1.Toleration `json:"tolerations,omitempty"`
 	IngressClass   string              `json:"ingressClassName,omitempty"`
-	// ServiceAccount the workload pods run as (no API access: tokens are not mounted).
+	// StorageClassName is used for Scenes' volumes when a Scene names none ("" = the cluster's default).
+	StorageClassName string `json:"storageClassName,omitempty"`
+	// NetworkPolicies: each session gets policies letting its renderers talk only to its own encoder.
+	NetworkPolicies bool `json:"networkPolicies,omitempty"`
+	// ServiceAccount the workload pods run as ("" = their namespace's default; tokens are never mounted).
 	ServiceAccount string `json:"workloadServiceAccount,omitempty"`
 }
 

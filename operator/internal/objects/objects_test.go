@@ -165,3 +165,34 @@ func TestReports(t *testing.T) {
 		t.Error("a crash log is not a report")
 	}
 }
+
+func TestASessionsRenderersTalkOnlyToItsEncoder(t *testing.T) {
+	x := &v1.XRSession{ObjectMeta: metav1.ObjectMeta{Name: "s", Namespace: "ns"}}
+	nps := NetworkPolicies(x)
+	ren, enc := nps[0].Spec, nps[1].Spec
+	if ren.PodSelector.MatchLabels[LabelComponent] != "renderer" || ren.PodSelector.MatchLabels[LabelSession] != "s" {
+		t.Errorf("renderer policy selects %v", ren.PodSelector.MatchLabels)
+	}
+	from := ren.Ingress[0].From[0].PodSelector.MatchLabels
+	if from[LabelSession] != "s" || from[LabelComponent] != "encoder" || len(ren.Ingress) != 1 {
+		t.Errorf("renderers take traffic from %v", ren.Ingress)
+	}
+	if to := ren.Egress[0]; to.Ports[0].Port.IntValue() != EncoderPort || to.To[0].PodSelector.MatchLabels[LabelSession] != "s" {
+		t.Errorf("renderers reach %v", to)
+	}
+	if len(enc.Ingress) != 1 || len(enc.Ingress[0].Ports) != 1 || enc.Ingress[0].Ports[0].Port.IntValue() != EncoderPort {
+		t.Errorf("the encoder is open on %v", enc.Ingress)
+	}
+}
+
+func TestTheChartsStorageClassIsTheDefault(t *testing.T) {
+	s := scene()
+	if DataPVC(s, Config{StorageClassName: "fast"}).Spec.StorageClassName == nil {
+		t.Fatal("no class")
+	}
+	own := "mine"
+	s.Spec.Storage.StorageClassName = &own
+	if *DataPVC(s, Config{StorageClassName: "fast"}).Spec.StorageClassName != "mine" {
+		t.Error("a Scene's own class wins")
+	}
+}

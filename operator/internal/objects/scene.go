@@ -78,8 +78,11 @@ func ArtifactURI(s *v1.Scene, p []Stage) string {
 func JobName(s *v1.Scene, st Stage) string { return name(s.Name, st.Name, short(st.Hash)) }
 
 // DataPVC is the Scene's volume.
-func DataPVC(s *v1.Scene) *corev1.PersistentVolumeClaim {
+func DataPVC(s *v1.Scene, cfg Config) *corev1.PersistentVolumeClaim {
 	st := s.Spec.Storage
+	if st.StorageClassName == nil && cfg.StorageClassName != "" {
+		st.StorageClassName = ptr(cfg.StorageClassName)
+	}
 	mode := st.AccessMode
 	if mode == "" {
 		mode = corev1.ReadWriteOnce

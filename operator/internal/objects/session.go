@@ -144,6 +144,37 @@ func RendererDeployment(x *v1.XRSession, scene *v1.Scene, sceneDir string, repli
 	}
 }
 
+// NetworkPolicies fence a session: its renderers take traffic only from its encoder and reach only that
+// encoder's port (and DNS); the encoder takes traffic only on its client port.
+func NetworkPolicies(x *v1.XRSession) []*networkingv1.NetworkPolicy {
+	enc := map[string]string{LabelSession: x.Name, LabelComponent: "encoder"}
+	ren := map[string]string{LabelSession: x.Name, LabelComponent: "renderer"}
+	port := func(n int32, proto corev1.Protocol) networkingv1.NetworkPolicyPort {
+		return networkingv1.NetworkPolicyPort{Protocol: ptr(proto), Port: ptr(intstr.FromInt32(n))}
+	}
+	fromEncoder := []networkingv1.NetworkPolicyPeer{{PodSelector: &metav1.LabelSelector{MatchLabels: enc}}}
+	meta := func(n string) metav1.ObjectMeta {
+		return metav1.ObjectMeta{Name: n, Namespace: x.Namespace, Labels: labels("session-network", map[string]string{LabelSession: x.Name})}
+	}
+	return []*networkingv1.NetworkPolicy{
+		{ObjectMeta: meta(RendererName(x)), Spec: networkingv1.NetworkPolicySpec{
+			PodSelector: metav1.LabelSelector{MatchLabels: ren},
+			PolicyTypes: []networkingv1.PolicyType{networkingv1.PolicyTypeIngress, networkingv1.PolicyTypeEgress},
+			Ingress:     []networkingv1.NetworkPolicyIngressRule{{From: fromEncoder}},
+			Egress: []networkingv1.NetworkPolicyEgressRule{
+				{To: fromEncoder, Ports: []networkingv1.NetworkPolicyPort{port(EncoderPort, corev1.ProtocolTCP)}},
+				{Ports: []networkingv1.NetworkPolicyPort{port(53, corev1.ProtocolUDP), port(53, corev1.ProtocolTCP)}},
+			},
+		}},
+		{ObjectMeta: meta(EncoderName(x)), Spec: networkingv1.NetworkPolicySpec{
+			PodSelector: metav1.LabelSelector{MatchLabels: enc},
+			PolicyTypes: []networkingv1.PolicyType{networkingv1.PolicyTypeIngress},
+			Ingress: []networkingv1.NetworkPolicyIngressRule{{
+				Ports: []networkingv1.NetworkPolicyPort{port(EncoderPort, corev1.ProtocolTCP)}}},
+		}},
+	}
+}
+
 // Ingress exposes the encoder's port at the session's host.
 func Ingress(x *v1.XRSession, cfg Config) *networkingv1.Ingress {
 	in := x.Spec.Ingress
