@@ -23,6 +23,7 @@ let seq = 0;
 function requestKey() {
   counters.keyRequests++;
   conn.send(protocol.keyframe());
+  post(counters); // now, not at the next 250 ms report: the page (and its tests) see it with the frame it brings
 }
 
 const decoder = new Decoder({
