@@ -6,9 +6,12 @@ package controller
 import (
 	"context"
 
+	"k8s.io/apimachinery/pkg/api/equality"
+	apierrors "k8s.io/apimachinery/pkg/api/errors"
 	"k8s.io/apimachinery/pkg/api/meta"
 	metav1 "k8s.io/apimachinery/pkg/apis/meta/v1"
 	"k8s.io/apimachinery/pkg/runtime"
+	ctrl "sigs.k8s.io/controller-runtime"
 	"sigs.k8s.io/controller-runtime/pkg/client"
 	"sigs.k8s.io/controller-runtime/pkg/client/apiutil"
 	"sigs.k8s.io/controller-runtime/pkg/controller"
@@ -46,4 +49,19 @@ func setCondition(conds *[]metav1.Condition, gen int64, typ string, ok bool, rea
 // backoff (5 ms doubling to 1000 s).
 func controllerOptions() controller.Options {
 	return controller.Options{MaxConcurrentReconciles: 2}
+}
+
+// writeStatus writes obj's status if it differs from before (a conflict: look again), then hands back the
+// reconcile's own result.
+func writeStatus(ctx context.Context, c client.Client, obj client.Object, before, after any, res ctrl.Result,
+	err error) (ctrl.Result, error) {
+	if !equality.Semantic.DeepEqual(before, after) {
+		if uerr := c.Status().Update(ctx, obj); uerr != nil {
+			if apierrors.IsConflict(uerr) {
+				return ctrl.Result{Requeue: true}, nil
+			}
+			return ctrl.Result{}, uerr
+		}
+	}
+	return res, err // an error is retried by controller-runtime with exponential backoff
 }

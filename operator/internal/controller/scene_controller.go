@@ -6,7 +6,6 @@ import (
 
 	batchv1 "k8s.io/api/batch/v1"
 	corev1 "k8s.io/api/core/v1"
-	"k8s.io/apimachinery/pkg/api/equality"
 	apierrors "k8s.io/apimachinery/pkg/api/errors"
 	"k8s.io/apimachinery/pkg/api/meta"
 	"k8s.io/apimachinery/pkg/runtime"
@@ -148,22 +147,13 @@ func (r *SceneReconciler) runStage(ctx context.Context, s *v1.Scene, plan []obje
 func (r *SceneReconciler) finish(ctx context.Context, s *v1.Scene, before *v1.SceneStatus, res *ctrl.Result,
 	err error) (ctrl.Result, error) {
 	s.Status.ObservedGeneration = s.Generation
-	if !equality.Semantic.DeepEqual(before, &s.Status) {
-		if uerr := r.Status().Update(ctx, s); uerr != nil {
-			if apierrors.IsConflict(uerr) {
-				return ctrl.Result{Requeue: true}, nil
-			}
-			return ctrl.Result{}, uerr
-		}
-	}
 	if err != nil {
 		logf.FromContext(ctx).Error(err, "reconcile")
-		return ctrl.Result{}, err // controller-runtime retries with exponential backoff
 	}
-	if res != nil {
-		return *res, nil
+	if res == nil {
+		res = &ctrl.Result{}
 	}
-	return ctrl.Result{}, nil
+	return writeStatus(ctx, r.Client, s, before, &s.Status, *res, err)
 }
 
 func stageReason(stage string) string {

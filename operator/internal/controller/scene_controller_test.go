@@ -2,7 +2,6 @@ package controller
 
 import (
 	"context"
-	"encoding/json"
 	"fmt"
 	"strings"
 	"testing"
@@ -99,25 +98,11 @@ func must(t *testing.T, err error) {
 	}
 }
 
-func getScene(t *testing.T, ns, name string) *v1.Scene {
-	t.Helper()
-	var s v1.Scene
-	must(t, k8s.Get(context.Background(), types.NamespacedName{Namespace: ns, Name: name}, &s))
-	return &s
-}
+func getScene(t *testing.T, ns, name string) *v1.Scene { return get(t, &v1.Scene{}, ns, name) }
 
 func waitScene(t *testing.T, ns, name, what string, ok func(*v1.Scene) bool) *v1.Scene {
 	t.Helper()
-	var s *v1.Scene
-	eventually(t, 10*time.Second, what, func() error {
-		s = getScene(t, ns, name)
-		if !ok(s) {
-			b, _ := json.Marshal(s.Status)
-			return fmt.Errorf("status %s", b)
-		}
-		return nil
-	})
-	return s
+	return waitFor(t, func() *v1.Scene { return &v1.Scene{} }, ns, name, what, ok)
 }
 
 func condition(s []metav1.Condition, typ string) metav1.Condition {

@@ -7,6 +7,7 @@ package controller
 
 import (
 	"context"
+	"encoding/json"
 	"fmt"
 	"os"
 	"os/exec"
@@ -144,4 +145,28 @@ func namespace(t *testing.T) string {
 		t.Fatal(err)
 	}
 	return ns
+}
+
+// get reads an object by namespace and name.
+func get[T client.Object](t *testing.T, obj T, ns, name string) T {
+	t.Helper()
+	if err := k8s.Get(context.Background(), client.ObjectKey{Namespace: ns, Name: name}, obj); err != nil {
+		t.Fatal(err)
+	}
+	return obj
+}
+
+// waitFor re-reads an object until ok says yes; the failure shows its last status.
+func waitFor[T client.Object](t *testing.T, fresh func() T, ns, name, what string, ok func(T) bool) T {
+	t.Helper()
+	var obj T
+	eventually(t, 15*time.Second, what, func() error {
+		obj = get(t, fresh(), ns, name)
+		if !ok(obj) {
+			b, _ := json.Marshal(obj)
+			return fmt.Errorf("%s", b)
+		}
+		return nil
+	})
+	return obj
 }

@@ -10,7 +10,6 @@ import (
 	appsv1 "k8s.io/api/apps/v1"
 	corev1 "k8s.io/api/core/v1"
 	networkingv1 "k8s.io/api/networking/v1"
-	"k8s.io/apimachinery/pkg/api/equality"
 	apierrors "k8s.io/apimachinery/pkg/api/errors"
 	"k8s.io/apimachinery/pkg/api/meta"
 	metav1 "k8s.io/apimachinery/pkg/apis/meta/v1"
@@ -223,15 +222,7 @@ func (r *XRSessionReconciler) ensureIngress(ctx context.Context, x *v1.XRSession
 func (r *XRSessionReconciler) finish(ctx context.Context, x *v1.XRSession, before *v1.XRSessionStatus,
 	res ctrl.Result, err error) (ctrl.Result, error) {
 	x.Status.ObservedGeneration = x.Generation
-	if !equality.Semantic.DeepEqual(before, &x.Status) {
-		if uerr := r.Status().Update(ctx, x); uerr != nil {
-			if apierrors.IsConflict(uerr) {
-				return ctrl.Result{Requeue: true}, nil
-			}
-			return ctrl.Result{}, uerr
-		}
-	}
-	return res, err
+	return writeStatus(ctx, r.Client, x, before, &x.Status, res, err)
 }
 
 func (r *XRSessionReconciler) event(x *v1.XRSession, reason, note string, args ...any) {

@@ -2,7 +2,6 @@ package controller
 
 import (
 	"context"
-	"encoding/json"
 	"fmt"
 	"net"
 	"net/http"
@@ -39,25 +38,9 @@ func newSession(ns, name, scene string, renderers int32) *v1.XRSession {
 		Spec: v1.XRSessionSpec{SceneRef: scene, Renderers: renderers}}
 }
 
-func getSession(t *testing.T, ns, name string) *v1.XRSession {
-	t.Helper()
-	var x v1.XRSession
-	must(t, k8s.Get(context.Background(), types.NamespacedName{Namespace: ns, Name: name}, &x))
-	return &x
-}
-
 func waitSession(t *testing.T, ns, name, what string, ok func(*v1.XRSession) bool) *v1.XRSession {
 	t.Helper()
-	var x *v1.XRSession
-	eventually(t, 15*time.Second, what, func() error {
-		x = getSession(t, ns, name)
-		if !ok(x) {
-			b, _ := json.Marshal(x.Status)
-			return fmt.Errorf("status %s", b)
-		}
-		return nil
-	})
-	return x
+	return waitFor(t, func() *v1.XRSession { return &v1.XRSession{} }, ns, name, what, ok)
 }
 
 func deployment(t *testing.T, ns, name string) (*appsv1.Deployment, error) {
