@@ -109,6 +109,7 @@ func (r *SceneReconciler) runStage(ctx context.Context, s *v1.Scene, plan []obje
 		meta.RemoveStatusCondition(&st.Conditions, v1.Failed) // new inputs: an earlier failure no longer holds
 		setCondition(&st.Conditions, gen, c.cond, false, "Running", "job "+job.Name+" started")
 		setCondition(&st.Conditions, gen, v1.Ready, false, "Building", "running "+stage.Name)
+		stageJobs.WithLabelValues(stage.Name, "started").Inc()
 		r.Recorder.Eventf(s, job, corev1.EventTypeNormal, "StageStarted", "CreateJob", "%s: job %s",
 			objects.Describe(stage), job.Name)
 		return &ctrl.Result{}, nil
@@ -124,6 +125,7 @@ func (r *SceneReconciler) runStage(ctx context.Context, s *v1.Scene, plan []obje
 		setStage(st, v1.StageStatus{Name: stage.Name, InputHash: stage.Hash, Job: job.Name, Done: true,
 			Skipped: report.Skipped})
 		setCondition(&st.Conditions, gen, c.cond, true, "Succeeded", "job "+job.Name+" succeeded")
+		stageJobs.WithLabelValues(stage.Name, "succeeded").Inc()
 		r.Recorder.Eventf(s, &job, corev1.EventTypeNormal, "StageSucceeded", "Reconcile", "%s", objects.Describe(stage))
 		return nil, nil
 	case batchv1.JobFailed:
@@ -132,6 +134,7 @@ func (r *SceneReconciler) runStage(ctx context.Context, s *v1.Scene, plan []obje
 		setCondition(&st.Conditions, gen, c.cond, false, "Failed", why)
 		setCondition(&st.Conditions, gen, v1.Ready, false, "StageFailed", stage.Name+" failed")
 		if setCondition(&st.Conditions, gen, v1.Failed, true, stageReason(stage.Name), why) {
+			stageJobs.WithLabelValues(stage.Name, "failed").Inc()
 			r.Recorder.Eventf(s, &job, corev1.EventTypeWarning, "StageFailed", "Reconcile", "%s: %s",
 				objects.Describe(stage), why)
 		}

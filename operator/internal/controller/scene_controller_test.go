@@ -14,6 +14,7 @@ import (
 	metav1 "k8s.io/apimachinery/pkg/apis/meta/v1"
 	"k8s.io/apimachinery/pkg/types"
 	"sigs.k8s.io/controller-runtime/pkg/client"
+	"sigs.k8s.io/controller-runtime/pkg/metrics"
 
 	v1 "instantxr.dev/operator/api/v1alpha1"
 )
@@ -177,6 +178,9 @@ func TestSceneRunsItsStagesInOrderAndReportsMetrics(t *testing.T) {
 		t.Errorf("%d jobs, want fetch, reconstruct and train", n)
 	}
 	expectEvents(t, ns, "room", "StageStarted", "StageSucceeded", "Ready")
+	if n := counter(t, "instantxr_scene_stage_jobs_total", "train", "succeeded"); n < 1 {
+		t.Errorf("metric: %v train jobs succeeded", n)
+	}
 }
 
 func TestPosesGivenSkipReconstructionAndSpecChangesRerunOnlyWhatTheyReach(t *testing.T) {
@@ -322,4 +326,22 @@ func expectEvents(t *testing.T, ns, name string, reasons ...string) {
 		}
 		return nil
 	})
+}
+
+func counter(t *testing.T, name, stage, result string) float64 {
+	t.Helper()
+	families, err := metrics.Registry.Gather()
+	must(t, err)
+	for _, f := range families {
+		for _, m := range f.GetMetric() {
+			l := map[string]string{}
+			for _, p := range m.GetLabel() {
+				l[p.GetName()] = p.GetValue()
+			}
+			if f.GetName() == name && l["stage"] == stage && l["result"] == result {
+				return m.GetCounter().GetValue()
+			}
+		}
+	}
+	return 0
 }

@@ -54,9 +54,13 @@ type XRSessionReconciler struct {
 func (r *XRSessionReconciler) Reconcile(ctx context.Context, req ctrl.Request) (ctrl.Result, error) {
 	var x v1.XRSession
 	if err := r.Get(ctx, req.NamespacedName, &x); err != nil {
+		if apierrors.IsNotFound(err) {
+			forget(req.Namespace, req.Name)
+		}
 		return ctrl.Result{}, client.IgnoreNotFound(err)
 	}
 	if !x.DeletionTimestamp.IsZero() {
+		forget(x.Namespace, x.Name)
 		return ctrl.Result{}, nil // being deleted: its pods and services go with it
 	}
 	before := x.Status.DeepCopy()
@@ -147,6 +151,9 @@ func (r *XRSessionReconciler) Reconcile(ctx context.Context, req ctrl.Request) (
 		return ctrl.Result{}, err
 	}
 	st.ReadyRenderers = ren.Status.ReadyReplicas
+	sessionRenderers.WithLabelValues(x.Namespace, x.Name, "wanted").Set(float64(replicas))
+	sessionRenderers.WithLabelValues(x.Namespace, x.Name, "ready").Set(float64(ren.Status.ReadyReplicas))
+	sessionClients.WithLabelValues(x.Namespace, x.Name).Set(float64(st.Clients))
 	rendReady := ren.Status.ReadyReplicas >= replicas && replicas > 0
 	setCondition(&st.Conditions, gen, v1.RenderersReady, rendReady || idle,
 		map[bool]string{true: "Ready", false: "Starting"}[rendReady || idle],
@@ -186,6 +193,7 @@ func (r *XRSessionReconciler) end(ctx context.Context, x *v1.XRSession, before *
 			return ctrl.Result{}, err
 		}
 	}
+	forget(x.Namespace, x.Name)
 	st := &x.Status
 	st.Phase, st.ReadyRenderers, st.URL = v1.PhaseEnded, 0, ""
 	msg := fmt.Sprintf("no client for %s: the session ended", timeout)
@@ -241,6 +249,12 @@ func (r *XRSessionReconciler) poll() time.Duration {
 		return r.PollInterval
 	}
 	return 15 * time.Second
+}
+
+// forget drops an ended or deleted session's series.
+func forget(ns, name string) {
+	sessionRenderers.DeletePartialMatch(map[string]string{"namespace": ns, "session": name})
+	sessionClients.DeleteLabelValues(ns, name)
 }
 
 func randomToken() string {

@@ -19,6 +19,7 @@ import (
 	metav1 "k8s.io/apimachinery/pkg/apis/meta/v1"
 	"k8s.io/apimachinery/pkg/types"
 	"sigs.k8s.io/controller-runtime/pkg/client"
+	"sigs.k8s.io/controller-runtime/pkg/metrics"
 
 	v1 "instantxr.dev/operator/api/v1alpha1"
 )
@@ -231,6 +232,9 @@ func TestAnIdleSessionScalesToZeroAndComesBackWhenAClientConnects(t *testing.T) 
 		t.Errorf("Ready while idle: %+v", c)
 	}
 
+	if v := gauge(t, "instantxr_session_renderers", map[string]string{"session": "idle", "state": "wanted"}); v != 0 {
+		t.Errorf("metric: %v renderers wanted while idle", v)
+	}
 	ws := watchSession(t, probe.url, "tok")
 	replicas(t, ns, "idle-renderer", 3) // a client: the renderers come back
 	waitSession(t, ns, "idle", "a client counted", func(x *v1.XRSession) bool {
@@ -239,6 +243,9 @@ func TestAnIdleSessionScalesToZeroAndComesBackWhenAClientConnects(t *testing.T) 
 	time.Sleep(2 * time.Second) // longer than the timeout, but someone is watching
 	replicas(t, ns, "idle-renderer", 3)
 
+	if v := gauge(t, "instantxr_session_clients", map[string]string{"session": "idle"}); v != 1 {
+		t.Errorf("metric: %v clients", v)
+	}
 	ws.Close()
 	replicas(t, ns, "idle-renderer", 0)
 	expectEvents(t, ns, "idle", "PhaseIdle")
@@ -270,4 +277,31 @@ func TestAnIdleSessionThatShouldEndEnds(t *testing.T) {
 		return nil
 	})
 	expectEvents(t, ns, "brief", "Ended")
+}
+
+// gauge reads one series of the operator's metrics registry (what /metrics serves).
+func gauge(t *testing.T, name string, labels map[string]string) float64 {
+	t.Helper()
+	families, err := metrics.Registry.Gather()
+	must(t, err)
+	for _, f := range families {
+		if f.GetName() != name {
+			continue
+		}
+	series:
+		for _, m := range f.GetMetric() {
+			have := map[string]string{}
+			for _, l := range m.GetLabel() {
+				have[l.GetName()] = l.GetValue()
+			}
+			for k, v := range labels {
+				if have[k] != v {
+					continue series
+				}
+			}
+			return m.GetGauge().GetValue()
+		}
+	}
+	t.Fatalf("no %s%v", name, labels)
+	return 0
 }
