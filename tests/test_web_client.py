@@ -149,7 +149,8 @@ def test_desktop_mode_walks_and_shows_the_stream(synthetic):
 def test_after_a_gap_the_client_asks_for_a_key_frame_and_resumes_on_it(synthetic):
     r = drive(synthetic.url, "gap")
     assert r["keyRequests"] > r["keyRequestsBefore"], "a key frame was requested"
-    assert r["resumed"] and r["resumed"][0]["key"], "the first frame shown after the gap is a key frame"
+    # (a key frame decoded and then overtaken by the next one before a draw is never shown: ask the decoder)
+    assert r["decoded"] and r["decoded"][0]["key"], "the first frame decoded after the gap is a key frame"
     assert len(r["resumed"]) >= 5
 
 

@@ -16,7 +16,7 @@ const hud = new Hud(display.camera);
 const stats = new Stats();
 const worker = new Worker(new URL('./session-worker.js', import.meta.url), { type: 'module' });
 
-const app = { stats, display, state: 'starting', error: null, config: null, posesSent: 0, keyRequests: 0,
+const app = { stats, display, state: 'starting', error: null, config: null, posesSent: 0, keyRequests: 0, decoded: [],
   presenting: false, helloEyes: null, renderEyes: {}, freeze: (on) => worker.postMessage({ type: 'freeze', on }) };
 window.instantxr = app;
 
@@ -35,6 +35,8 @@ worker.onmessage = ({ data }) => {
   if (data.type === 'frame') {
     app.renderEyes[data.meta.poseSeq] = data.eyes; // kept for the last few frames only (tests read them)
     delete app.renderEyes[data.meta.poseSeq - 2000];
+    app.decoded.push({ index: data.meta.index, key: data.meta.key }); // every decoded frame, shown or overtaken
+    if (app.decoded.length > 64) app.decoded.shift();
     display.show(data.frame, data.eyes, data.meta);
   } else if (data.type === 'config') {
     app.config = m;

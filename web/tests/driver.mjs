@@ -123,10 +123,12 @@ const scenarios = {
     await page.evaluate(() => window.instantxr.freeze(true));
     await sleep(500);
     const before = await snapshot(page);
+    const last = await page.evaluate(() => Math.max(...window.instantxr.decoded.map((d) => d.index)));
     await page.evaluate(() => window.instantxr.freeze(false));
     await shownAtLeast(page, before.summary.shown + 5, 'frames after the gap');
     const after = await snapshot(page);
-    return { keyRequestsBefore: before.keyRequests, resumed: after.records.filter((r) => r.index > before.records.at(-1).index),
+    const decoded = await page.evaluate((i) => window.instantxr.decoded.filter((d) => d.index > i), last);
+    return { keyRequestsBefore: before.keyRequests, resumed: after.records.filter((r) => r.index > last), decoded,
       ...after };
   },
 
