@@ -25,9 +25,12 @@ spec:
     - jsonPath: .status.phase
       name: Phase
       type: string
+    - jsonPath: .status.conditions[?(@.type=="Ready")].status
+      name: Ready
+      type: string
     - jsonPath: .status.readyRenderers
       name: Renderers
-      type: string
+      type: integer
     - jsonPath: .spec.renderers
       name: Wanted
       type: integer

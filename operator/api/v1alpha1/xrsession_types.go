@@ -109,7 +109,8 @@ type XRSessionStatus struct {
 // +kubebuilder:resource:shortName=xrs,categories=instantxr
 // +kubebuilder:printcolumn:name="Scene",type=string,JSONPath=`.spec.sceneRef`
 // +kubebuilder:printcolumn:name="Phase",type=string,JSONPath=`.status.phase`
-// +kubebuilder:printcolumn:name="Renderers",type=string,JSONPath=`.status.readyRenderers`
+// +kubebuilder:printcolumn:name="Ready",type=string,JSONPath=`.status.conditions[?(@.type=="Ready")].status`
+// +kubebuilder:printcolumn:name="Renderers",type=integer,JSONPath=`.status.readyRenderers`
 // +kubebuilder:printcolumn:name="Wanted",type=integer,JSONPath=`.spec.renderers`
 // +kubebuilder:printcolumn:name="Clients",type=integer,JSONPath=`.status.clients`,priority=1
 // +kubebuilder:printcolumn:name="URL",type=string,JSONPath=`.status.url`
