@@ -19,7 +19,7 @@ HELM := $(CACHE)/bin/helm-v4.3.2
 OPERATOR_BIN := .build/bin/instantxr-operator
 
 .PHONY: demo test test-fast bench bench-nerf bench-compose bench-stream bench-e2e lint deps deps-k8s clean \
-  operator-generate operator-test
+  operator-generate operator-test cluster-up cluster-down
 
 deps: $(STAMPS)/apt $(STAMPS)/venv $(STAMPS)/kernels $(STAMPS)/npm
 # What the Kubernetes side's tests need (not the demo): Kubernetes built from source, controller-gen, helm.
@@ -101,6 +101,25 @@ operator-test: $(STAMPS)/envtest $(STAMPS)/venv $(STAMPS)/gomod $(CONTROLLER_GEN
 	cd operator && test -z "$$(gofmt -l .)" || { gofmt -l operator; echo "operator: gofmt"; exit 1; }
 	cd operator && go vet ./...
 	cd operator && KUBEBUILDER_ASSETS=$(ENVTEST) go test -count=1 ./...
+
+# The single-node test cluster (tests/cluster): containerd, runc, CNI plugins and image tools from Debian.
+APT_CLUSTER := containerd runc containernetworking-plugins buildah debootstrap iptables
+$(STAMPS)/apt-cluster: Makefile
+	@mkdir -p $(STAMPS)
+	@missing=$$(for p in $(APT_CLUSTER); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
+	if [ -n "$$missing" ]; then echo "apt: installing $$missing"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing; fi
+	@touch $@
+
+$(STAMPS)/base-images: $(STAMPS)/apt-cluster $(STAMPS)/kube tests/cluster/base-images.sh
+	IMAGES=$(CACHE)/images tests/cluster/base-images.sh
+	@touch $@
+
+cluster-up: $(STAMPS)/kube $(STAMPS)/base-images
+	KUBE_BIN=$(KUBE_BIN) IMAGES=$(CACHE)/images $(PYTHON) tests/cluster/cluster.py up
+
+cluster-down:
+	$(PYTHON) tests/cluster/cluster.py down
 
 DEMO := demo-out
 demo: deps

@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
-# Build kube-apiserver, kube-controller-manager, kube-scheduler, kubelet and kubectl v1.37.2 from source
+# Build kube-apiserver, kube-controller-manager, kube-scheduler, kubelet, kube-proxy and kubectl v1.37.2 from source
 # into $KUBE_BIN (default ~/.cache/instantxr/kube-v1.37.2), once per machine: a cold build takes about
 # 9 minutes and 3.2 GB of memory on 2 cores; later runs find the binaries and return at once.
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 out=${KUBE_BIN:-$HOME/.cache/instantxr/kube-v1.37.2}
-bins=(kube-apiserver kube-controller-manager kube-scheduler kubelet kubectl)
+bins=(kube-apiserver kube-controller-manager kube-scheduler kubelet kubectl kube-proxy)
 missing=()
 for b in "${bins[@]}"; do
   [ -x "$out/$b" ] && "$out/$b" --version 2>/dev/null | grep -q "v1.37.2" || missing+=("$b")
