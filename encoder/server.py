@@ -15,6 +15,7 @@ from __future__ import annotations
 import asyncio
 import hmac
 import itertools
+import os
 import ssl
 import sys
 import time
@@ -31,7 +32,8 @@ from .reorder import ReorderBuffer
 from .scheduler import Scheduler, SchedulerConfig, View
 from .video import H264Encoder
 
-WEB = Path(__file__).resolve().parents[1] / "web"
+# the web client's files: beside the package in a checkout, where INSTANTXR_WEB says in an image
+WEB = Path(os.environ.get("INSTANTXR_WEB", Path(__file__).resolve().parents[1] / "web"))
 
 
 @dataclass
