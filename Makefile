@@ -19,7 +19,7 @@ HELM := $(CACHE)/bin/helm-v4.3.2
 OPERATOR_BIN := .build/bin/instantxr-operator
 
 .PHONY: demo test test-fast bench bench-nerf bench-compose bench-stream bench-e2e lint deps deps-k8s clean \
-  operator-generate operator-test cluster-up cluster-down
+  operator-generate operator-test images cluster-up cluster-down
 
 deps: $(STAMPS)/apt $(STAMPS)/venv $(STAMPS)/kernels $(STAMPS)/npm
 # What the Kubernetes side's tests need (not the demo): Kubernetes built from source, controller-gen, helm.
@@ -114,6 +114,10 @@ $(STAMPS)/apt-cluster: Makefile
 $(STAMPS)/base-images: $(STAMPS)/apt-cluster $(STAMPS)/kube tests/cluster/base-images.sh
 	IMAGES=$(CACHE)/images tests/cluster/base-images.sh
 	@touch $@
+
+# The images, as OCI archives in $(CACHE)/images (the renderer image: to come).
+images: $(STAMPS)/base-images $(STAMPS)/npm $(STAMPS)/gomod
+	IMAGES=$(CACHE)/images images/build.sh operator encoder
 
 cluster-up: $(STAMPS)/kube $(STAMPS)/base-images
 	KUBE_BIN=$(KUBE_BIN) IMAGES=$(CACHE)/images $(PYTHON) tests/cluster/cluster.py up

@@ -274,6 +274,8 @@ def up(timeout: float = 180.0) -> Path:
 def import_images(folder: Path) -> None:
     """Every OCI archive in folder into containerd's k8s.io namespace (what the kubelet sees)."""
     for tar in sorted(folder.glob("*.tar")) if folder.is_dir() else []:
+        if tar.name == "base.tar":
+            continue  # only other images stand on it
         sh("ctr", "--address", str(SOCK), "-n", "k8s.io", "images", "import", "--all-platforms", str(tar))
 
 
