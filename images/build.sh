@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Build the project's images with buildah (no Docker engine needed) on the locally made base, and write each as
 # an OCI archive into $IMAGES for the test cluster to import: docker.io/instantxr/NAME:$TAG.
-#   images/build.sh operator encoder        (renderer: to come)
+#   images/build.sh operator encoder renderer
 # RUN steps that download (apt, pip) trust this machine's CA bundle through a build-time mount only.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -20,8 +20,8 @@ for name in "$@"; do
         buildah commit -q --rm "$c" localhost/instantxr-go:1.26 >/dev/null; }
       buildah bud -q "${common[@]}" -v "$(go env GOMODCACHE)":/go/pkg/mod:ro -f images/operator/Dockerfile \
         --build-arg GO_IMAGE=localhost/instantxr-go:1.26 -t "$ref" . >/dev/null ;;
-    encoder)
-      buildah bud -q "${common[@]}" -f images/encoder/Dockerfile --build-arg BASE="$base" -t "$ref" . >/dev/null ;;
+    encoder|renderer)
+      buildah bud -q "${common[@]}" -f "images/$name/Dockerfile" --build-arg BASE="$base" -t "$ref" . >/dev/null ;;
     *) echo "images: no image called $name" >&2; exit 2 ;;
   esac
   rm -f "$images/$name.tar"

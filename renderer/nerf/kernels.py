@@ -23,11 +23,23 @@ def cpu_ext():
     """The compiled CPU extension, or None (no compiler, or INSTANTXR_NO_KERNELS=1)."""
     if os.environ.get("INSTANTXR_NO_KERNELS") == "1":
         return None
+    prebuilt = os.environ.get("INSTANTXR_KERNELS")  # a module compiled ahead (an image's), used as it is
+    if prebuilt:
+        import importlib.machinery
+        import importlib.util
+
+        loader = importlib.machinery.ExtensionFileLoader("instantxr_cpu", prebuilt)
+        spec = importlib.util.spec_from_file_location("instantxr_cpu", prebuilt, loader=loader)
+        module = importlib.util.module_from_spec(spec)
+        loader.exec_module(module)
+        return module
     from torch.utils.cpp_extension import load
 
+    # -march: native on the machine that runs it; an image is built for a baseline its nodes share (x86-64-v3)
+    march = os.environ.get("INSTANTXR_MARCH", "native")
     try:
         return load(name="instantxr_cpu", sources=[str(CSRC / f) for f in SOURCES],
-                    extra_cflags=["-O3", "-march=native", "-fopenmp"], extra_ldflags=["-fopenmp"],
+                    extra_cflags=["-O3", f"-march={march}", "-fopenmp"], extra_ldflags=["-fopenmp"],
                     extra_include_paths=[str(CSRC)], verbose=False)
     except Exception as e:  # a failed build must not stop training: the reference path still works
         print(f"instantxr: fused CPU hash-grid kernel unavailable, using plain torch ({e})", file=sys.stderr)

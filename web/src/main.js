@@ -17,7 +17,7 @@ const stats = new Stats();
 const worker = new Worker(new URL('./session-worker.js', import.meta.url), { type: 'module' });
 
 const app = { stats, display, state: 'starting', error: null, config: null, posesSent: 0, keyRequests: 0, decoded: [],
-  presenting: false, helloEyes: null, renderEyes: {}, freeze: (on) => worker.postMessage({ type: 'freeze', on }) };
+  presenting: false, helloEyes: null, renderEyes: new Map(), freeze: (on) => worker.postMessage({ type: 'freeze', on }) };
 window.instantxr = app;
 
 const NOT_VALID = 'This session link is not valid (wrong or expired token).';
@@ -33,8 +33,8 @@ function message(text, kind = 'info') {
 worker.onmessage = ({ data }) => {
   const m = data.m;
   if (data.type === 'frame') {
-    app.renderEyes[data.meta.poseSeq] = data.eyes; // kept for the last few frames only (tests read them)
-    delete app.renderEyes[data.meta.poseSeq - 2000];
+    app.renderEyes.set(data.meta.poseSeq, data.eyes); // the last frames' render poses (tests read them)
+    if (app.renderEyes.size > 256) app.renderEyes.delete(app.renderEyes.keys().next().value);
     app.decoded.push({ index: data.meta.index, key: data.meta.key }); // every decoded frame, shown or overtaken
     if (app.decoded.length > 64) app.decoded.shift();
     display.show(data.frame, data.eyes, data.meta);

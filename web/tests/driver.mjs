@@ -48,7 +48,7 @@ const snapshot = (page) => page.evaluate(() => {
   const last = a.stats.records.at(-1);
   return { state: a.state, error: a.error, config: a.config, presenting: a.presenting, posesSent: a.posesSent,
     keyRequests: a.keyRequests, summary: a.stats.summary(), records: a.stats.records,
-    lastShown: last ? { ...last, eyes: a.renderEyes[last.poseSeq] } : null,
+    lastShown: last ? { ...last, eyes: a.renderEyes.get(last.poseSeq) ?? null } : null,
     camera: Array.from(a.display.camera.matrixWorld.elements),
     projection: Array.from(a.display.camera.projectionMatrix.elements),
     message: document.getElementById('message').textContent, hud: a.display && document.getElementById('hud') ?
