@@ -115,9 +115,9 @@ $(STAMPS)/base-images: $(STAMPS)/apt-cluster $(STAMPS)/kube tests/cluster/base-i
 	IMAGES=$(CACHE)/images tests/cluster/base-images.sh
 	@touch $@
 
-# The images, as OCI archives in $(CACHE)/images (the renderer image: to come).
+# The images, as OCI archives in $(CACHE)/images (the renderer's is 7.2 GB: 13 minutes cold).
 images: $(STAMPS)/base-images $(STAMPS)/npm $(STAMPS)/gomod
-	IMAGES=$(CACHE)/images images/build.sh operator encoder
+	IMAGES=$(CACHE)/images images/build.sh operator encoder renderer
 
 cluster-up: $(STAMPS)/kube $(STAMPS)/base-images
 	KUBE_BIN=$(KUBE_BIN) IMAGES=$(CACHE)/images $(PYTHON) tests/cluster/cluster.py up
