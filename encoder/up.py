@@ -46,8 +46,8 @@ def up(scene: Path | None, renderers: int, host: str = "127.0.0.1", port: int = 
     token = token or secrets.token_urlsafe(18)
     rtoken = secrets.token_urlsafe(18)
     where = ["--start", ",".join(str(v) for v in [*start[0], start[1], start[2]])] if start else []
-    enc = subprocess.Popen(_cli("encoder", "--host", host, "--port", str(port), "--token", token,
-                                "--renderer-token", rtoken, "--eye-width", str(eye_width), "--fps", str(fps),
+    enc = subprocess.Popen(_cli("encoder", "--host", host, "--port", str(port), f"--token={token}",
+                                f"--renderer-token={rtoken}", "--eye-width", str(eye_width), "--fps", str(fps),
                                 "--mode", mode, *where))
     procs = [enc]
     stopping = []
@@ -62,7 +62,7 @@ def up(scene: Path | None, renderers: int, host: str = "127.0.0.1", port: int = 
         for _ in range(renderers):
             src = ["--synthetic", str(synthetic_ms)] if synthetic_ms is not None else [str(scene)]
             procs.append(subprocess.Popen(_cli("renderer", *src, "--encoder", f"ws://{host}:{port}/renderers",
-                                               "--token", rtoken, "--device", device, "--port", "0")))
+                                               f"--token={rtoken}", "--device", device, "--port", "0")))
         wait_for(status, lambda s: s["renderers"] >= renderers, ready_timeout, procs)
         url = f"http://{host}:{port}/?token={token}"
         print(f"session ready with {renderers} renderer(s): {url}", flush=True)

@@ -74,3 +74,14 @@ def test_up_streams_the_scene(trained_scene):
     for half in (frame[:, :64], frame[:, 64:]):
         err = np.abs(half.astype(np.float32) - truth).mean()
         assert err < 12, f"the stream does not show the scene (mean error {err:.1f} of 255)"
+
+
+def test_a_token_may_begin_with_a_dash():
+    """Random URL-safe tokens start with '-' one time in 64: passed as a separate argument, such a token was
+    taken for an option and `up` failed to start."""
+    port = free_port()
+    r = subprocess.run([sys.executable, "-m", "instantxr.renderer.cli", "up", "--synthetic", "5", "--renderers", "1",
+                        "--port", str(port), "--token=-looks-like-an-option", "--stop-after", "1"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "session ready" in r.stdout, r.stderr
+    assert "token=-looks-like-an-option" in r.stdout

@@ -103,7 +103,7 @@ func TestASessionWaitsForItsSceneThenRunsScalesAndIsCleanedUp(t *testing.T) {
 	})
 	enc, _ := deployment(t, ns, "demo-encoder")
 	args := strings.Join(enc.Spec.Template.Spec.Containers[0].Args, " ")
-	if !strings.Contains(args, "--eye-width 640 --fps 30 --mode frames") || !strings.Contains(args, "--token $(SESSION_TOKEN)") {
+	if !strings.Contains(args, "--eye-width 640 --fps 30 --mode frames") || !strings.Contains(args, "--token=$(SESSION_TOKEN)") {
 		t.Errorf("encoder runs %q", args)
 	}
 	ren, _ := deployment(t, ns, "demo-renderer")

@@ -65,7 +65,8 @@ func sessionPodSpec(cfg Config, c corev1.Container, vols []corev1.Volume) corev1
 func EncoderDeployment(x *v1.XRSession, cfg Config) *appsv1.Deployment {
 	sel := map[string]string{LabelSession: x.Name, LabelComponent: "encoder"}
 	args := []string{"encoder", "--host", "0.0.0.0", "--port", strconv.Itoa(EncoderPort),
-		"--token", "$(SESSION_TOKEN)", "--renderer-token", "$(RENDERER_TOKEN)",
+		// one argument each: a random token may begin with "-", which a separate argument would make an option
+		"--token=$(SESSION_TOKEN)", "--renderer-token=$(RENDERER_TOKEN)",
 		"--eye-width", strconv.Itoa(int(x.Spec.EyeWidth)), "--fps", strconv.Itoa(int(x.Spec.FPS)),
 		"--mode", x.Spec.Mode}
 	if x.Spec.Stereo != nil && !*x.Spec.Stereo {
@@ -119,7 +120,7 @@ func RendererDeployment(x *v1.XRSession, scene *v1.Scene, sceneDir string, repli
 		Name: "renderer", Image: cfg.RendererImage, ImagePullPolicy: cfg.PullPolicy,
 		Command: []string{"instantxr"},
 		Args: []string{"renderer", sceneDir, "--encoder",
-			fmt.Sprintf("ws://%s:%d/renderers", EncoderName(x), EncoderPort), "--token", "$(RENDERER_TOKEN)",
+			fmt.Sprintf("ws://%s:%d/renderers", EncoderName(x), EncoderPort), "--token=$(RENDERER_TOKEN)",
 			"--host", "0.0.0.0", "--port", strconv.Itoa(RendererPort), "--device", cfg.RendererDevice},
 		Env:            []corev1.EnvVar{secretEnv(x, "RENDERER_TOKEN", KeyRendererToken), {Name: "HOME", Value: "/tmp"}},
 		Ports:          []corev1.ContainerPort{{Name: "metrics", ContainerPort: RendererPort}},
