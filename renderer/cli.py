@@ -87,7 +87,9 @@ def cmd_train(a) -> None:
     atomic_write_text(metrics_path, json.dumps(metrics, indent=1))
     print(f"trained {res.steps} steps in {res.train_seconds:.1f}s (stopped: {res.stop_reason}); "
           f"validation PSNR {res.val_psnr:.2f} dB; model {out / 'model.pt'}")
-    report(a, {k: metrics[k] for k in ("steps", "val_psnr", "train_seconds", "stop_reason")})
+    # with the count of posed photos: the operator's metric when no reconstruct stage reported it
+    report(a, {k: metrics[k] for k in ("steps", "val_psnr", "train_seconds", "stop_reason")}
+           | {"registered": manifest.extra.get("registered")})
 
 
 def parse_pose(text: str):

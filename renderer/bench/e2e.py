@@ -70,10 +70,9 @@ def run_one(n: int, render_ms: float, eye_width: int, fps: float, seconds: float
     recs = [x for x in r["records"] if "poseUp" in x]
     m2p = np.array([x["m2p"] for x in recs])
     stages = {name: np.array([f(x) for x in recs]) for name, f in STAGES}
-    span = (seconds or 1.0)
     return {
         "renderers": n, "mode": mode, "render_ms": None if scene else render_ms, "scene": scene, "eye_width": eye_width,
-        "fps_target": fps, "frames": len(recs), "shown_fps": round(r["summary"]["shown"] / span, 2),
+        "fps_target": fps, "frames": len(recs), "shown_fps": round(len(r["records"]) / seconds, 2),  # in the window
         "dropped": r["summary"]["dropped"], "client_drops": r["summary"]["clientDrops"],
         "m2p_ms_p50": float(np.percentile(m2p, 50)), "m2p_ms_p99": float(np.percentile(m2p, 99)),
         "stages_ms_p50": {k: float(np.percentile(v, 50)) for k, v in stages.items()},

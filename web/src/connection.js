@@ -74,10 +74,4 @@ export class Connection {
     ws.send(text);
     return true;
   }
-
-  close() {
-    this.final = 'closed';
-    clearTimeout(this.timer);
-    this.ws?.close();
-  }
 }

@@ -4,6 +4,7 @@ import (
 	"context"
 	"encoding/json"
 	"fmt"
+	"io"
 	"net/http"
 	"time"
 
@@ -57,7 +58,7 @@ func (p HTTPProbe) Activity(ctx context.Context, x *v1.XRSession) (Activity, err
 		return Activity{}, fmt.Errorf("encoder status: HTTP %d", resp.StatusCode)
 	}
 	var a Activity
-	if err := json.NewDecoder(http.MaxBytesReader(nil, resp.Body, 1<<20)).Decode(&a); err != nil {
+	if err := json.NewDecoder(io.LimitReader(resp.Body, 1<<20)).Decode(&a); err != nil {
 		return Activity{}, fmt.Errorf("encoder status: %w", err)
 	}
 	return a, nil

@@ -220,7 +220,7 @@ func applyReport(st *v1.SceneStatus, stage string, rep objects.Report) {
 	case objects.StageReconstruct:
 		st.Metrics.RegisteredImages = rep.Registered
 	case objects.StageTrain:
-		if rep.Registered > 0 {
+		if rep.Registered > 0 { // photos with their own poses: no reconstruct stage reported the count
 			st.Metrics.RegisteredImages = rep.Registered
 		}
 		st.Metrics.PSNR, st.Metrics.Steps, st.Metrics.TrainingSeconds = rep.PSNR, rep.Steps, rep.Seconds

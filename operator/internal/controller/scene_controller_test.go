@@ -196,8 +196,11 @@ func TestPosesGivenSkipReconstructionAndSpecChangesRerunOnlyWhatTheyReach(t *tes
 	s := waitScene(t, ns, "posed", "PosesReady by the photos", func(s *v1.Scene) bool {
 		return condition(s.Status.Conditions, v1.PosesReady).Reason == "PosesGiven"
 	})
-	finishJob(t, train, 0, `{"steps": 2000, "val_psnr": 24.0, "train_seconds": 60}`)
+	finishJob(t, train, 0, `{"steps": 2000, "val_psnr": 24.0, "train_seconds": 60, "registered": 24}`)
 	s = waitScene(t, ns, "posed", "Ready", func(s *v1.Scene) bool { return s.Status.Phase == v1.PhaseReady })
+	if s.Status.Metrics.RegisteredImages != 24 {
+		t.Errorf("the posed photos' count comes from training when SfM is skipped: %+v", s.Status.Metrics)
+	}
 	firstArtifact := s.Status.Artifact
 	for _, j := range jobsOf(t, ns, "posed") {
 		if j.Labels["instantxr.dev/stage"] == "reconstruct" {
