@@ -19,7 +19,7 @@ HELM := $(CACHE)/bin/helm-v4.3.2
 OPERATOR_BIN := .build/bin/instantxr-operator
 
 .PHONY: demo test test-fast bench bench-nerf bench-compose bench-stream bench-e2e lint deps deps-k8s clean \
-  operator-generate operator-test images cluster-up cluster-down
+  operator-generate operator-test images cluster-up cluster-down e2e
 
 deps: $(STAMPS)/apt $(STAMPS)/venv $(STAMPS)/kernels $(STAMPS)/npm
 # What the Kubernetes side's tests need (not the demo): Kubernetes built from source, controller-gen, helm.
@@ -111,11 +111,13 @@ $(STAMPS)/apt-cluster: Makefile
 	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing; fi
 	@touch $@
 
-$(STAMPS)/base-images: $(STAMPS)/apt-cluster $(STAMPS)/kube tests/cluster/base-images.sh
+$(STAMPS)/base-images: $(STAMPS)/apt-cluster $(STAMPS)/kube tests/cluster/base-images.sh tests/cluster/dns/go.mod \
+  tests/cluster/dns/main.go
 	IMAGES=$(CACHE)/images tests/cluster/base-images.sh
 	@touch $@
 
-# The images, as OCI archives in $(CACHE)/images (the renderer's is 7.2 GB: 13 minutes cold).
+# The images, as OCI archives in $(CACHE)/images (the renderer's is about 3.5 GB: 13 minutes cold; after a code
+# change only its last layers are rebuilt).
 images: $(STAMPS)/base-images $(STAMPS)/npm $(STAMPS)/gomod
 	IMAGES=$(CACHE)/images images/build.sh operator encoder renderer
 
@@ -124,6 +126,12 @@ cluster-up: $(STAMPS)/kube $(STAMPS)/base-images
 
 cluster-down:
 	$(PYTHON) tests/cluster/cluster.py down
+
+# The product end to end on the test cluster (root): helm install, a Scene, an XRSession, H.264 frames, delete.
+# Stage times go to test-out/e2e/e2e.json; the cluster is taken down whatever happens.
+e2e: deps deps-k8s images
+	KUBE_BIN=$(KUBE_BIN) IMAGES=$(CACHE)/images HELM=$(HELM) $(PY) tests/cluster/e2e.py; rc=$$?; \
+	  $(PYTHON) tests/cluster/cluster.py down; exit $$rc
 
 DEMO := demo-out
 demo: deps

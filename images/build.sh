@@ -12,6 +12,7 @@ buildah images -q "$base" >/dev/null 2>&1 || buildah pull -q "oci-archive:$image
 common=(--network host --layers -v /etc/ssl/certs/ca-certificates.crt:/etc/ssl/certs/ca-certificates.crt:ro)
 for name in "$@"; do
   ref=docker.io/instantxr/$name:$tag
+  old=$(buildah images -q "$ref" 2>/dev/null || true)
   case $name in
     operator)
       # the build stage's Go: this machine's toolchain on the base image
@@ -24,7 +25,14 @@ for name in "$@"; do
       buildah bud -q "${common[@]}" -f "images/$name/Dockerfile" --build-arg BASE="$base" -t "$ref" . >/dev/null ;;
     *) echo "images: no image called $name" >&2; exit 2 ;;
   esac
+  # the replaced image's own top layers (the cached layers under it stay for the next build)
+  new=$(buildah images -q "$ref")
+  [ -n "$old" ] && [ "$old" != "$new" ] && buildah rmi "$old" >/dev/null 2>&1 || true
+  if [ -f "$images/$name.tar" ] && [ "$(cat "$images/$name.id" 2>/dev/null)" = "$new" ]; then
+    echo "images: $ref unchanged ($images/$name.tar)"; continue
+  fi
   rm -f "$images/$name.tar"
   buildah push -q "$ref" "oci-archive:$images/$name.tar:$ref"
+  echo "$new" >"$images/$name.id"
   echo "images: $ref -> $images/$name.tar"
 done

@@ -8,7 +8,7 @@ RUN apt-get update && apt-get install -y --no-install-recommends python3 python3
       libegl1 libgl1-mesa-dri libegl-mesa0 libgl1 ca-certificates \
     && rm -rf /var/lib/apt/lists/*
 RUN python3 -m venv /opt/instantxr
-COPY requirements.txt /tmp/requirements.txt
+COPY images/renderer/requirements.txt /tmp/requirements.txt
 RUN /opt/instantxr/bin/pip install -q --no-cache-dir -r /tmp/requirements.txt
 COPY pyproject.toml /src/
 COPY renderer /src/renderer
@@ -18,7 +18,9 @@ RUN /opt/instantxr/bin/pip install -q --no-deps /src && rm -rf /src
 # the module as it is (the root filesystem is read-only for them). torch.compile's cache stays per pod (/tmp).
 ENV PATH=/opt/instantxr/bin:$PATH TORCH_EXTENSIONS_DIR=/opt/instantxr/torch-extensions INSTANTXR_MARCH=x86-64-v3 \
     PYTHONDONTWRITEBYTECODE=1
-RUN python -m instantxr.renderer.nerf.build && chmod -R a+rX /opt/instantxr
+# chmod only what the build wrote: a chmod of the whole venv would copy every file into a new layer (the image
+# was 14 GB with it, twice its content).
+RUN python -m instantxr.renderer.nerf.build && chmod -R a+rX /opt/instantxr/torch-extensions
 ENV HOME=/tmp TORCHINDUCTOR_CACHE_DIR=/tmp/inductor \
     INSTANTXR_KERNELS=/opt/instantxr/torch-extensions/instantxr_cpu/instantxr_cpu.so
 USER 1000:1000

@@ -1,7 +1,9 @@
 """A single-node Kubernetes cluster on this machine for the end-to-end test: etcd, kube-apiserver,
 kube-controller-manager, kube-scheduler, kube-proxy, containerd and a kubelet, all inside a network namespace
 of its own (`ixr`), so nothing of it touches the host's network, and nothing is ever pulled: registry hosts
-point at a closed loopback port and every image is imported into containerd from a local archive.
+point at a closed loopback port and every image is imported into containerd from a local archive. Like a real
+cluster it has a DNS (CoreDNS, tests/cluster/dns) and a default storage class (`local`: hostPath volumes made
+here, recycled by `recycle_volumes` once released).
 
     python tests/cluster/cluster.py up      # prints the kubeconfig path once the node is Ready
     python tests/cluster/cluster.py down
@@ -20,6 +22,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tarfile
 import textwrap
 import time
 from pathlib import Path
@@ -27,12 +30,15 @@ from pathlib import Path
 NETNS = "ixr"
 NODE_IP = "10.250.0.1"
 NODE = "ixr-node"
-SERVICE_CIDR, FIRST_SERVICE_IP = "10.96.0.0/24", "10.96.0.1"
+SERVICE_CIDR, FIRST_SERVICE_IP, DNS_IP = "10.96.0.0/24", "10.96.0.1", "10.96.0.10"
 POD_CIDR, POD_GATEWAY = "10.244.0.0/24", "10.244.0.1"
 DIR = Path(os.environ.get("CLUSTER_DIR", "/var/lib/instantxr-cluster"))
 KUBE_BIN = Path(os.environ.get("KUBE_BIN", Path.home() / ".cache/instantxr/kube-v1.37.2"))
 IMAGES = Path(os.environ.get("IMAGES", Path.home() / ".cache/instantxr/images"))  # OCI archives to import
 RUN = Path("/run/instantxr-cluster")
+HERE = Path(__file__).resolve().parent
+VOLUMES, VOLUME_SIZE = 4, "20Gi"  # the storage class's volumes: enough for two Scenes and a photo claim
+POD_UID = 1000  # the uid the project's pods run as: hostPath volumes ignore fsGroup, so each volume is theirs
 SOCK = RUN / "containerd.sock"
 CLOSED = "http://127.0.0.1:9"  # where every registry points: nothing listens, nothing is pulled
 COMPONENTS = ["etcd", "kube-apiserver", "kube-controller-manager", "kube-scheduler", "containerd", "kubelet",
@@ -40,7 +46,10 @@ COMPONENTS = ["etcd", "kube-apiserver", "kube-controller-manager", "kube-schedul
 
 
 def sh(*cmd: str, check: bool = True, **kw) -> subprocess.CompletedProcess:
-    return subprocess.run(cmd, check=check, capture_output=True, text=True, **kw)
+    r = subprocess.run(cmd, capture_output=True, text=True, **kw)
+    if check and r.returncode != 0:
+        raise SystemExit(f"cluster: {' '.join(cmd)} failed ({r.returncode}): {r.stderr.strip()[-2000:]}")
+    return r
 
 
 HTTP_GET = "import sys, urllib.request; print(urllib.request.urlopen(sys.argv[1], timeout=2).read().decode())"
@@ -137,7 +146,8 @@ def configs() -> None:
           [plugins."io.containerd.grpc.v1.cri".registry]
             [plugins."io.containerd.grpc.v1.cri".registry.mirrors]
         """) + mirrors + "\n")
-    (DIR / "resolv.conf").write_text("nameserver 127.0.0.1\n")  # no DNS: services by their environment variables
+    # the node's own resolver (pods with dnsPolicy Default, CoreDNS itself): nothing outside to ask
+    (DIR / "resolv.conf").write_text("nameserver 127.0.0.1\n")
     p = DIR / "pki"
     (DIR / "kubelet.yaml").write_text(json.dumps({
         "apiVersion": "kubelet.config.k8s.io/v1beta1", "kind": "KubeletConfiguration",
@@ -147,7 +157,8 @@ def configs() -> None:
                            "x509": {"clientCAFile": str(p / "ca.crt")}},
         "authorization": {"mode": "Webhook"},
         "tlsCertFile": str(p / "kubelet-serving.crt"), "tlsPrivateKeyFile": str(p / "kubelet-serving.key"),
-        "resolvConf": str(DIR / "resolv.conf"), "address": NODE_IP, "healthzBindAddress": "127.0.0.1",
+        "resolvConf": str(DIR / "resolv.conf"), "clusterDNS": [DNS_IP], "clusterDomain": "cluster.local",
+        "address": NODE_IP, "healthzBindAddress": "127.0.0.1",
         "imageGCHighThresholdPercent": 100, "imageGCLowThresholdPercent": 99,  # never evict imported images
         "evictionHard": {"memory.available": "100Mi", "nodefs.available": "1%", "imagefs.available": "1%"},
         "serializeImagePulls": False, "podPidsLimit": 4096, "maxPods": 60,
@@ -211,8 +222,9 @@ def running(name: str) -> bool:
         return False
 
 
-def kubectl(*args: str, check: bool = True) -> subprocess.CompletedProcess:
-    return sh(*in_ns(str(KUBE_BIN / "kubectl"), "--kubeconfig", str(DIR / "admin.kubeconfig"), *args), check=check)
+def kubectl(*args: str, check: bool = True, input: str | None = None) -> subprocess.CompletedProcess:
+    return sh(*in_ns(str(KUBE_BIN / "kubectl"), "--kubeconfig", str(DIR / "admin.kubeconfig"), *args), check=check,
+              input=input)
 
 
 def wait(what: str, ok, timeout: float, log: str | None = None) -> None:
@@ -250,10 +262,10 @@ def up(timeout: float = 180.0) -> Path:
     t0 = time.monotonic()
 
     def step(name, ready=None, timeout=60.0):
-        if not running(name):
+        if name in cmds and not running(name):
             start(name, cmds[name])
         if ready:
-            wait(name, ready, timeout, log=name)
+            wait(name, ready, timeout, log=name if name in cmds else None)
         print(f"cluster: {name} up ({time.monotonic() - t0:.1f} s)", file=sys.stderr)
 
     step("etcd", lambda: '"health":"true"' in sh(*in_ns(sys.executable, "-c", HTTP_GET, "http://127.0.0.1:2379/health"),
@@ -266,17 +278,72 @@ def up(timeout: float = 180.0) -> Path:
     step("kubelet", lambda: kubectl("get", "node", NODE, "-o", "jsonpath={.status.conditions[?(@.type==\"Ready\")]"
                                     ".status}", check=False).stdout.strip() == "True", timeout)
     step("kube-proxy")
+    kubectl("apply", "-f", str(HERE / "dns" / "coredns.yaml"))
+    storage()
+    step("dns", lambda: kubectl("-n", "kube-system", "get", "deploy", "coredns", "-o",
+                                "jsonpath={.status.availableReplicas}", check=False).stdout.strip() == "1", 60)
     print(f"cluster: ready in {time.monotonic() - t0:.1f} s; kubeconfig {DIR / 'admin.kubeconfig'} "
           f"(run commands inside with: {sys.argv[0]} run -- ...)", file=sys.stderr)
     return DIR / "admin.kubeconfig"
 
 
 def import_images(folder: Path) -> None:
-    """Every OCI archive in folder into containerd's k8s.io namespace (what the kubelet sees)."""
+    """Every OCI archive in folder into containerd's k8s.io namespace (what the kubelet sees), skipping those
+    it holds already (the renderer's is gigabytes). A replaced tag's old layers go to containerd's GC."""
+    ctr = ["ctr", "--address", str(SOCK), "-n", "k8s.io", "images"]
+    have = {tuple(ln.split()[:3:2]) for ln in sh(*ctr, "ls").stdout.splitlines()[1:]}  # (ref, digest)
     for tar in sorted(folder.glob("*.tar")) if folder.is_dir() else []:
         if tar.name == "base.tar":
             continue  # only other images stand on it
-        sh("ctr", "--address", str(SOCK), "-n", "k8s.io", "images", "import", "--all-platforms", str(tar))
+        with tarfile.open(tar) as t:
+            index = json.load(t.extractfile("index.json"))
+        refs = {(m["annotations"]["org.opencontainers.image.ref.name"], m["digest"]) for m in index["manifests"]}
+        if not refs <= have:
+            t0 = time.monotonic()
+            sh(*ctr, "import", "--all-platforms", str(tar))
+            print(f"cluster: imported {tar.name} ({tar.stat().st_size / 2**20:.0f} MiB, "
+                  f"{time.monotonic() - t0:.0f} s)", file=sys.stderr)
+
+
+# -- storage ---------------------------------------------------------------------------------------------
+def volume(i: int) -> dict:
+    return {"apiVersion": "v1", "kind": "PersistentVolume",
+            "metadata": {"name": f"local-{i}", "labels": {"instantxr.dev/test-cluster": "storage"}},
+            "spec": {"storageClassName": "local", "capacity": {"storage": VOLUME_SIZE},
+                     "accessModes": ["ReadWriteOnce", "ReadWriteMany"],
+                     "persistentVolumeReclaimPolicy": "Retain",
+                     "hostPath": {"path": str(DIR / "volumes" / f"local-{i}"), "type": "Directory"}}}
+
+
+def storage() -> None:
+    """The default storage class and its volumes (no provisioner: a fixed set of hostPath volumes)."""
+    kubectl("apply", "-f", "-", input=json.dumps({
+        "apiVersion": "storage.k8s.io/v1", "kind": "StorageClass",
+        "metadata": {"name": "local", "annotations": {"storageclass.kubernetes.io/is-default-class": "true"}},
+        "provisioner": "kubernetes.io/no-provisioner", "volumeBindingMode": "Immediate",
+        "reclaimPolicy": "Retain"}))
+    recycle_volumes()
+
+
+def recycle_volumes() -> list[str]:
+    """Make missing volumes and empty released ones (what a provisioner's Delete policy would do); returns
+    the volumes still bound."""
+    got = json.loads(kubectl("get", "pv", "-l", "instantxr.dev/test-cluster=storage", "-o", "json").stdout)
+    phase = {pv["metadata"]["name"]: pv["status"].get("phase") for pv in got["items"]}
+    bound = []
+    for i in range(VOLUMES):
+        name = f"local-{i}"
+        if phase.get(name) in ("Bound", "Pending", "Available"):
+            bound += [name] if phase[name] == "Bound" else []
+            continue
+        if name in phase:  # Released or Failed: its data goes with it
+            kubectl("delete", "pv", name, "--wait=true")
+        path = DIR / "volumes" / name
+        shutil.rmtree(path, ignore_errors=True)
+        path.mkdir(parents=True)
+        os.chown(path, POD_UID, POD_UID)
+        kubectl("create", "-f", "-", input=json.dumps(volume(i)))
+    return bound
 
 
 def stop(name: str, grace: float = 5.0) -> None:

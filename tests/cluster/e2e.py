@@ -1,0 +1,317 @@
+"""The product end to end on the test cluster (`make e2e`), as a cluster operator and a user would run it:
+
+helm install -> a Scene of the built-in example room (photos as an archive over HTTP, poses left out so COLMAP
+runs) -> its Jobs in real pods -> Ready with metrics -> an XRSession -> renderer and encoder pods Ready -> a
+headset stand-in opens the session URL with its token, sends poses and gets H.264 frames, which must show what
+the trained scene renders from that pose -> everything deleted, and nothing may be left.
+
+Each stage's time is printed and saved to $E2E_OUT (default test-out/e2e)/e2e.json. Needs root, the images
+(`make images`) and the cluster's binaries (`make deps-k8s`); brings the cluster up if it is not.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import cluster  # noqa: E402
+from cluster import DIR, NODE_IP, in_ns  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+OUT = Path(os.environ.get("E2E_OUT", ROOT / "test-out" / "e2e"))
+HELM = os.environ.get("HELM", str(Path.home() / ".cache/instantxr/bin/helm-v4.3.2"))
+NS, SYSTEM, RELEASE = "e2e", "instantxr-system", "instantxr"
+PHOTO_PORT = 8099
+EYE = (160, 120)  # per eye, the example's 320x240 halved
+TRAIN_SECONDS = 60
+times: dict[str, float] = {}
+
+
+class Failed(SystemExit):
+    pass
+
+
+def kubectl(*args: str, check: bool = True, input: str | None = None) -> str:
+    r = cluster.kubectl(*args, check=False, input=input)
+    if check and r.returncode != 0:
+        raise Failed(f"e2e: kubectl {' '.join(args)} failed: {r.stderr.strip()}")
+    return r.stdout
+
+
+def get(kind: str, name: str, ns: str = NS) -> dict | None:
+    r = cluster.kubectl("-n", ns, "get", kind, name, "-o", "json", check=False)
+    return json.loads(r.stdout) if r.returncode == 0 else None
+
+
+def wait_for(what: str, ok, timeout: float, every: float = 1.0, why=lambda: ""):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        v = ok()
+        if v:
+            return v
+        time.sleep(every)
+    raise Failed(f"e2e: {what}: not after {timeout:.0f} s. {why()}")
+
+
+def stage(name: str):
+    """Times a block: `with stage("x"):`; prints as it ends."""
+
+    class Timer:
+        def __enter__(self):
+            self.t0 = time.monotonic()
+            print(f"e2e: {name} ...", file=sys.stderr, flush=True)
+
+        def __exit__(self, kind, *_):
+            if kind is None:
+                times[name] = round(time.monotonic() - self.t0, 1)
+                print(f"e2e: {name}: {times[name]} s", file=sys.stderr, flush=True)
+
+    return Timer()
+
+
+def events(ns: str = NS) -> str:
+    return kubectl("-n", ns, "get", "events", "--sort-by=.lastTimestamp", check=False)[-4000:]
+
+
+# -- the photo set --------------------------------------------------------------------------------------
+def photo_archive(work: Path) -> tuple[Path, str]:
+    """The example room's photos and its cube model, without their poses: the Scene runs COLMAP."""
+    photos = work / "photos"
+    subprocess.run([sys.executable, "-m", "instantxr.renderer.cli", "example", str(photos)], check=True,
+                   capture_output=True)
+    tgz = work / "site" / "room.tar.gz"
+    tgz.parent.mkdir()
+    with tarfile.open(tgz, "w:gz") as t:
+        t.add(photos / "images", "images")
+        t.add(photos / "assets", "assets")
+    return tgz, hashlib.sha256(tgz.read_bytes()).hexdigest()
+
+
+SCENE = """apiVersion: instantxr.dev/v1alpha1
+kind: Scene
+metadata: {{name: room, namespace: {ns}}}
+spec:
+  photos: {{url: "http://{ip}:{port}/room.tar.gz", sha256: {sha}}}
+  assets:
+  - name: cube
+    source: photos/assets/cube.glb
+    transform: {{translation: [0.05, 0.74, 0.05], rotation: [0, 0.2588, 0, 0.9659], scale: 0.5}}
+  training: {{duration: {train}s}}
+  storage: {{size: 1Gi}}
+"""
+
+SESSION = """apiVersion: instantxr.dev/v1alpha1
+kind: XRSession
+metadata: {{name: walk, namespace: {ns}}}
+spec:
+  sceneRef: room
+  renderers: 2
+  eyeWidth: {w}
+  fps: 10
+"""
+
+
+def scene_ready() -> dict | None:
+    s = get("scene", "room")
+    phase = (s or {}).get("status", {}).get("phase")
+    if phase == "Failed":
+        raise Failed(f"e2e: the Scene failed: {json.dumps(s['status'], indent=1)}\n{events()}")
+    if phase and phase not in seen_phases:
+        seen_phases[phase] = round(time.monotonic() - scene_t0, 1)
+        print(f"e2e:   Scene {phase} at {seen_phases[phase]} s", file=sys.stderr, flush=True)
+    return s if phase == "Ready" else None
+
+
+seen_phases: dict[str, float] = {}
+scene_t0 = 0.0
+
+
+def job_times() -> dict[str, float]:
+    """Each stage Job's run time, from its start to its completion (what the pods took)."""
+    from datetime import datetime
+
+    out = {}
+    for j in json.loads(kubectl("-n", NS, "get", "jobs", "-o", "json"))["items"]:
+        st = j.get("status", {})
+        if st.get("startTime") and st.get("completionTime"):
+            t = [datetime.fromisoformat(st[k].replace("Z", "+00:00")) for k in ("startTime", "completionTime")]
+            out[j["metadata"]["labels"].get("instantxr.dev/stage", j["metadata"]["name"])] = (t[1] - t[0]).seconds
+    return out
+
+
+def volume_path(claim: str) -> Path:
+    pvc = get("pvc", claim)
+    pv = json.loads(kubectl("get", "pv", pvc["spec"]["volumeName"], "-o", "json"))
+    return Path(pv["spec"]["hostPath"]["path"])
+
+
+# -- what must be gone -----------------------------------------------------------------------------------
+def leftovers() -> list[str]:
+    left = []
+    for ns in (NS, SYSTEM):
+        if get("namespace", ns, ns="default"):
+            left.append(f"namespace {ns}")
+    for kind in ("crd", "clusterrole", "clusterrolebinding"):
+        for n in kubectl("get", kind, "-o", "name").split():
+            if "instantxr" in n:
+                left.append(n)
+    if cluster.recycle_volumes():
+        left.append("a bound PersistentVolume")
+    tasks = subprocess.run(in_ns("ctr", "--address", str(cluster.SOCK), "-n", "k8s.io", "containers", "ls"),
+                           capture_output=True, text=True).stdout
+    if any("instantxr" in ln for ln in tasks.splitlines()):
+        left.append("containers of instantxr images")
+    return left
+
+
+def main() -> None:
+    OUT.mkdir(parents=True, exist_ok=True)
+    t_all = time.monotonic()
+    with stage("cluster up"):
+        cluster.up()
+    work = Path(tempfile.mkdtemp(prefix="instantxr-e2e-"))
+    server = None
+    try:
+        clean_start()
+        with stage("helm install"):
+            r = helm("install", RELEASE, str(ROOT / "charts/instantxr"), "-n", SYSTEM, "--create-namespace",
+                     "-f", str(Path(__file__).parent / "e2e-values.yaml"), "--wait", "--timeout", "3m", check=False)
+            if r.returncode != 0:
+                raise Failed(f"e2e: helm install failed: {r.stderr}\n{events(SYSTEM)}")
+        with stage("photos"):
+            tgz, sha = photo_archive(work)
+            server = subprocess.Popen(in_ns(sys.executable, "-m", "http.server", "-b", NODE_IP, str(PHOTO_PORT),
+                                            "-d", str(tgz.parent)), stdout=subprocess.DEVNULL,
+                                      stderr=subprocess.DEVNULL)
+        with stage("scene"):
+            global scene_t0
+            scene_t0 = time.monotonic()
+            kubectl("create", "namespace", NS)
+            kubectl("apply", "-f", "-", input=SCENE.format(ns=NS, ip=NODE_IP, port=PHOTO_PORT, sha=sha,
+                                                         train=TRAIN_SECONDS))
+            s = wait_for("Scene Ready", scene_ready, 900, 2, events)
+        times["scene jobs"] = job_times()
+        times["scene phases"] = seen_phases
+        m = s["status"].get("metrics", {})
+        print(f"e2e: Scene Ready: {json.dumps(m)}", file=sys.stderr)
+        if m.get("registeredImages", 0) < 24 or m.get("psnr", 0) < 18 or m.get("steps", 0) < 1:
+            raise Failed(f"e2e: the Scene's metrics are not those of a trained room: {m}")
+        times["scene metrics"] = m
+
+        with stage("session"):
+            kubectl("apply", "-f", "-", input=SESSION.format(ns=NS, w=EYE[0]))
+            x = wait_for("XRSession Ready with 2 renderers", lambda: (lambda x: x if x and x.get("status", {})
+                         .get("phase") == "Ready" and x["status"].get("readyRenderers") == 2 else None)(
+                         get("xrsession", "walk")), 600, 2, events)
+        pods = json.loads(kubectl("-n", NS, "get", "pods", "-l", "instantxr.dev/session=walk", "-o", "json"))
+        ready = [p["metadata"]["name"] for p in pods["items"] if any(
+            c["type"] == "Ready" and c["status"] == "True" for c in p["status"].get("conditions", []))]
+        print(f"e2e: session pods Ready: {ready}", file=sys.stderr)
+        if len(ready) != 3:
+            raise Failed(f"e2e: expected an encoder and 2 renderers Ready, got {ready}")
+
+        with stage("stream"):
+            check_stream(x, work)
+    finally:
+        if server:
+            server.terminate()
+    with stage("delete"):
+        delete_everything()
+    left = leftovers()
+    times["total"] = round(time.monotonic() - t_all, 1)
+    (OUT / "e2e.json").write_text(json.dumps(times, indent=1))
+    if left:
+        raise Failed(f"e2e: left behind: {left}")
+    print(f"e2e: passed in {times['total']} s; nothing left behind; times in {OUT / 'e2e.json'}", file=sys.stderr)
+
+
+def check_stream(x: dict, work: Path) -> None:
+    """The session URL from the token Secret, reached at the Service's address (this test's own namespace has
+    no cluster DNS: pods resolve the name, the host does not), and what it streams against the artifact."""
+    import base64
+
+    from instantxr.renderer.artifact import read_manifest, read_transforms
+    from instantxr.renderer.camera import gl_projection
+    from instantxr.renderer.compose import HybridScene
+    from instantxr.renderer.daemon import scene_pose
+
+    secret = get("secret", x["status"]["tokenSecret"])
+    url = base64.b64decode(secret["data"]["url"]).decode()
+    svc_name = url.split("//")[1].split(".")[0]
+    ip = get("service", svc_name)["spec"]["clusterIP"]
+    url = url.replace(url.split("//")[1].split("/")[0], f"{ip}:8080")
+
+    claim, folder = get("scene", "room")["status"]["artifact"].removeprefix("pvc://").split("/", 1)
+    scene = volume_path(claim) / folder  # the volume's folder on this node: the artifact the pods render
+    poses = read_transforms(scene / "transforms.json")
+    k = poses.intrinsics.scaled(*EYE)
+    c2w_scene = poses.frames[0].c2w
+    c2w_xr = scene_pose(c2w_scene, np.linalg.inv(read_manifest(scene).scene_from_xr))
+    col = lambda m: np.asarray(m).T.reshape(-1).tolist()  # noqa: E731
+    spec = {"url": url, "eye": list(EYE), "projection": col(gl_projection(k, 0.05, 100.0)), "c2w": col(c2w_xr),
+            "frames": 10, "timeout": 120}
+    (work / "spec.json").write_text(json.dumps(spec))
+    r = subprocess.run(in_ns(sys.executable, str(Path(__file__).parent / "session_client.py"),
+                             str(work / "spec.json"), str(OUT / "client")), capture_output=True, text=True)
+    if r.returncode != 0:
+        raise Failed(f"e2e: the session client failed: {r.stdout}{r.stderr}")
+    res = json.loads((OUT / "client" / "result.json").read_text())
+    print(f"e2e: client: {res}", file=sys.stderr)
+    times["client"] = res
+    if res["page_status"] != 200 or res["decoded"] < 10 or res["key_frames"] < 1:
+        raise Failed(f"e2e: the session did not stream: {res}")
+    frame = np.load(OUT / "client" / "frame.npy").astype(np.float32)
+    truth = (HybridScene(scene).render(k, c2w_scene)["rgb"].numpy() * 255).astype(np.float32)
+    errs = [float(np.abs(half - truth).mean()) for half in (frame[:, : EYE[0]], frame[:, EYE[0]:])]
+    times["stream mean error /255"] = [round(e, 2) for e in errs]
+    print(f"e2e: streamed eyes vs the artifact rendered here: mean error {errs} of 255", file=sys.stderr)
+    if max(errs) > 12:
+        raise Failed(f"e2e: the stream does not show the scene (mean error {errs} of 255)")
+
+
+def helm(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+    return subprocess.run(in_ns(HELM, "--kubeconfig", str(DIR / "admin.kubeconfig"), *args), check=check,
+                          capture_output=True, text=True)
+
+
+def clean_start() -> None:
+    """What an interrupted earlier run left (the cluster's etcd outlives it), removed the way a user would."""
+    if helm("status", RELEASE, "-n", SYSTEM, check=False).returncode == 0 or get("namespace", NS, "default"):
+        print("e2e: removing what an earlier run left", file=sys.stderr)
+        for kind in ("xrsessions", "scenes"):
+            kubectl("-n", NS, "delete", kind, "--all", "--wait=true", "--timeout=120s", check=False)
+        helm("uninstall", RELEASE, "-n", SYSTEM, "--wait", check=False)
+    for crd in kubectl("get", "crd", "-o", "name").split():
+        if crd.endswith(".instantxr.dev"):
+            kubectl("delete", crd, "--wait=true")
+    kubectl("delete", "namespace", NS, SYSTEM, "--ignore-not-found", "--wait=true", "--timeout=120s")
+    cluster.recycle_volumes()
+
+
+def delete_everything() -> None:
+    kubectl("-n", NS, "delete", "xrsession", "walk", "--wait=true", "--timeout=120s")
+    wait_for("the session's pods gone", lambda: not kubectl("-n", NS, "get", "pods", "-l",
+             "instantxr.dev/session=walk", "-o", "name"), 120)
+    kubectl("-n", NS, "delete", "scene", "room", "--wait=true", "--timeout=120s")
+    wait_for("the Scene's Jobs and volume claim gone", lambda: not kubectl(
+        "-n", NS, "get", "jobs,pods,pvc", "-o", "name"), 120)
+    helm("uninstall", RELEASE, "-n", SYSTEM, "--wait", "--timeout", "2m")
+    # helm leaves CRDs installed from crds/ (so a reinstall keeps everyone's Scenes); a full removal deletes them
+    for crd in kubectl("get", "crd", "-o", "name").split():
+        if crd.endswith(".instantxr.dev"):
+            kubectl("delete", crd, "--wait=true")
+    kubectl("delete", "namespace", NS, SYSTEM, "--wait=true", "--timeout=120s")
+
+
+if __name__ == "__main__":
+    main()
