@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import shutil
 import tarfile
 import urllib.request
@@ -83,7 +84,13 @@ def extract(archive: Path, dst: Path, max_bytes: int = MAX_BYTES) -> None:
                     raise ArtifactError(f"{where}: member {m.name!r} is not a plain file or folder")
             if sum(m.size for m in members) > max_bytes:
                 raise ArtifactError(f"{where}: unpacks to more than {max_bytes >> 20} MiB")
-            t.extractall(dst, filter="data")
+            if hasattr(tarfile, "data_filter"):
+                t.extractall(dst, filter="data")
+            else:  # Python before 3.11.4 (Debian bookworm's, in the images): what the data filter does, by hand
+                for m in members:
+                    m.mode = 0o755 if m.isdir() or m.mode & 0o100 else 0o644
+                    m.uid, m.gid, m.uname, m.gname = os.getuid(), os.getgid(), "", ""
+                t.extractall(dst, members)
     except tarfile.TarError as e:
         raise ArtifactError(f"{where}: not a tar or zip archive ({e})") from e
 

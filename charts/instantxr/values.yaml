@@ -46,6 +46,14 @@ renderer:
   nodeSelector: {}
   tolerations: []
 
+# -- Each session's encoder (H.264, the stream's order, the page).
+encoder:
+  # -- Its CPU request keeps it answering on a busy node: a starved encoder fails its probes and is restarted,
+  # ending the session for every viewer.
+  resources:
+    requests: {cpu: 500m, memory: 256Mi}
+    limits: {memory: 1Gi}
+
 # -- Scenes' volumes: the storage class used when a Scene names none ("" = the cluster's default).
 storageClassName: ""
 

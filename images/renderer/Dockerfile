@@ -15,13 +15,15 @@ COPY renderer /src/renderer
 COPY encoder /src/encoder
 RUN /opt/instantxr/bin/pip install -q --no-deps /src && rm -rf /src
 # The fused CPU kernels, compiled once here for a baseline the nodes share (AVX2), not in every pod; pods load
-# the module as it is (the root filesystem is read-only for them). torch.compile's cache stays per pod (/tmp).
+# the module as it is (the root filesystem is read-only for them). torch.compile's cache is warmed here too and
+# copied into a pod's own cache (/tmp) before its first compile (INSTANTXR_COMPILE_CACHE_SEED).
 ENV PATH=/opt/instantxr/bin:$PATH TORCH_EXTENSIONS_DIR=/opt/instantxr/torch-extensions INSTANTXR_MARCH=x86-64-v3 \
     PYTHONDONTWRITEBYTECODE=1
 # chmod only what the build wrote: a chmod of the whole venv would copy every file into a new layer (the image
 # was 14 GB with it, twice its content).
-RUN python -m instantxr.renderer.nerf.build && chmod -R a+rX /opt/instantxr/torch-extensions
-ENV HOME=/tmp TORCHINDUCTOR_CACHE_DIR=/tmp/inductor \
+RUN TORCHINDUCTOR_CACHE_DIR=/opt/instantxr/compile-cache python -m instantxr.renderer.nerf.build \
+    && chmod -R a+rX /opt/instantxr/torch-extensions /opt/instantxr/compile-cache
+ENV HOME=/tmp TORCHINDUCTOR_CACHE_DIR=/tmp/inductor INSTANTXR_COMPILE_CACHE_SEED=/opt/instantxr/compile-cache \
     INSTANTXR_KERNELS=/opt/instantxr/torch-extensions/instantxr_cpu/instantxr_cpu.so
 USER 1000:1000
 EXPOSE 8081

@@ -7,12 +7,24 @@ colour MLP:  (geometry features, spherical harmonics of the view direction) -> R
 from __future__ import annotations
 
 import math
+import os
+import shutil
 from dataclasses import dataclass
+from pathlib import Path
 
 import torch
 from torch import Tensor, nn
 
 from . import kernels
+
+
+def seed_compile_cache() -> None:
+    """A pod starts with an empty torch.compile cache (its /tmp). The renderer image ships one warmed at build
+    (INSTANTXR_COMPILE_CACHE_SEED), copied in before the first compile: a training Job would otherwise spend
+    its first ~30 s compiling (half of a one-minute budget, measured in the end-to-end run)."""
+    seed, cache = os.environ.get("INSTANTXR_COMPILE_CACHE_SEED"), os.environ.get("TORCHINDUCTOR_CACHE_DIR")
+    if seed and cache and Path(seed).is_dir() and not Path(cache).exists():
+        shutil.copytree(seed, cache)
 
 PRIMES = (1, 2654435761, 805459861)  # instant-ngp's spatial hash
 MAX_LOG_DENSITY = 15.0  # exp(15) = 3.3e6: denser than anything opaque needs, finite in fp16 paths
@@ -134,6 +146,7 @@ class RadianceField(nn.Module):
         field forward + backward 29.9 -> 23.6 ms median per 16k samples, 7% less time per training
         sample; compiling costs ~35 s once per machine, seconds from the cache that `make` warms).
         The hash grid stays a fused kernel outside the graph."""
+        seed_compile_cache()
         self._heads_impl = torch.compile(self._heads, dynamic=True)
         return self
 

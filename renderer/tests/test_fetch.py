@@ -6,6 +6,7 @@ import hashlib
 import http.server
 import io
 import json
+import os
 import subprocess
 import sys
 import tarfile
@@ -145,3 +146,23 @@ def test_asset_sync_places_exactly_the_list_and_a_bad_model_changes_nothing(serv
             sync(scene, bad, example_photos)
     assert {p.name for p in read_placements(scene)} == {"cube", "local"}, "a failed sync keeps the last layout"
     assert sync(scene, [], example_photos) == [] and read_placements(scene) == []
+
+
+@pytest.mark.parametrize("data_filter", [True, False], ids=["python-with-data-filter", "python-3.11.2"])
+def test_tar_modes_are_tamed_with_or_without_the_data_filter(example_photos, tmp_path, monkeypatch, data_filter):
+    """The images' Python (Debian bookworm's 3.11.2) has no tarfile data filter: the first end-to-end run's fetch
+    Job died there with a TypeError. Both paths must unpack plain readable files with no set-uid bits."""
+    if not data_filter:
+        monkeypatch.delattr(tarfile, "data_filter", raising=False)
+    archive = tmp_path / "room.tar"
+    with tarfile.open(archive, "w") as t:
+        t.add(example_photos / "images", "images")
+        info = tarfile.TarInfo("images/setuid.png")
+        data = (example_photos / "images").joinpath(sorted(p.name for p in (example_photos / "images").iterdir())[0])
+        info.size, info.mode, info.uid, info.uname = data.stat().st_size, 0o4777, 4242, "nobody-here"
+        t.addfile(info, data.open("rb"))
+    got = fetch(str(archive), tmp_path / "out")
+    assert got["photos"] == 25
+    out = next((tmp_path / "out").rglob("setuid.png"))
+    assert out.stat().st_mode & 0o7777 in (0o755, 0o644), oct(out.stat().st_mode)
+    assert out.stat().st_uid == os.getuid()

@@ -68,3 +68,18 @@ def test_fp16_and_bf16_paths_are_finite():
         assert sigma.dtype == torch.float32 and rgb.dtype == torch.float32
         assert torch.isfinite(sigma).all() and torch.isfinite(rgb).all()
         torch.testing.assert_close(rgb, ref_rgb, atol=0.05, rtol=0)
+
+
+def test_a_pod_seeds_its_compile_cache_from_the_image_once(tmp_path, monkeypatch):
+    from instantxr.renderer.nerf.field import seed_compile_cache
+
+    seed, cache = tmp_path / "image-cache", tmp_path / "pod-tmp" / "inductor"
+    (seed / "fx").mkdir(parents=True)
+    (seed / "fx" / "entry").write_text("compiled")
+    monkeypatch.setenv("INSTANTXR_COMPILE_CACHE_SEED", str(seed))
+    monkeypatch.setenv("TORCHINDUCTOR_CACHE_DIR", str(cache))
+    seed_compile_cache()
+    assert (cache / "fx" / "entry").read_text() == "compiled"
+    (cache / "fx" / "entry").write_text("newer, the pod's own")
+    seed_compile_cache()  # a cache the pod has is never overwritten
+    assert (cache / "fx" / "entry").read_text() == "newer, the pod's own"

@@ -746,6 +746,12 @@ data:
     encoderImage: "instantxr/encoder:0.1.0"
     imagePullPolicy: IfNotPresent
     rendererDevice: auto
+    encoderResources:
+      limits:
+        memory: 1Gi
+      requests:
+        cpu: 500m
+        memory: 256Mi
     rendererResources:
       limits:
         nvidia.com/gpu: 1
@@ -992,7 +998,7 @@ spec:
         helm.sh/chart: instantxr-0.1.0
       annotations:
         # a values change restarts the operator with its new configuration
-        checksum/config: 0023ef1c201fbd38a0f88b3f966cea01b19bfeb2124f1c499e2104c47bb1b974
+        checksum/config: 3afd3cfa0d6f27f4c43b40aee6d8c894b9c0da4c5aa8d461e071dd6557d528d5
     spec:
       serviceAccountName: xr-instantxr-operator
       securityContext:

@@ -12,6 +12,8 @@ data:
     encoderImage: {{ include "instantxr.image" (dict "image" .Values.workloadImages.encoder "root" .) | quote }}
     imagePullPolicy: {{ .Values.workloadImages.pullPolicy }}
     rendererDevice: {{ .Values.renderer.device }}
+    encoderResources:
+      {{- toYaml .Values.encoder.resources | nindent 6 }}
     rendererResources:
       {{- toYaml .Values.renderer.resources | nindent 6 }}
     nodeSelector:

@@ -16,6 +16,9 @@ type Config struct {
 	PullPolicy    corev1.PullPolicy `json:"imagePullPolicy,omitempty"`
 	// RendererResources applies to renderer pods whose XRSession gives none (GPUs: nvidia.com/gpu limits).
 	RendererResources corev1.ResourceRequirements `json:"rendererResources,omitempty"`
+	// EncoderResources applies to every session's encoder: it paces the stream, so under CPU contention its
+	// request is what keeps it answering (a starved encoder fails its probes and drops every viewer).
+	EncoderResources corev1.ResourceRequirements `json:"encoderResources,omitempty"`
 	// RendererDevice is passed to the renderer daemon: auto (CUDA if present), cuda or cpu.
 	RendererDevice string              `json:"rendererDevice,omitempty"`
 	NodeSelector   map[string]string   `json:"nodeSelector,omitempty"`

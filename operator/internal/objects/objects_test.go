@@ -123,11 +123,18 @@ func TestSessionObjects(t *testing.T) {
 	x := &v1.XRSession{ObjectMeta: metav1.ObjectMeta{Name: "s", Namespace: "ns"},
 		Spec: v1.XRSessionSpec{SceneRef: "room", Renderers: 3, EyeWidth: 800, FPS: 72, Mode: "tiles", Stereo: ptr(false)}}
 	cfg := Config{RendererResources: corev1.ResourceRequirements{Limits: corev1.ResourceList{
-		"nvidia.com/gpu": resource.MustParse("1")}}}.Defaults()
+		"nvidia.com/gpu": resource.MustParse("1")}}, EncoderResources: corev1.ResourceRequirements{
+		Requests: corev1.ResourceList{corev1.ResourceCPU: resource.MustParse("500m")}}}.Defaults()
 	enc := EncoderDeployment(x, cfg)
+	if enc.Spec.Template.Spec.Containers[0].Resources.Requests.Cpu().MilliValue() != 500 {
+		t.Error("the encoder's CPU request comes from the configuration")
+	}
 	a := strings.Join(enc.Spec.Template.Spec.Containers[0].Args, " ")
 	if !strings.Contains(a, "--eye-width 800 --fps 72 --mode tiles --mono") || *enc.Spec.Replicas != 1 {
 		t.Errorf("encoder %q", a)
+	}
+	if live, ready := enc.Spec.Template.Spec.Containers[0].LivenessProbe, enc.Spec.Template.Spec.Containers[0].ReadinessProbe; live.PeriodSeconds*live.FailureThreshold < 60 || live.TimeoutSeconds < ready.TimeoutSeconds {
+		t.Errorf("a liveness probe restarts the encoder, ending the session: it must wait out a busy node (%+v)", live)
 	}
 	if env := enc.Spec.Template.Spec.Containers[0].Env[0]; env.ValueFrom.SecretKeyRef.Name != "s-token" {
 		t.Error("the token comes from the session's secret, never the pod spec")

@@ -61,6 +61,12 @@ func sessionPodSpec(cfg Config, c corev1.Container, vols []corev1.Volume) corev1
 	}
 }
 
+func httpProbe(path string, port int32, period, timeout, failures int32) *corev1.Probe {
+	return &corev1.Probe{ProbeHandler: corev1.ProbeHandler{HTTPGet: &corev1.HTTPGetAction{
+		Path: path, Port: intstr.FromInt32(port)}}, PeriodSeconds: period, TimeoutSeconds: timeout,
+		FailureThreshold: failures}
+}
+
 // EncoderDeployment is the session server: the page, the client and renderer WebSockets, H.264.
 func EncoderDeployment(x *v1.XRSession, cfg Config) *appsv1.Deployment {
 	sel := map[string]string{LabelSession: x.Name, LabelComponent: "encoder"}
@@ -72,15 +78,17 @@ func EncoderDeployment(x *v1.XRSession, cfg Config) *appsv1.Deployment {
 	if x.Spec.Stereo != nil && !*x.Spec.Stereo {
 		args = append(args, "--mono")
 	}
-	probe := &corev1.Probe{ProbeHandler: corev1.ProbeHandler{HTTPGet: &corev1.HTTPGetAction{
-		Path: "/status", Port: intstr.FromInt32(EncoderPort)}}, PeriodSeconds: 5}
+	// Readiness decides traffic and may be quick to fail; liveness restarts the pod (ending the session for
+	// every viewer), so it waits out a busy node: 6 misses of 5 s each.
+	ready := httpProbe("/status", EncoderPort, 5, 3, 3)
+	live := httpProbe("/status", EncoderPort, 10, 5, 6)
 	c := corev1.Container{
 		Name: "encoder", Image: cfg.EncoderImage, ImagePullPolicy: cfg.PullPolicy,
 		Command: []string{"instantxr"}, Args: args,
 		Env: []corev1.EnvVar{secretEnv(x, "SESSION_TOKEN", KeyToken), secretEnv(x, "RENDERER_TOKEN", KeyRendererToken),
 			{Name: "HOME", Value: "/tmp"}},
 		Ports:          []corev1.ContainerPort{{Name: "http", ContainerPort: EncoderPort}},
-		ReadinessProbe: probe, LivenessProbe: probe.DeepCopy(),
+		ReadinessProbe: ready, LivenessProbe: live, Resources: cfg.EncoderResources,
 		VolumeMounts:    []corev1.VolumeMount{{Name: "tmp", MountPath: "/tmp"}},
 		SecurityContext: containerSecurity(true),
 	}
@@ -114,8 +122,7 @@ func RendererDeployment(x *v1.XRSession, scene *v1.Scene, sceneDir string, repli
 	if x.Spec.Resources != nil {
 		res = *x.Spec.Resources
 	}
-	probe := &corev1.Probe{ProbeHandler: corev1.ProbeHandler{HTTPGet: &corev1.HTTPGetAction{
-		Path: "/healthz", Port: intstr.FromInt32(RendererPort)}}, PeriodSeconds: 5}
+	probe := httpProbe("/healthz", RendererPort, 5, 3, 3)
 	c := corev1.Container{
 		Name: "renderer", Image: cfg.RendererImage, ImagePullPolicy: cfg.PullPolicy,
 		Command: []string{"instantxr"},
