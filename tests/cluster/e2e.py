@@ -33,7 +33,7 @@ HELM = os.environ.get("HELM", str(Path.home() / ".cache/instantxr/bin/helm-v4.3.
 NS, SYSTEM, RELEASE = "e2e", "instantxr-system", "instantxr"
 PHOTO_PORT = 8099
 EYE = (160, 120)  # per eye, the example's 320x240 halved
-TRAIN_SECONDS = 60
+TRAIN_STEPS = 1000  # a step budget, not seconds: the same scene however busy the machine is
 times: dict[str, float] = {}
 
 
@@ -106,7 +106,7 @@ spec:
   - name: cube
     source: photos/assets/cube.glb
     transform: {{translation: [0.05, 0.74, 0.05], rotation: [0, 0.2588, 0, 0.9659], scale: 0.5}}
-  training: {{duration: {train}s}}
+  training: {{steps: {train}}}
   storage: {{size: 1Gi}}
 """
 
@@ -167,10 +167,15 @@ def leftovers() -> list[str]:
                 left.append(n)
     if cluster.recycle_volumes():
         left.append("a bound PersistentVolume")
-    tasks = subprocess.run(in_ns("ctr", "--address", str(cluster.SOCK), "-n", "k8s.io", "containers", "ls"),
-                           capture_output=True, text=True).stdout
-    if any("instantxr" in ln for ln in tasks.splitlines()):
-        left.append("containers of instantxr images")
+    def product_containers() -> list[str]:  # the kubelet removes a deleted pod's containers a little later
+        ls = subprocess.run(in_ns("ctr", "--address", str(cluster.SOCK), "-n", "k8s.io", "containers", "ls"),
+                            capture_output=True, text=True).stdout.splitlines()
+        return [ln.split()[1] for ln in ls[1:] if ln.split()[1].startswith("docker.io/instantxr/")]
+
+    try:
+        wait_for("the pods' containers removed", lambda: not product_containers(), 90)
+    except Failed:
+        left.append(f"containers of {sorted(set(product_containers()))}")
     return left
 
 
@@ -198,13 +203,13 @@ def main() -> None:
             scene_t0 = time.monotonic()
             kubectl("create", "namespace", NS)
             kubectl("apply", "-f", "-", input=SCENE.format(ns=NS, ip=NODE_IP, port=PHOTO_PORT, sha=sha,
-                                                         train=TRAIN_SECONDS))
+                                                         train=TRAIN_STEPS))
             s = wait_for("Scene Ready", scene_ready, 900, 2, events)
         times["scene jobs"] = job_times()
         times["scene phases"] = seen_phases
         m = s["status"].get("metrics", {})
         print(f"e2e: Scene Ready: {json.dumps(m)}", file=sys.stderr)
-        if m.get("registeredImages", 0) < 24 or m.get("psnr", 0) < 18 or m.get("steps", 0) < 1:
+        if m.get("registeredImages", 0) < 32 or m.get("psnr", 0) < 20 or m.get("steps", 0) != TRAIN_STEPS:
             raise Failed(f"e2e: the Scene's metrics are not those of a trained room: {m}")
         times["scene metrics"] = m
 
@@ -222,6 +227,11 @@ def main() -> None:
 
         with stage("stream"):
             check_stream(x, work)
+        pods = json.loads(kubectl("-n", NS, "get", "pods", "-l", "instantxr.dev/session=walk", "-o", "json"))
+        restarts = {p["metadata"]["name"]: sum(c["restartCount"] for c in p["status"]["containerStatuses"])
+                    for p in pods["items"]}
+        if any(restarts.values()):
+            raise Failed(f"e2e: session pods restarted while streaming: {restarts}\n{events()}")
     finally:
         if server:
             server.terminate()
