@@ -66,7 +66,8 @@ def operator_config(docs) -> dict:
 def test_values_reach_the_operator_and_its_pods():
     docs = render("workloadImages.renderer.tag=v9", "workloadImages.pullPolicy=Never", "renderer.device=cuda",
                   "renderer.resources.limits.nvidia\\.com/gpu=2", "renderer.nodeSelector.gpu=a100",
-                  "storageClassName=fast", "ingress.className=nginx", "image.tag=v7", "encoder.resources.requests.cpu=2")
+                  "storageClassName=fast", "ingress.className=nginx", "image.tag=v7",
+                  "encoder.resources.requests.cpu=2")
     cfg = operator_config(docs)
     assert cfg["encoderResources"] == {"requests": {"cpu": 2, "memory": "256Mi"}, "limits": {"memory": "1Gi"}}
     assert cfg["rendererImage"] == "instantxr/renderer:v9" and cfg["encoderImage"] == "instantxr/encoder:0.1.0"

@@ -226,7 +226,9 @@ def main() -> None:
             raise Failed(f"e2e: expected an encoder and 2 renderers Ready, got {ready}")
 
         with stage("stream"):
-            check_stream(x, work)
+            url = check_stream(x, work)
+        with stage("browser"):
+            check_browser(url)
         pods = json.loads(kubectl("-n", NS, "get", "pods", "-l", "instantxr.dev/session=walk", "-o", "json"))
         restarts = {p["metadata"]["name"]: sum(c["restartCount"] for c in p["status"]["containerStatuses"])
                     for p in pods["items"]}
@@ -245,7 +247,7 @@ def main() -> None:
     print(f"e2e: passed in {times['total']} s; nothing left behind; times in {OUT / 'e2e.json'}", file=sys.stderr)
 
 
-def check_stream(x: dict, work: Path) -> None:
+def check_stream(x: dict, work: Path) -> str:
     """The session URL from the token Secret, reached at the Service's address (this test's own namespace has
     no cluster DNS: pods resolve the name, the host does not), and what it streams against the artifact."""
     import base64
@@ -287,6 +289,22 @@ def check_stream(x: dict, work: Path) -> None:
     print(f"e2e: streamed eyes vs the artifact rendered here: mean error {errs} of 255", file=sys.stderr)
     if max(errs) > 12:
         raise Failed(f"e2e: the stream does not show the scene (mean error {errs} of 255)")
+    return url
+
+
+def check_browser(url: str) -> None:
+    """The real web client on the same URL: Debian's Chromium (headless, in the namespace) loads the page and
+    three.js from the encoder pod, decodes with WebCodecs and draws; its screenshot lands in OUT/browser."""
+    out = OUT / "browser"
+    out.mkdir(parents=True, exist_ok=True)
+    r = subprocess.run(in_ns("node", str(ROOT / "web/tests/driver.mjs"), "--url", url, "--scenario", "still",
+                             "--frames", "3", "--seconds", "120", "--out", str(out)),
+                       cwd=ROOT / "web", capture_output=True, text=True, timeout=240)
+    res = json.loads((out / "result.json").read_text()) if (out / "result.json").exists() else {}
+    if r.returncode != 0 or not res.get("ok"):
+        raise Failed(f"e2e: the browser did not show the session: {res.get('failure')}\n{r.stderr[-2000:]}")
+    times["browser"] = {"config": res["config"], "summary": res["summary"]}
+    print(f"e2e: browser: {res['summary']}", file=sys.stderr)
 
 
 def helm(*args: str, check: bool = True) -> subprocess.CompletedProcess:
