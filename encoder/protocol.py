@@ -4,7 +4,9 @@ Both the encoder and the renderer daemon import this one module. Every decoder r
 ProtocolError with a reason for anything malformed; callers turn it into an error reply
 or a close, never a crash.
 
-Renderer protocol (encoder <-> renderer, binary WebSocket messages, little-endian):
+Renderer protocol (encoder <-> renderer, binary WebSocket messages, little-endian). A renderer joins with
+"Authorization: Bearer <renderer token>" and, when it has a scene, "X-InstantXR-Start: x,y,z,yaw,pitch" (where
+a desktop viewer should begin: the scene's first camera, XR metres and radians; the encoder has no scene):
 
     request  = "IXRQ" u16 version u16 reserved  u64 index  u64 pose_seq  u8 eye u8[3] pad
                u32 tile x, y, w, h   u32 width, height   f64 fl_x, fl_y, cx, cy
@@ -331,6 +333,24 @@ def decode_video(data: bytes) -> VideoPacket:
     if magic != b"IXRV" or len(data) != _VIDEO.size + n:
         raise ProtocolError("not a video packet, or its length is wrong")
     return VideoPacket(index, bool(flags & KEY), seq, client_ms, data[_VIDEO.size :], bool(flags & OWN_POSE))
+
+
+START_HEADER = "X-InstantXR-Start"
+
+
+def start_header(start: dict) -> str:
+    return ",".join(repr(float(v)) for v in [*start["position"], start["yaw"], start["pitch"]])
+
+
+def parse_start(text: str) -> dict:
+    """x,y,z,yaw,pitch (the renderer's header, the encoder's --start) as a config message's start."""
+    try:
+        v = [float(x) for x in text.split(",")]
+    except ValueError:
+        v = []
+    if len(v) != 5 or not all(math.isfinite(x) for x in v):
+        raise ProtocolError(f"a start view is five finite numbers x,y,z,yaw,pitch, not {text[:80]!r}")
+    return {"position": v[:3], "yaw": v[3], "pitch": v[4]}
 
 
 def config_message(codec: str, width: int, height: int, projections: list, start: dict | None = None) -> str:

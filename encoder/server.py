@@ -13,6 +13,7 @@ The pure parts live in scheduler.py, reorder.py and protocol.py; this file only 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import hmac
 import itertools
 import os
@@ -76,6 +77,8 @@ class Session:
         self._out: asyncio.Queue = asyncio.Queue()
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="x264")  # one thread keeps packets in order
         self.stream_config: str | None = None
+        self.start = cfg.start  # where a desktop viewer begins: --start, else the first renderer's scene says
+        self.projections: list = []
         self.shape: tuple[int, int] | None = None  # (height, width) of the side-by-side frame
 
     # -- clients ----------------------------------------------------------------------------------------
@@ -106,8 +109,9 @@ class Session:
         self.shape = (height, width)
         self.video = H264Encoder(width, height, self.cfg.fps, self.cfg.preset, self.cfg.crf)
         self.video.encode(np.zeros((height, width, 3), np.uint8), key=True)  # learns the codec string
+        self.projections = projections
         self.stream_config = p.config_message(self.video.codec_string, self.video.width, self.video.height,
-                                              projections, self.cfg.start)
+                                              projections, self.start)
 
     def on_pose(self, pose: p.Pose, client: object = None) -> None:
         """The newest pose from any client drives the stream; a client's stale (reordered) pose does not."""
@@ -121,6 +125,19 @@ class Session:
                 del self.pose_arrival[next(iter(self.pose_arrival))]
 
     # -- renderers --------------------------------------------------------------------------------------
+    def learn_start(self, start: dict) -> bool:
+        """A renderer's scene says where a desktop viewer begins (the encoder itself has no scene); True when
+        that changes the stream's config, which clients already watching must then be sent again."""
+        if self.start is not None:
+            return False
+        self.start = start
+        if self.video is None:
+            return False
+        self.stream_config = p.config_message(self.video.codec_string, self.video.width, self.video.height,
+                                              self.projections, start)
+        self.want_key = True  # a client reconfigures its decoder on a config: it needs a key frame next
+        return True
+
     def add_renderer(self, ws) -> str:
         rid = f"r{next(self._ids)}"
         self.renderers[rid] = ws
@@ -287,6 +304,14 @@ async def renderer_ws(request: web.Request) -> web.StreamResponse:
     given = request.headers.get("Authorization", "").removeprefix("Bearer ")
     if session.cfg.renderer_token and not token_ok(given, session.cfg.renderer_token):
         return web.Response(status=401, text="bad renderer token\n")
+    if request.headers.get(p.START_HEADER):
+        try:
+            if session.learn_start(p.parse_start(request.headers[p.START_HEADER])):
+                for c in list(session.clients):
+                    with contextlib.suppress(ConnectionError):
+                        await c.send_str(session.stream_config)
+        except p.ProtocolError as e:
+            print(f"encoder: a renderer's {p.START_HEADER} ignored: {e}", file=sys.stderr)
     ws = web.WebSocketResponse(max_msg_size=64 << 20, heartbeat=10)
     await ws.prepare(request)
     rid = session.add_renderer(ws)

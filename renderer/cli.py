@@ -220,12 +220,13 @@ def cmd_renderer(a) -> None:
 
 
 def cmd_encoder(a) -> None:
+    from instantxr.encoder.protocol import ProtocolError, parse_start
     from instantxr.encoder.server import SessionConfig, serve, session_url
 
-    start = None
-    if a.start:
-        x, y, z, yaw, pitch = (float(v) for v in a.start.split(","))
-        start = {"position": [x, y, z], "yaw": yaw, "pitch": pitch}
+    try:
+        start = parse_start(a.start) if a.start else None
+    except ProtocolError as e:
+        raise SystemExit(f"encoder: --start: {e}") from None
     cfg = SessionConfig(a.token, a.renderer_token, a.eye_width, a.fps, a.mode, a.deadline_frames, a.preset, a.crf,
                         not a.mono, a.overlay, start)
 

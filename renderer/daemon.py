@@ -70,6 +70,8 @@ class SceneBackend:
     def __init__(self, scene: Path, device: str = "cpu"):
         self.scene, self.device = scene, device
         self.hybrid = None
+        position, yaw, pitch = start_view(scene)
+        self.start = {"position": position, "yaw": yaw, "pitch": pitch}  # told to the encoder on joining
 
     def load(self) -> None:
         from .compose import HybridScene
@@ -193,8 +195,11 @@ class Daemon:
                     await asyncio.sleep(0.05)
                     continue
                 try:
-                    async with http.ws_connect(self.encoder_url, headers={"Authorization": f"Bearer {self.token}"},
-                                               max_msg_size=1 << 20, heartbeat=10) as ws:
+                    headers = {"Authorization": f"Bearer {self.token}"}
+                    if getattr(self.backend, "start", None):
+                        headers[p.START_HEADER] = p.start_header(self.backend.start)
+                    async with http.ws_connect(self.encoder_url, headers=headers, max_msg_size=1 << 20,
+                                               heartbeat=10) as ws:
                         ws_box[0], backoff = ws, 0.2
                         self.metrics.connected = True
                         await self._serve(ws, jobs, stop)

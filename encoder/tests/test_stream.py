@@ -258,3 +258,34 @@ def test_debug_overlay_draws_into_a_copy():
     frame = _Frame(12, 3, 0.0, 0.0, set(), np.zeros((48, 320, 3), np.uint8), render_ms=41.0)
     img = draw_overlay(frame)
     assert img[:24, :200].max() > 0 and frame.rgb.max() == 0  # text top left; the frame itself untouched
+
+
+def test_the_renderers_scene_says_where_a_desktop_viewer_starts(port):
+    """The encoder has no scene: a renderer tells it the start view when it joins. A client watching before
+    any renderer is sent the config again; one arriving later has it at once; a malformed header is ignored."""
+    start = {"position": [0.5, 1.2, -0.25], "yaw": 0.75, "pitch": -0.125}
+
+    async def run():
+        async with Stack(port, renderers=0) as stack, ClientSession() as http:
+            early = asyncio.create_task(watch(http, port, 2.5))
+            await asyncio.sleep(0.5)
+            url = f"ws://127.0.0.1:{port}/renderers"
+            bad = {"Authorization": f"Bearer {RTOKEN}", p.START_HEADER: "1,2,nan,0"}
+            async with http.ws_connect(url, headers=bad):
+                await asyncio.sleep(0.2)
+            backend = PatternBackend(10.0)
+            backend.start = start
+            stop = asyncio.Event()
+            stack.stops.append(stop)
+            stack.tasks.append(asyncio.create_task(Daemon(backend, url, RTOKEN).run(stop)))
+            _, early_texts = await early
+            _, late_texts = await watch(http, port, 1.0)
+            return early_texts, late_texts
+
+    early, late = asyncio.run(run())
+    configs = [t for t in early if t["type"] == "config"]
+    assert "start" not in configs[0] and configs[-1]["start"] == start, configs
+    assert late[0]["type"] == "config" and late[0]["start"] == start
+    assert p.parse_start(p.start_header(start)) == start
+    with pytest.raises(p.ProtocolError, match="five finite numbers"):
+        p.parse_start("1,2,3,inf,0")

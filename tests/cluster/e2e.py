@@ -226,9 +226,9 @@ def main() -> None:
             raise Failed(f"e2e: expected an encoder and 2 renderers Ready, got {ready}")
 
         with stage("stream"):
-            url = check_stream(x, work)
+            url, service = check_stream(x, work)
         with stage("browser"):
-            check_browser(url)
+            check_browser(url, service)
         pods = json.loads(kubectl("-n", NS, "get", "pods", "-l", "instantxr.dev/session=walk", "-o", "json"))
         restarts = {p["metadata"]["name"]: sum(c["restartCount"] for c in p["status"]["containerStatuses"])
                     for p in pods["items"]}
@@ -247,7 +247,7 @@ def main() -> None:
     print(f"e2e: passed in {times['total']} s; nothing left behind; times in {OUT / 'e2e.json'}", file=sys.stderr)
 
 
-def check_stream(x: dict, work: Path) -> str:
+def check_stream(x: dict, work: Path) -> tuple[str, str]:
     """The session URL from the token Secret, reached at the Service's address (this test's own namespace has
     no cluster DNS: pods resolve the name, the host does not), and what it streams against the artifact."""
     import base64
@@ -255,7 +255,7 @@ def check_stream(x: dict, work: Path) -> str:
     from instantxr.renderer.artifact import read_manifest, read_transforms
     from instantxr.renderer.camera import gl_projection
     from instantxr.renderer.compose import HybridScene
-    from instantxr.renderer.daemon import scene_pose
+    from instantxr.renderer.daemon import scene_pose, start_view
 
     secret = get("secret", x["status"]["tokenSecret"])
     url = base64.b64decode(secret["data"]["url"]).decode()
@@ -289,22 +289,48 @@ def check_stream(x: dict, work: Path) -> str:
     print(f"e2e: streamed eyes vs the artifact rendered here: mean error {errs} of 255", file=sys.stderr)
     if max(errs) > 12:
         raise Failed(f"e2e: the stream does not show the scene (mean error {errs} of 255)")
-    return url
+    position, yaw, pitch = start_view(scene)
+    times["start view"] = {"position": position, "yaw": yaw, "pitch": pitch}
+    return url, svc_name
 
 
-def check_browser(url: str) -> None:
-    """The real web client on the same URL: Debian's Chromium (headless, in the namespace) loads the page and
-    three.js from the encoder pod, decodes with WebCodecs and draws; its screenshot lands in OUT/browser."""
-    out = OUT / "browser"
+def drive(url: str, scenario: str, *extra: str) -> dict:
+    out = OUT / "browser" / scenario
     out.mkdir(parents=True, exist_ok=True)
-    r = subprocess.run(in_ns("node", str(ROOT / "web/tests/driver.mjs"), "--url", url, "--scenario", "still",
-                             "--frames", "3", "--seconds", "120", "--out", str(out)),
-                       cwd=ROOT / "web", capture_output=True, text=True, timeout=240)
+    r = subprocess.run(in_ns("node", str(ROOT / "web/tests/driver.mjs"), "--url", url, "--scenario", scenario,
+                             "--out", str(out), *extra), cwd=ROOT / "web", capture_output=True, text=True, timeout=240)
     res = json.loads((out / "result.json").read_text()) if (out / "result.json").exists() else {}
     if r.returncode != 0 or not res.get("ok"):
-        raise Failed(f"e2e: the browser did not show the session: {res.get('failure')}\n{r.stderr[-2000:]}")
+        raise Failed(f"e2e: the browser ({scenario}) failed: {res.get('failure')}\n{r.stderr[-2000:]}")
+    return res
+
+
+def check_browser(url: str, service: str) -> None:
+    """The real web client: Debian's Chromium (headless, in the namespace) opens the session URL. At the
+    Service's plain-http address the page must say why it cannot play (browsers give WebCodecs and WebXR to
+    secure pages only: https through the Ingress, or localhost); through `kubectl port-forward`, as someone
+    without an Ingress would reach it, it loads three.js from the encoder pod, decodes and draws."""
+    res = drive(url, "insecure")
+    print(f"e2e: browser at {url.split('?')[0]}: {res['message']!r}", file=sys.stderr)
+    port = 18080
+    fwd = subprocess.Popen(in_ns(str(cluster.KUBE_BIN / "kubectl"), "--kubeconfig", str(DIR / "admin.kubeconfig"),
+                                 "-n", NS, "port-forward", f"svc/{service}", f"{port}:8080"),
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        if "Forwarding from" not in fwd.stdout.readline():
+            raise Failed(f"e2e: kubectl port-forward did not start: {fwd.stderr.read()}")
+        local = f"http://127.0.0.1:{port}/?" + url.split("?", 1)[1]
+        res = drive(local, "still", "--frames", "3", "--seconds", "120")
+    finally:
+        fwd.terminate()
     times["browser"] = {"config": res["config"], "summary": res["summary"]}
-    print(f"e2e: browser: {res['summary']}", file=sys.stderr)
+    # the encoder has no scene: the renderers told it where a desktop viewer begins (the first camera)
+    want, got = times["start view"], res["config"].get("start")
+    camera = np.array(res["camera"]).reshape(4, 4).T[:3, 3]
+    if not got or not np.allclose(got["position"], want["position"], atol=1e-3) or \
+            not np.allclose(camera, want["position"], atol=1e-3):
+        raise Failed(f"e2e: the page did not start at the scene's first camera {want}: config {got}, camera {camera}")
+    print(f"e2e: browser through port-forward: {res['summary']}", file=sys.stderr)
 
 
 def helm(*args: str, check: bool = True) -> subprocess.CompletedProcess:

@@ -42,6 +42,7 @@ worker.onmessage = ({ data }) => {
     app.config = m;
     display.configure(m);
     if (m.start && !controls.touched) controls.place(m.start.position, m.start.yaw, m.start.pitch);
+    if (app.error) return; // a page that cannot show the stream keeps saying why
     message('');
     // Asked here as well as in the worker, so the page can say so before any frame is due.
     VideoDecoder.isConfigSupported({ codec: m.codec, codedWidth: m.width, codedHeight: m.height })
@@ -66,6 +67,7 @@ worker.onmessage = ({ data }) => {
 };
 
 function unsupported(codec, reason) {
+  if (app.error) return; // the first reason is the one to fix (an insecure page has no decoder at all)
   app.error = { code: 'codec-unsupported', message: reason };
   message(`This browser cannot decode the stream (H.264, ${codec}): ${reason}. Use a current Chromium-based ` +
     'browser (Quest Browser, Chrome, Edge).', 'error');
@@ -153,7 +155,11 @@ async function setUpVR() {
   };
 }
 setUpVR();
-if (!('VideoDecoder' in window)) {
+if (!window.isSecureContext) { // browsers give WebCodecs and WebXR to secure pages only
+  app.error = { code: 'insecure-context', message: location.origin };
+  message(`This page must be opened over https, or as localhost on this machine: browsers decode video and run ` +
+    `VR only on secure pages, and ${location.origin} is not one.`, 'error');
+} else if (!('VideoDecoder' in window)) {
   app.error = { code: 'codec-unsupported', message: 'no WebCodecs' };
   message('This browser has no WebCodecs VideoDecoder; use a current Chromium (Quest Browser, Chrome, Edge).',
     'error');

@@ -6,7 +6,7 @@
 //
 // Scenarios: desktop, still (desktop, no input), xr, reproject, lifecycle (prints each phase on stdout for
 // the test that stops and restarts the encoder), refused (waits for a final error), nocodec (a browser
-// whose decoder refuses H.264), bench (VR with the head turning, motion-to-photon records).
+// whose decoder refuses H.264), insecure (a plain-http page that is not localhost), bench (VR with the head turning, motion-to-photon records).
 
 import { mkdirSync, readFileSync, writeFileSync } from 'node:fs';
 import { createRequire } from 'node:module';
@@ -102,6 +102,12 @@ const scenarios = {
     await until(page, () => window.instantxr.state === 'ended', null, 30000, 'the session to end');
     await page.screenshot({ path: join(out, 'ended.png') });
     return { reconnectingMessage: message, ...(await snapshot(page)) };
+  },
+
+  async insecure(page, out) { // a plain-http page that is not localhost: it must say why it shows nothing
+    await until(page, () => window.instantxr.error?.code === 'insecure-context', null, 15000, 'the page to say so');
+    await page.screenshot({ path: join(out, 'insecure.png') });
+    return snapshot(page);
   },
 
   async refused(page, out) {
