@@ -53,7 +53,8 @@ def test_the_defaults_render_as_the_snapshot():
 @pytest.mark.parametrize("value, says", [("replicaCount=0", "replicaCount"), ("imagee.tag=x", "imagee"),
                                          ("renderer.device=tpu", "/renderer/device"),
                                          ("workloadImages.pullPolicy=Sometimes", "pullPolicy"),
-                                         ("metrics.port=70000", "/metrics/port")])
+                                         ("metrics.port=70000", "/metrics/port"),
+                                         ("ingress.domain=Not_A.Domain", "/ingress/domain")])
 def test_the_schema_refuses_mistyped_values(value, says):
     r = helm("template", "xr", str(CHART), "--set", value, check=False)
     assert r.returncode != 0 and says in r.stderr, r.stderr
@@ -67,13 +68,14 @@ def test_values_reach_the_operator_and_its_pods():
     docs = render("workloadImages.renderer.tag=v9", "workloadImages.pullPolicy=Never", "renderer.device=cuda",
                   "renderer.resources.limits.nvidia\\.com/gpu=2", "renderer.nodeSelector.gpu=a100",
                   "storageClassName=fast", "ingress.className=nginx", "image.tag=v7",
-                  "encoder.resources.requests.cpu=2")
+                  "encoder.resources.requests.cpu=2", "ingress.domain=xr.example.org")
     cfg = operator_config(docs)
     assert cfg["encoderResources"] == {"requests": {"cpu": 2, "memory": "256Mi"}, "limits": {"memory": "1Gi"}}
     assert cfg["rendererImage"] == "instantxr/renderer:v9" and cfg["encoderImage"] == "instantxr/encoder:0.1.0"
     assert cfg["imagePullPolicy"] == "Never" and cfg["rendererDevice"] == "cuda"
     assert cfg["rendererResources"]["limits"]["nvidia.com/gpu"] == 2 and cfg["nodeSelector"] == {"gpu": "a100"}
     assert cfg["storageClassName"] == "fast" and cfg["ingressClassName"] == "nginx" and cfg["networkPolicies"]
+    assert cfg["ingressDomain"] == "xr.example.org"
     dep = find(docs, "Deployment")
     c = dep["spec"]["template"]["spec"]["containers"][0]
     assert c["image"] == "instantxr/operator:v7" and "--leader-elect=true" in c["args"]

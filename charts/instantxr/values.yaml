@@ -60,6 +60,9 @@ storageClassName: ""
 ingress:
   # -- The ingress class of XRSessions that ask for an Ingress and name no class.
   className: ""
+  # -- Sessions that ask for an Ingress and name no host get NAME-NAMESPACE.<domain> (a wildcard DNS record
+  # and certificate cover them all); "" = each session must give its host.
+  domain: ""
 
 networkPolicies:
   # -- Per session: renderers take traffic only from their own encoder and talk only to it; only the

@@ -485,13 +485,14 @@ spec:
                   className:
                     type: string
                   host:
+                    description: |-
+                      Host of the session's page; empty: NAME-NAMESPACE under the operator's ingress domain (the chart's
+                      ingress.domain), and without one the session waits with a condition saying so.
                     pattern: ^[a-z0-9]([-a-z0-9.]*[a-z0-9])?$
                     type: string
                   tlsSecretName:
                     description: Secret with the TLS certificate for the host.
                     type: string
-                required:
-                - host
                 type: object
               mode:
                 default: frames
@@ -760,6 +761,7 @@ data:
     tolerations:
       []
     ingressClassName: ""
+    ingressDomain: ""
     storageClassName: ""
     networkPolicies: true
 
@@ -998,7 +1000,7 @@ spec:
         helm.sh/chart: instantxr-0.1.0
       annotations:
         # a values change restarts the operator with its new configuration
-        checksum/config: 3afd3cfa0d6f27f4c43b40aee6d8c894b9c0da4c5aa8d461e071dd6557d528d5
+        checksum/config: a02b9da5dffa45fb16bf4ff7060b1901f4717ddeabf9cd7a243a7ea22d3b87d9
     spec:
       serviceAccountName: xr-instantxr-operator
       securityContext:

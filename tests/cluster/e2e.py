@@ -3,7 +3,8 @@
 helm install -> a Scene of the built-in example room (photos as an archive over HTTP, poses left out so COLMAP
 runs) -> its Jobs in real pods -> Ready with metrics -> an XRSession -> renderer and encoder pods Ready -> a
 headset stand-in opens the session URL with its token, sends poses and gets H.264 frames, which must show what
-the trained scene renders from that pose -> everything deleted, and nothing may be left.
+the trained scene renders from that pose -> Chromium opens the same URL (the real web client) -> everything
+deleted, and nothing may be left.
 
 Each stage's time is printed and saved to $E2E_OUT (default test-out/e2e)/e2e.json. Needs root, the images
 (`make images`) and the cluster's binaries (`make deps-k8s`); brings the cluster up if it is not.
@@ -11,9 +12,11 @@ Each stage's time is printed and saved to $E2E_OUT (default test-out/e2e)/e2e.js
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tarfile
@@ -63,20 +66,14 @@ def wait_for(what: str, ok, timeout: float, every: float = 1.0, why=lambda: ""):
     raise Failed(f"e2e: {what}: not after {timeout:.0f} s. {why()}")
 
 
+@contextlib.contextmanager
 def stage(name: str):
-    """Times a block: `with stage("x"):`; prints as it ends."""
-
-    class Timer:
-        def __enter__(self):
-            self.t0 = time.monotonic()
-            print(f"e2e: {name} ...", file=sys.stderr, flush=True)
-
-        def __exit__(self, kind, *_):
-            if kind is None:
-                times[name] = round(time.monotonic() - self.t0, 1)
-                print(f"e2e: {name}: {times[name]} s", file=sys.stderr, flush=True)
-
-    return Timer()
+    """Times a block into `times`, printing as it starts and ends."""
+    t0 = time.monotonic()
+    print(f"e2e: {name} ...", file=sys.stderr, flush=True)
+    yield
+    times[name] = round(time.monotonic() - t0, 1)
+    print(f"e2e: {name}: {times[name]} s", file=sys.stderr, flush=True)
 
 
 def events(ns: str = NS) -> str:
@@ -121,19 +118,27 @@ spec:
 """
 
 
-def scene_ready() -> dict | None:
-    s = get("scene", "room")
-    phase = (s or {}).get("status", {}).get("phase")
-    if phase == "Failed":
-        raise Failed(f"e2e: the Scene failed: {json.dumps(s['status'], indent=1)}\n{events()}")
-    if phase and phase not in seen_phases:
-        seen_phases[phase] = round(time.monotonic() - scene_t0, 1)
-        print(f"e2e:   Scene {phase} at {seen_phases[phase]} s", file=sys.stderr, flush=True)
-    return s if phase == "Ready" else None
+def wait_scene_ready(timeout: float) -> dict:
+    """The Scene once Ready; each phase's first sight goes into times["scene phases"]."""
+    t0, phases = time.monotonic(), times.setdefault("scene phases", {})
+
+    def ready():
+        s = get("scene", "room")
+        phase = (s or {}).get("status", {}).get("phase")
+        if phase == "Failed":
+            raise Failed(f"e2e: the Scene failed: {json.dumps(s['status'], indent=1)}\n{events()}")
+        if phase and phase not in phases:
+            phases[phase] = round(time.monotonic() - t0, 1)
+            print(f"e2e:   Scene {phase} at {phases[phase]} s", file=sys.stderr, flush=True)
+        return s if phase == "Ready" else None
+
+    return wait_for("Scene Ready", ready, timeout, 2, events)
 
 
-seen_phases: dict[str, float] = {}
-scene_t0 = 0.0
+def session_ready() -> dict | None:
+    x = get("xrsession", "walk") or {}
+    st = x.get("status", {})
+    return x if st.get("phase") == "Ready" and st.get("readyRenderers") == 2 else None
 
 
 def job_times() -> dict[str, float]:
@@ -199,14 +204,11 @@ def main() -> None:
                                             "-d", str(tgz.parent)), stdout=subprocess.DEVNULL,
                                       stderr=subprocess.DEVNULL)
         with stage("scene"):
-            global scene_t0
-            scene_t0 = time.monotonic()
             kubectl("create", "namespace", NS)
             kubectl("apply", "-f", "-", input=SCENE.format(ns=NS, ip=NODE_IP, port=PHOTO_PORT, sha=sha,
                                                          train=TRAIN_STEPS))
-            s = wait_for("Scene Ready", scene_ready, 900, 2, events)
+            s = wait_scene_ready(900)
         times["scene jobs"] = job_times()
-        times["scene phases"] = seen_phases
         m = s["status"].get("metrics", {})
         print(f"e2e: Scene Ready: {json.dumps(m)}", file=sys.stderr)
         if m.get("registeredImages", 0) < 32 or m.get("psnr", 0) < 20 or m.get("steps", 0) != TRAIN_STEPS:
@@ -215,9 +217,7 @@ def main() -> None:
 
         with stage("session"):
             kubectl("apply", "-f", "-", input=SESSION.format(ns=NS, w=EYE[0]))
-            x = wait_for("XRSession Ready with 2 renderers", lambda: (lambda x: x if x and x.get("status", {})
-                         .get("phase") == "Ready" and x["status"].get("readyRenderers") == 2 else None)(
-                         get("xrsession", "walk")), 600, 2, events)
+            x = wait_for("XRSession Ready with 2 renderers", session_ready, 600, 2, events)
         pods = json.loads(kubectl("-n", NS, "get", "pods", "-l", "instantxr.dev/session=walk", "-o", "json"))
         ready = [p["metadata"]["name"] for p in pods["items"] if any(
             c["type"] == "Ready" and c["status"] == "True" for c in p["status"].get("conditions", []))]
@@ -237,6 +237,7 @@ def main() -> None:
     finally:
         if server:
             server.terminate()
+        shutil.rmtree(work, ignore_errors=True)
     with stage("delete"):
         delete_everything()
     left = leftovers()

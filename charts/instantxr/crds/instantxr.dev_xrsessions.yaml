@@ -96,13 +96,14 @@ spec:
                   className:
                     type: string
                   host:
+                    description: |-
+                      Host of the session's page; empty: NAME-NAMESPACE under the operator's ingress domain (the chart's
+                      ingress.domain), and without one the session waits with a condition saying so.
                     pattern: ^[a-z0-9]([-a-z0-9.]*[a-z0-9])?$
                     type: string
                   tlsSecretName:
                     description: Secret with the TLS certificate for the host.
                     type: string
-                required:
-                - host
                 type: object
               mode:
                 default: frames

@@ -21,5 +21,6 @@ data:
     tolerations:
       {{- toYaml .Values.renderer.tolerations | nindent 6 }}
     ingressClassName: {{ .Values.ingress.className | quote }}
+    ingressDomain: {{ .Values.ingress.domain | quote }}
     storageClassName: {{ .Values.storageClassName | quote }}
     networkPolicies: {{ .Values.networkPolicies.enabled }}

@@ -9,8 +9,11 @@ import (
 type IngressSpec struct {
 	// +optional
 	ClassName *string `json:"className,omitempty"`
+	// Host of the session's page; empty: NAME-NAMESPACE under the operator's ingress domain (the chart's
+	// ingress.domain), and without one the session waits with a condition saying so.
 	// +kubebuilder:validation:Pattern=`^[a-z0-9]([-a-z0-9.]*[a-z0-9])?$`
-	Host string `json:"host"`
+	// +optional
+	Host string `json:"host,omitempty"`
 	// Secret with the TLS certificate for the host.
 	// +optional
 	TLSSecretName string `json:"tlsSecretName,omitempty"`

@@ -69,6 +69,12 @@ func (r *XRSessionReconciler) Reconcile(ctx context.Context, req ctrl.Request) (
 		return ctrl.Result{}, nil // an ended session stays ended (delete it, or make a new one)
 	}
 	now := r.now()
+	if x.Spec.Ingress != nil && objects.IngressHost(&x, r.Config) == "" {
+		st.Phase = v1.PhaseStarting
+		setCondition(&st.Conditions, gen, v1.Ready, false, "NoIngressHost", "spec.ingress gives no host and the "+
+			"operator has no ingress domain to name one (the chart's ingress.domain): give spec.ingress.host")
+		return r.finish(ctx, &x, before, ctrl.Result{}, nil)
+	}
 
 	var scene v1.Scene
 	err := r.Get(ctx, types.NamespacedName{Namespace: x.Namespace, Name: x.Spec.SceneRef}, &scene)
@@ -158,7 +164,7 @@ func (r *XRSessionReconciler) Reconcile(ctx context.Context, req ctrl.Request) (
 	setCondition(&st.Conditions, gen, v1.RenderersReady, rendReady || idle,
 		map[bool]string{true: "Ready", false: "Starting"}[rendReady || idle],
 		fmt.Sprintf("%d of %d renderer pods ready", ren.Status.ReadyReplicas, replicas))
-	st.URL = objects.ServiceURL(&x)
+	st.URL = objects.ServiceURL(&x, r.Config)
 	st.TokenSecret = objects.TokenSecret(&x)
 	phase := v1.PhaseStarting
 	switch {
@@ -208,7 +214,7 @@ func (r *XRSessionReconciler) ensureSecret(ctx context.Context, x *v1.XRSession)
 	if err == nil || !apierrors.IsNotFound(err) {
 		return err
 	}
-	sec := objects.Secret(x, randomToken(), randomToken())
+	sec := objects.Secret(x, randomToken(), randomToken(), r.Config)
 	if err := controllerutil.SetControllerReference(x, sec, r.Scheme); err != nil {
 		return err
 	}

@@ -16,6 +16,7 @@ import (
 	appsv1 "k8s.io/api/apps/v1"
 	corev1 "k8s.io/api/core/v1"
 	networkingv1 "k8s.io/api/networking/v1"
+	"k8s.io/apimachinery/pkg/api/meta"
 	metav1 "k8s.io/apimachinery/pkg/apis/meta/v1"
 	"k8s.io/apimachinery/pkg/types"
 	"sigs.k8s.io/controller-runtime/pkg/client"
@@ -304,4 +305,40 @@ func gauge(t *testing.T, name string, labels map[string]string) float64 {
 	}
 	t.Fatalf("no %s%v", name, labels)
 	return 0
+}
+
+func TestAnIngressWithoutAHostSaysSoUntilItHasOne(t *testing.T) {
+	ns := namespace(t)
+	readyScene(t, ns, "room")
+	x := newSession(ns, "walk", "room", 1)
+	x.Spec.Ingress = &v1.IngressSpec{} // no host, and this operator has no ingress domain
+	must(t, k8s.Create(context.Background(), x))
+	waitSession(t, ns, "walk", "NoIngressHost", func(x *v1.XRSession) bool {
+		c := meta.FindStatusCondition(x.Status.Conditions, v1.Ready)
+		return c != nil && c.Reason == "NoIngressHost" && strings.Contains(c.Message, "ingress.domain")
+	})
+	if _, err := deployment(t, ns, "walk-encoder"); err == nil {
+		t.Error("a session whose Ingress cannot be named must not start")
+	}
+	eventually(t, 10*time.Second, "giving the host", func() error {
+		var cur v1.XRSession
+		if err := k8s.Get(context.Background(), types.NamespacedName{Namespace: ns, Name: "walk"}, &cur); err != nil {
+			return err
+		}
+		cur.Spec.Ingress.Host = "walk.xr.example.org"
+		return k8s.Update(context.Background(), &cur)
+	})
+	waitSession(t, ns, "walk", "its URL through the Ingress", func(x *v1.XRSession) bool {
+		return x.Status.URL == "http://walk.xr.example.org/"
+	})
+	eventually(t, 10*time.Second, "the Ingress", func() error {
+		var ing networkingv1.Ingress
+		if err := k8s.Get(context.Background(), types.NamespacedName{Namespace: ns, Name: "walk-encoder"}, &ing); err != nil {
+			return err
+		}
+		if ing.Spec.Rules[0].Host != "walk.xr.example.org" {
+			return fmt.Errorf("host %q", ing.Spec.Rules[0].Host)
+		}
+		return nil
+	})
 }

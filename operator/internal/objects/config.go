@@ -24,6 +24,8 @@ type Config struct {
 	NodeSelector   map[string]string   `json:"nodeSelector,omitempty"`
 	Tolerations    []corev1.Toleration `json:"tolerations,omitempty"`
 	IngressClass   string              `json:"ingressClassName,omitempty"`
+	// IngressDomain names sessions' hosts when an XRSession's ingress gives none: NAME-NAMESPACE.DOMAIN.
+	IngressDomain string `json:"ingressDomain,omitempty"`
 	// StorageClassName is used for Scenes' volumes when a Scene names none ("" = the cluster's default).
 	StorageClassName string `json:"storageClassName,omitempty"`
 	// NetworkPolicies: each session gets policies letting its renderers talk only to its own encoder.

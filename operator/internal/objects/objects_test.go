@@ -149,17 +149,25 @@ func TestSessionObjects(t *testing.T) {
 	if g := RendererDeployment(x, scene(), "/d", 1, cfg).Spec.Template.Spec.Containers[0].Resources.Limits["nvidia.com/gpu"]; g != resource.MustParse("2") {
 		t.Error("the session's resources override the chart's defaults")
 	}
-	if ServiceURL(x) != "http://s-encoder.ns.svc:8080/" {
-		t.Error(ServiceURL(x))
+	if ServiceURL(x, cfg) != "http://s-encoder.ns.svc:8080/" {
+		t.Error(ServiceURL(x, cfg))
 	}
 	x.Spec.Ingress = &v1.IngressSpec{Host: "xr.example.com", TLSSecretName: "tls"}
 	ing := Ingress(x, Config{IngressClass: "nginx"})
-	if ServiceURL(x) != "https://xr.example.com/" || *ing.Spec.IngressClassName != "nginx" || ing.Spec.TLS[0].SecretName != "tls" {
+	if ServiceURL(x, cfg) != "https://xr.example.com/" || *ing.Spec.IngressClassName != "nginx" || ing.Spec.TLS[0].SecretName != "tls" {
 		t.Errorf("ingress %+v", ing.Spec)
 	}
-	sec := Secret(x, "T", "R")
+	sec := Secret(x, "T", "R", cfg)
 	if sec.StringData[KeyURL] != "https://xr.example.com/?token=T" || sec.StringData[KeyRendererToken] != "R" {
 		t.Errorf("secret %+v", sec.StringData)
+	}
+	// no host of its own: NAME-NAMESPACE under the operator's domain, and none without one
+	x.Spec.Ingress = &v1.IngressSpec{TLSSecretName: "wildcard"}
+	dom := Config{IngressDomain: "xr.example.org"}
+	ing = Ingress(x, dom)
+	if ing.Spec.Rules[0].Host != "s-ns.xr.example.org" || ing.Spec.TLS[0].Hosts[0] != "s-ns.xr.example.org" ||
+		ServiceURL(x, dom) != "https://s-ns.xr.example.org/" || IngressHost(x, Config{}) != "" {
+		t.Errorf("default host %+v", ing.Spec)
 	}
 }
 

@@ -25,26 +25,41 @@ const (
 	KeyURL           = "url"            // the page with its token
 )
 
+// IngressHost is the host a session's Ingress serves: its own, else NAME-NAMESPACE under the operator's
+// domain; "" when it asks for an Ingress and neither is there.
+func IngressHost(x *v1.XRSession, cfg Config) string {
+	in := x.Spec.Ingress
+	switch {
+	case in == nil:
+		return ""
+	case in.Host != "":
+		return in.Host
+	case cfg.IngressDomain != "":
+		return x.Name + "-" + x.Namespace + "." + cfg.IngressDomain
+	}
+	return ""
+}
+
 // ServiceURL is how the session page is reached: through the Ingress when there is one, else in-cluster.
-func ServiceURL(x *v1.XRSession) string {
+func ServiceURL(x *v1.XRSession, cfg Config) string {
 	if in := x.Spec.Ingress; in != nil {
 		scheme := "http"
 		if in.TLSSecretName != "" {
 			scheme = "https"
 		}
-		return fmt.Sprintf("%s://%s/", scheme, in.Host)
+		return fmt.Sprintf("%s://%s/", scheme, IngressHost(x, cfg))
 	}
 	return fmt.Sprintf("http://%s.%s.svc:%d/", EncoderName(x), x.Namespace, EncoderPort)
 }
 
 // Secret holds the session's tokens, made once by the reconciler.
-func Secret(x *v1.XRSession, token, rendererToken string) *corev1.Secret {
+func Secret(x *v1.XRSession, token, rendererToken string, cfg Config) *corev1.Secret {
 	return &corev1.Secret{
 		ObjectMeta: metav1.ObjectMeta{Name: TokenSecret(x), Namespace: x.Namespace,
 			Labels: labels("session-token", map[string]string{LabelSession: x.Name})},
 		Type: corev1.SecretTypeOpaque,
 		StringData: map[string]string{KeyToken: token, KeyRendererToken: rendererToken,
-			KeyURL: ServiceURL(x) + "?token=" + token},
+			KeyURL: ServiceURL(x, cfg) + "?token=" + token},
 	}
 }
 
@@ -185,7 +200,7 @@ func NetworkPolicies(x *v1.XRSession) []*networkingv1.NetworkPolicy {
 
 // Ingress exposes the encoder's port at the session's host.
 func Ingress(x *v1.XRSession, cfg Config) *networkingv1.Ingress {
-	in := x.Spec.Ingress
+	in, host := x.Spec.Ingress, IngressHost(x, cfg)
 	class := in.ClassName
 	if class == nil && cfg.IngressClass != "" {
 		class = ptr(cfg.IngressClass)
@@ -194,14 +209,14 @@ func Ingress(x *v1.XRSession, cfg Config) *networkingv1.Ingress {
 	ing := &networkingv1.Ingress{
 		ObjectMeta: metav1.ObjectMeta{Name: EncoderName(x), Namespace: x.Namespace,
 			Labels: labels("encoder", map[string]string{LabelSession: x.Name})},
-		Spec: networkingv1.IngressSpec{IngressClassName: class, Rules: []networkingv1.IngressRule{{Host: in.Host,
+		Spec: networkingv1.IngressSpec{IngressClassName: class, Rules: []networkingv1.IngressRule{{Host: host,
 			IngressRuleValue: networkingv1.IngressRuleValue{HTTP: &networkingv1.HTTPIngressRuleValue{
 				Paths: []networkingv1.HTTPIngressPath{{Path: "/", PathType: &prefix, Backend: networkingv1.IngressBackend{
 					Service: &networkingv1.IngressServiceBackend{Name: EncoderName(x),
 						Port: networkingv1.ServiceBackendPort{Number: EncoderPort}}}}}}}}}},
 	}
 	if in.TLSSecretName != "" {
-		ing.Spec.TLS = []networkingv1.IngressTLS{{Hosts: []string{in.Host}, SecretName: in.TLSSecretName}}
+		ing.Spec.TLS = []networkingv1.IngressTLS{{Hosts: []string{host}, SecretName: in.TLSSecretName}}
 	}
 	return ing
 }
