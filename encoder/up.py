@@ -40,15 +40,13 @@ def wait_for(url: str, ok, timeout: float, procs: list[subprocess.Popen]) -> dic
 
 def up(scene: Path | None, renderers: int, host: str = "127.0.0.1", port: int = 8080, eye_width: int = 640,
        fps: float = 30.0, mode: str = "frames", token: str | None = None, synthetic_ms: float | None = None,
-       device: str = "cpu", ready_timeout: float = 120.0, on_ready=None, stop_after: float | None = None,
-       start: tuple | None = None) -> int:
+       device: str = "cpu", ready_timeout: float = 120.0, on_ready=None, stop_after: float | None = None) -> int:
     """Run until interrupted (or for stop_after seconds); returns the exit status."""
     token = token or secrets.token_urlsafe(18)
     rtoken = secrets.token_urlsafe(18)
-    where = ["--start", ",".join(str(v) for v in [*start[0], start[1], start[2]])] if start else []
     enc = subprocess.Popen(_cli("encoder", "--host", host, "--port", str(port), f"--token={token}",
                                 f"--renderer-token={rtoken}", "--eye-width", str(eye_width), "--fps", str(fps),
-                                "--mode", mode, *where))
+                                "--mode", mode))
     procs = [enc]
     stopping = []
 

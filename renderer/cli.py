@@ -242,14 +242,12 @@ def cmd_encoder(a) -> None:
 def cmd_up(a) -> None:
     from instantxr.encoder.up import up
 
-    scene, start = None, None
+    scene = None
     if a.synthetic is None:
         from .artifact import read_manifest
-        from .daemon import start_view
 
         scene = Path(a.scene)
         read_manifest(scene)
-        start = start_view(scene)
         if not (scene / "model.pt").exists():
             print(f"{scene}: not trained yet; training for {a.train_seconds:g} s first", file=sys.stderr)
             from .nerf.train import TrainConfig, Trainer
@@ -258,7 +256,7 @@ def cmd_up(a) -> None:
             t.run()
             t.save()
     sys.exit(up(scene, a.renderers, a.host, a.port, a.eye_width, a.fps, a.mode, a.token, a.synthetic, a.device,
-                stop_after=a.stop_after, start=start))
+                stop_after=a.stop_after))
 
 
 REPORT_HELP = "write the result (or the error) as one line to this file, e.g. /dev/termination-log"

@@ -52,16 +52,17 @@ def scene_pose(c2w_xr: np.ndarray, scene_from_xr: np.ndarray) -> np.ndarray:
     return out
 
 
-def start_view(scene: Path) -> tuple[list[float], float, float]:
-    """Where a desktop viewer starts: the first training camera, in XR metres, as (position, yaw, pitch)
-    with the same conventions as the web client's desktop controls (yaw about +y from -z, pitch up)."""
+def start_view(scene: Path) -> dict:
+    """Where a desktop viewer starts: the first training camera, in XR metres, as the config message's
+    {"position", "yaw", "pitch"}, with the web client's desktop conventions (yaw about +y from -z, pitch up)."""
     from .artifact import read_manifest, read_transforms
 
     m = read_manifest(scene)
     c2w_scene = read_transforms(scene / "transforms.json").frames[0].c2w
     c2w = scene_pose(c2w_scene, np.linalg.inv(m.scene_from_xr))
     fwd = -c2w[:3, 2]
-    return c2w[:3, 3].round(4).tolist(), float(np.arctan2(-fwd[0], -fwd[2])), float(np.arcsin(np.clip(fwd[1], -1, 1)))
+    return {"position": c2w[:3, 3].round(4).tolist(), "yaw": float(np.arctan2(-fwd[0], -fwd[2])),
+            "pitch": float(np.arcsin(np.clip(fwd[1], -1, 1)))}
 
 
 class SceneBackend:
@@ -70,8 +71,7 @@ class SceneBackend:
     def __init__(self, scene: Path, device: str = "cpu"):
         self.scene, self.device = scene, device
         self.hybrid = None
-        position, yaw, pitch = start_view(scene)
-        self.start = {"position": position, "yaw": yaw, "pitch": pitch}  # told to the encoder on joining
+        self.start = start_view(scene)  # told to the encoder on joining (the encoder has no scene)
 
     def load(self) -> None:
         from .compose import HybridScene

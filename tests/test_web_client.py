@@ -220,6 +220,10 @@ def test_end_to_end_the_built_in_scene_in_the_browser(trained_scene):
         up.stop()
     cfg, last = r["config"], r["lastShown"]
     assert last is not None and last["eyes"], "a frame rendered for this page's own pose was shown"
+    from instantxr.renderer.daemon import start_view
+
+    start = start_view(trained_scene)  # told to the encoder by the renderer, passed on to the page
+    assert cfg["start"] == start and np.allclose(np.asarray(r["camera"]).reshape(4, 4).T[:3, 3], start["position"])
     proj = np.asarray(cfg["projections"][0]).reshape(4, 4).T
     w, h = 96, cfg["height"]
     fx, fy, cx, cy = intrinsics_from_projection(proj, w, h)

@@ -290,8 +290,7 @@ def check_stream(x: dict, work: Path) -> tuple[str, str]:
     print(f"e2e: streamed eyes vs the artifact rendered here: mean error {errs} of 255", file=sys.stderr)
     if max(errs) > 12:
         raise Failed(f"e2e: the stream does not show the scene (mean error {errs} of 255)")
-    position, yaw, pitch = start_view(scene)
-    times["start view"] = {"position": position, "yaw": yaw, "pitch": pitch}
+    times["start view"] = start_view(scene)
     return url, svc_name
 
 
