@@ -82,6 +82,13 @@ const shownAtLeast = (page, n, what, ms = 30000) =>
   until(page, (k) => window.instantxr.stats.shown >= k, n, ms, what);
 const shownCount = (page) => page.evaluate(() => window.instantxr.stats.shown);
 
+/** n frames shown since the stream turned stereo: desktop frames shown before entering VR do not count (a
+ * frozen picture taken before the first stereo frame reached the new quads was blank: a flaky reproject test). */
+async function stereoFrames(page, n, timeoutMs) {
+  const base = await shownCount(page);
+  await until(page, (want) => window.instantxr.stats.shown >= want, base + n, timeoutMs, 'frames in VR');
+}
+
 const scenarios = {
   async still(page, out) {
     await shownAtLeast(page, +args.frames, 'frames', +args.seconds * 1000);
@@ -157,7 +164,7 @@ const scenarios = {
   async xr(page, out) {
     await enterVR(page);
     await until(page, () => window.instantxr.config?.eyes === 2, null, 15000, 'a stereo stream');
-    await until(page, (n) => window.instantxr.stats.shown >= n, +args.frames, 30000, 'frames in VR');
+    await stereoFrames(page, +args.frames, 30000);
     await page.evaluate(() => window.__xrDevice.position.set(0.3, 1.6, -0.2)); // step and turn: poses follow
     await turnHead(page, 20);
     const n = (await snapshot(page)).summary.shown;
@@ -173,7 +180,7 @@ const scenarios = {
   async reproject(page, out) {
     await enterVR(page);
     await until(page, () => window.instantxr.config?.eyes === 2, null, 15000, 'a stereo stream');
-    await until(page, (n) => window.instantxr.stats.shown >= n, +args.frames, 30000, 'frames in VR');
+    await stereoFrames(page, +args.frames, 30000);
     await page.evaluate(() => window.instantxr.freeze(true));
     await sleep(200); // frames already decoding still land
     await frames(page, 3);
@@ -191,7 +198,7 @@ const scenarios = {
   async bench(page, out) {
     await enterVR(page);
     await until(page, () => window.instantxr.config?.eyes === 2, null, 15000, 'a stereo stream');
-    await until(page, (n) => window.instantxr.stats.shown >= n, 3, 60000, 'frames in VR');
+    await stereoFrames(page, 3, 60000);
     await page.evaluate(() => { window.instantxr.stats.records.length = 0; window.instantxr.stats.keep = 1e6; });
     const t0 = Date.now();
     while (Date.now() - t0 < +args.seconds * 1000) {
