@@ -116,7 +116,7 @@ $(STAMPS)/base-images: $(STAMPS)/apt-cluster $(STAMPS)/kube tests/cluster/base-i
 	IMAGES=$(CACHE)/images tests/cluster/base-images.sh
 	@touch $@
 
-# The images, as OCI archives in $(CACHE)/images (the renderer's is about 3.5 GB: 13 minutes cold; after a code
+# The images, as OCI archives in $(CACHE)/images (the renderer's is 3.6 GB: 9.5 minutes cold; after a code
 # change only its last layers are rebuilt).
 images: $(STAMPS)/base-images $(STAMPS)/npm $(STAMPS)/gomod
 	IMAGES=$(CACHE)/images images/build.sh operator encoder renderer

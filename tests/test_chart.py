@@ -119,3 +119,17 @@ def test_every_object_carries_the_release_labels():
     for d in render():
         labels = d["metadata"].get("labels", {})
         assert labels.get("app.kubernetes.io/instance") == "xr" and labels.get("helm.sh/chart") == "instantxr-0.1.0", d
+
+
+def test_the_images_pin_what_the_project_pins():
+    """The images install from their own short lists (images/*/requirements.txt); every pin there must be the
+    version the project itself is tested with."""
+    def pins(path):
+        lines = (ln.split("#")[0].strip() for ln in path.read_text().splitlines())
+        return dict(ln.split("==") for ln in lines if ln)
+
+    project = pins(ROOT / "requirements.txt")
+    for image in ("encoder", "renderer"):
+        own = pins(ROOT / "images" / image / "requirements.txt")
+        assert own and all(project.get(k) == v for k, v in own.items()), \
+            {k: (v, project.get(k)) for k, v in own.items() if project.get(k) != v}
