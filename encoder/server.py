@@ -195,6 +195,9 @@ class Session:
             t0 = time.perf_counter()
             rgb = draw_overlay(frame) if self.cfg.overlay else frame.rgb
             data, is_key = await loop.run_in_executor(self._pool, self.video.encode, rgb, key)
+            if frame.rgb.shape[:2] != self.shape:
+                self.want_key |= key  # re-shaped while this frame encoded: its packet is the old stream's
+                continue
             enc_ms = (time.perf_counter() - t0) * 1e3
             now, epoch = time.monotonic(), time.time()
             arrival, arrival_epoch, owner = self.pose_arrival.get((frame.pose_seq, frame.client_ms),
