@@ -48,8 +48,10 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import struct
 from dataclasses import dataclass
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -57,6 +59,8 @@ import numpy as np
 VERSION = 1
 MAX_CLIENT_MESSAGE = 16 * 1024
 MAX_SIDE = 8192  # pixels: larger images are refused, not allocated
+MAX_ASPECT = 4.0  # a viewport more than this much taller than wide (or wider than tall) is not a display
+TOKEN_ENV, RENDERER_TOKEN_ENV = "INSTANTXR_TOKEN", "INSTANTXR_RENDERER_TOKEN"  # never argv: ps shows argv
 
 
 class ProtocolError(ValueError):
@@ -163,6 +167,11 @@ def decode_request(data: bytes) -> FrameRequest:
     if not (math.isfinite(scene_time) and budget > 0):
         raise ProtocolError("scene time must be finite and the budget positive")
     return FrameRequest(index, eye, tuple(tile), width, height, tuple(intr), c2w, scene_time, budget, seq)
+
+
+def response_limit(pixels: int) -> int:
+    """The largest frame response that can carry a tile of `pixels` (RGB8 + float16 depth)."""
+    return _RESP.size + 5 * pixels
 
 
 def encode_response(r: FrameResponse) -> bytes:
@@ -280,8 +289,10 @@ def decode_client(text) -> Hello | Pose | KeyframeRequest | Move:
             if not isinstance(e, dict):
                 raise ProtocolError(f"hello.eyes[{i}] must be an object")
             vp = _numbers(e.get("viewport"), 4, f"hello.eyes[{i}].viewport")
-            if vp[2] <= 0 or vp[3] <= 0 or max(vp[2], vp[3]) > MAX_SIDE:
+            if min(vp[2], vp[3]) < 1 or max(vp[2], vp[3]) > MAX_SIDE:
                 raise ProtocolError(f"hello.eyes[{i}].viewport size outside 1..{MAX_SIDE}")
+            if max(vp[2] / vp[3], vp[3] / vp[2]) > MAX_ASPECT:
+                raise ProtocolError(f"hello.eyes[{i}].viewport {vp[2]:g}x{vp[3]:g}: aspect beyond 1:{MAX_ASPECT:g}")
             proj = _column_major(e.get("projection"), f"hello.eyes[{i}].projection")
             if abs(proj[3, 2] + 1) > 1e-6 or proj[0, 0] <= 0 or proj[1, 1] <= 0:
                 raise ProtocolError(f"hello.eyes[{i}].projection is not a perspective projection")
@@ -336,6 +347,22 @@ def decode_video(data: bytes) -> VideoPacket:
 
 
 START_HEADER = "X-InstantXR-Start"
+
+
+def read_token(path: str | None, env: str, environ=None) -> str:
+    """A token from a file (a mounted Secret) or the environment, never the command line. ValueError when
+    there is none or it is blank."""
+    environ = os.environ if environ is None else environ
+    if path:
+        try:
+            token = Path(path).read_text(encoding="utf-8").strip()
+        except (OSError, UnicodeDecodeError) as e:
+            raise ValueError(f"cannot read the token file {path}: {e.__class__.__name__}") from None
+    else:
+        token = environ.get(env, "").strip()
+    if not token:
+        raise ValueError(f"no token: set {env} or give a token file")
+    return token
 
 
 def start_header(start: dict) -> str:

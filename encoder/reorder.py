@@ -5,7 +5,8 @@ Indices are issued consecutively by the scheduler, each with a deadline: the tim
 which waiting for it costs more than skipping it (a configurable number of frame
 intervals after it was issued). Output indices are strictly increasing, always: a frame
 that arrives after a later one has left is dropped, never shown out of order, and a
-missing frame holds back the ones behind it only until its deadline.
+missing frame holds back the ones behind it only until its deadline, or until `max_ready` frames wait
+behind it (so memory stays bounded whatever the deadlines are).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ class ReorderStats:
 @dataclass
 class ReorderBuffer:
     next_index: int = 0  # the next index to release
+    max_ready: int = 16  # frames held behind a missing one at most: past that, the missing one is skipped
     stats: ReorderStats = field(default_factory=ReorderStats)
     _deadline: dict[int, float] = field(default_factory=dict)  # issued and not yet released or skipped
     _ready: dict[int, Any] = field(default_factory=dict)  # arrived, waiting for the ones before them
@@ -57,7 +59,7 @@ class ReorderBuffer:
             if i in self._ready:
                 out.append((i, self._ready.pop(i)))
                 self.stats.released += 1
-            elif now > self._deadline[i]:
+            elif now > self._deadline[i] or len(self._ready) > self.max_ready:
                 self.stats.skipped += 1
             else:
                 break

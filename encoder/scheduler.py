@@ -10,6 +10,12 @@ Pure and clock-free like the reorder buffer. Two modes:
 Each renderer takes up to `in_flight` requests at once (pipelined: it never idles waiting
 for the encoder). A frame that no renderer has room for is not issued at all, rather than
 queued behind late work. Completed parts are assembled into one side-by-side RGB frame.
+
+Nothing waits forever: a frame has a deadline from the moment it is issued (before any latency is
+known, `first_frame_s`). A request still unanswered at its frame's deadline is taken back, its frame
+given up, and its renderer counted as stalled: it gets no new work until it answers something, and
+the requests it still holds for later frames go to the other renderers while those frames can still
+make it (a hung GPU thread behind a daemon that still answers pings looks exactly like this).
 """
 
 from __future__ import annotations
@@ -38,6 +44,7 @@ class SchedulerConfig:
     deadline_frames: float = 6.0  # a frame this many intervals later than frames usually take is dropped
     pipeline_below_ms: float = 250.0  # a renderer slower than this per request gets one frame at a time:
     # pipelining hides the round trip, worth a few ms, but doubles the latency of a slow renderer
+    first_frame_s: float = 20.0  # what "on time" means before any frame came back (a cold CPU renderer)
 
 
 @dataclass
@@ -48,6 +55,7 @@ class _Frame:
     issued: float
     parts: set  # (eye, tile) still to come
     rgb: np.ndarray  # [h, sum of widths, 3] side by side
+    requests: dict = field(default_factory=dict)  # (eye, tile) -> its FrameRequest, to reissue it
     render_ms: float = 0.0
     completed: float = 0.0
 
@@ -65,6 +73,15 @@ class Scheduler:
     _turn: int = 0
     _latencies: list = field(default_factory=list)  # seconds from issue to completion, recent frames
     _render_ms: dict[str, float] = field(default_factory=dict)  # renderer -> moving average of its render time
+    _stalled: set = field(default_factory=set)  # renderers that missed a deadline and have not answered since
+    reissued: int = 0  # requests moved from a stalled renderer to another
+    expired: int = 0  # frames given up at their deadline
+
+    def carry_over(self, old: Scheduler) -> None:
+        """A re-shaped stream keeps what it learnt of its renderers' pace (a cold start again would make
+        every frame wait `first_frame_s`)."""
+        self._latencies, self._render_ms = list(old._latencies), dict(old._render_ms)
+        self._stalled = set(old._stalled)
 
     @property
     def interval(self) -> float:
@@ -79,6 +96,7 @@ class Scheduler:
         """A renderer left: the frames it owed are abandoned. Returns their indices (cancel them downstream)."""
         keys = self._load.pop(rid, set())
         self._render_ms.pop(rid, None)
+        self._stalled.discard(rid)
         if rid in self._order:
             self._order.remove(rid)
         lost = sorted({k[0] for k in keys})
@@ -89,7 +107,10 @@ class Scheduler:
         return lost
 
     def capacity(self, rid: str) -> int:
-        """Requests this renderer may hold: the pipelined cap, or one frame's worth if it is slow."""
+        """Requests this renderer may hold: the pipelined cap, or one frame's worth if it is slow; none while
+        it is stalled."""
+        if rid in self._stalled:
+            return 0
         one_frame = len(self.views)
         if self._render_ms.get(rid, 0.0) > self.cfg.pipeline_below_ms:
             return one_frame
@@ -125,21 +146,49 @@ class Scheduler:
         self._turn += 1
         h = max(v.height for v in self.views)
         rgb = np.zeros((h, sum(v.width for v in self.views), 3), np.uint8)
-        self._frames[index] = _Frame(index, pose_seq, client_ms, now, set(parts), rgb)
-        budget_ms = min((self.typical_latency + self.cfg.deadline_frames * self.interval) * 1e3, 1e9)
+        frame = self._frames[index] = _Frame(index, pose_seq, client_ms, now, set(parts), rgb)
+        budget_ms = (self.typical_latency + self.cfg.deadline_frames * self.interval) * 1e3
         out = []
         for (eye, tile), rid in zip(parts, owners, strict=True):
             v = self.views[eye]
+            req = FrameRequest(index, eye, tile, v.width, v.height, v.intrinsics,
+                               eyes_c2w[min(eye, len(eyes_c2w) - 1)], scene_time, budget_ms, pose_seq)
+            frame.requests[(eye, tile)] = req
             self._load[rid].add((index, eye, tile))
-            out.append((rid, FrameRequest(index, eye, tile, v.width, v.height, v.intrinsics,
-                                          eyes_c2w[min(eye, len(eyes_c2w) - 1)], scene_time, budget_ms, pose_seq)))
+            out.append((rid, req))
+        return out
+
+    def expire(self, now: float) -> tuple[list[tuple[str, FrameRequest]], list[int]]:
+        """Take back what is overdue. Returns the requests to send again (moved off stalled renderers) and
+        the frames given up (cancel them downstream)."""
+        lost = sorted(i for i, f in self._frames.items() if now > self.deadline(i))
+        for i in lost:
+            self._frames.pop(i)
+            for rid, keys in self._load.items():
+                if any(k[0] == i for k in keys):
+                    self._stalled.add(rid)
+                    keys -= {k for k in keys if k[0] == i}
+        self.expired += len(lost)
+        return self._reissue_from_stalled(), lost
+
+    def _reissue_from_stalled(self) -> list[tuple[str, FrameRequest]]:
+        out = []
+        for rid in list(self._stalled):
+            for key in sorted(self._load.get(rid, ())):
+                free = self._free()
+                if not free:
+                    return out
+                self._load[rid].discard(key)
+                self._load[free[0]].add(key)
+                out.append((free[0], self._frames[key[0]].requests[key[1:]]))
+                self.reissued += 1
         return out
 
     @property
     def typical_latency(self) -> float:
         """The 90th percentile of recent frames' issue-to-answer times: what 'on time' means with N renderers
-        pipelined and their jitter. Unknown (inf) until a few frames have come back: nothing is dropped then."""
-        return float(np.percentile(self._latencies, 90)) if len(self._latencies) >= 3 else float("inf")
+        pipelined and their jitter; `first_frame_s` until a few frames have come back."""
+        return float(np.percentile(self._latencies, 90)) if len(self._latencies) >= 3 else self.cfg.first_frame_s
 
     def deadline(self, index: int) -> float:
         """When frame `index` stops being worth waiting for: later than usual by deadline_frames intervals."""
@@ -150,6 +199,7 @@ class Scheduler:
         """A response arrived; returns the frame once all its parts are in (None otherwise, or if it failed)."""
         key = (r.index, r.eye, tuple(r.tile))
         load = self._load.get(rid)
+        self._stalled.discard(rid)  # it answered: it is alive, whatever the answer is
         if load is None or key not in load:
             return None  # not ours (a lost renderer's late answer, or a duplicate)
         load.discard(key)
@@ -182,3 +232,6 @@ class Scheduler:
 
     def in_flight(self, rid: str) -> int:
         return len(self._load.get(rid, ()))
+
+    def stalled(self, rid: str) -> bool:
+        return rid in self._stalled

@@ -3,11 +3,18 @@
     GET  /             the web client's static files (web/), when present
     GET  /session      client WebSocket (token: ?token= or the hello message), client protocol
     GET  /renderers    renderer WebSocket (Authorization: Bearer RENDERER_TOKEN), renderer protocol
-    GET  /status       JSON: clients, renderers, delivered fps, latency, frame counters, idle seconds
+    GET  /healthz      JSON, no token: alive, and how many clients and renderers (what probes and the
+                       operator's idle check need, nothing about anyone's pose)
+    GET  /status       JSON (Authorization: Bearer SESSION_TOKEN or RENDERER_TOKEN): the above plus
+                       delivered fps, latency, frame counters, the newest pose, per-peer drops
 
 Data flows one way: the newest pose -> Scheduler (requests to renderers) -> responses ->
 ReorderBuffer (strictly increasing indices, late frames dropped) -> H.264 -> every client.
 The pure parts live in scheduler.py, reorder.py and protocol.py; this file only moves bytes.
+
+No peer can hold the session up: everything sent goes through the peer's own bounded Outbox
+(outbox.py), a viewer too slow for the stream loses frames (and resumes on a key frame), a peer whose
+writes stall is cut off, every peer's messages are rate-limited, and nothing waits without a deadline.
 """
 
 from __future__ import annotations
@@ -29,19 +36,21 @@ import numpy as np
 from aiohttp import WSMsgType, web
 
 from . import protocol as p
+from .outbox import Outbox
 from .reorder import ReorderBuffer
 from .scheduler import Scheduler, SchedulerConfig, View
 from .video import H264Encoder
 
 # the web client's files: beside the package in a checkout, where INSTANTXR_WEB says in an image
 WEB = Path(os.environ.get("INSTANTXR_WEB", Path(__file__).resolve().parents[1] / "web"))
+BAD_TOKEN, SESSION_ENDED, SESSION_FULL = 4401, 4410, 4429  # close codes; the first two end the client's retries
 
 
 @dataclass
 class SessionConfig:
     token: str
-    renderer_token: str = ""
-    eye_width: int = 640  # pixels per eye; the height follows the client's viewport aspect
+    renderer_token: str  # required: without it anyone reaching the port could inject pixels
+    eye_width: int = 640  # pixels per eye; the height follows the client's viewport aspect (at most 2x)
     fps: float = 30.0
     mode: str = "frames"  # "frames" or "tiles"
     deadline_frames: float = 6.0
@@ -50,31 +59,70 @@ class SessionConfig:
     stereo: bool = True
     overlay: bool = False  # debug: frame index, pose sequence and render ms drawn into each frame
     start: dict | None = None  # where a desktop viewer starts: {"position": [3], "yaw": rad, "pitch": rad}
+    max_viewers: int = 16
+    max_waiting: int = 64  # sockets open that have not said hello yet
+    hello_timeout: float = 10.0  # seconds a new socket has to say hello
+    message_hz: float = 250.0  # a viewer's messages decoded per second at most (the web client sends 100)
+    queued_frames: int = 6  # video packets waiting for one viewer before its frames are dropped (~0.2 s)
+    send_timeout: float = 10.0  # one write stuck this long: the peer's transport is dead, abort it
+    first_frame_s: float = 20.0  # how long a frame may take before any has come back (a cold renderer)
 
 
 def token_ok(given: str | None, expected: str) -> bool:
     return bool(expected) and given is not None and hmac.compare_digest(given.encode(), expected.encode())
 
 
+class TokenBucket:
+    """`rate` per second, bursts of `burst`; the caller passes the clock."""
+
+    def __init__(self, rate: float, burst: float):
+        self.rate, self.burst, self.tokens, self.t = rate, burst, burst, None
+
+    def take(self, now: float) -> bool:
+        if self.t is not None:
+            self.tokens = min(self.burst, self.tokens + (now - self.t) * self.rate)
+        self.t = now
+        if self.tokens >= 1:
+            self.tokens -= 1
+            return True
+        return False
+
+
+class Viewer:
+    """One client socket as the session sees it."""
+
+    def __init__(self, ws, outbox: Outbox, cfg: SessionConfig):
+        self.ws, self.outbox = ws, outbox
+        self.stats = False
+        self.needs_key = False  # one of its packets was dropped: deltas are useless to it until a key frame
+        self.key_asked = -1e9  # when it last caused a key frame (at most one a second per viewer)
+        self.dropped = 0
+        self.bucket = TokenBucket(cfg.message_hz, cfg.message_hz / 4)
+        self.decoded = 0  # messages decoded (the rate limit's effect, for /status and tests)
+        self.pending: str | bytes | None = None  # its newest message over the rate limit, handled later
+
+
 class Session:
-    def __init__(self, cfg: SessionConfig):
-        self.cfg = cfg
-        self.clients: set[web.WebSocketResponse] = set()
-        self.renderers: dict[str, web.WebSocketResponse] = {}
+    def __init__(self, cfg: SessionConfig, clock=time.monotonic):
+        self.cfg, self.clock = cfg, clock
+        self.viewers: dict[object, Viewer] = {}  # socket -> viewer (said hello with the right token)
+        self.waiting = 0  # sockets not yet past hello
+        self.renderers: dict[str, Outbox] = {}
         self.scheduler: Scheduler | None = None
         self.reorder = ReorderBuffer()
-        self.video: H264Encoder | None = None
+        self.video = None
         self.pose: p.Pose | None = None
         self.want_key = True
-        self.t0 = time.monotonic()
-        self.last_client = time.monotonic()
+        self.t0 = clock()
+        self.last_client = clock()
         self.sent: deque = deque(maxlen=512)  # (time sent, ms from pose arrival to packet sent, encoder ms)
         self.pose_arrival: dict[tuple, tuple] = {}  # (seq, client ms) -> (monotonic, epoch, client) arrival
         self.last_seq: dict[object, int] = {}  # client -> its newest pose sequence (sequences are per client)
         self.pose_times: deque = deque(maxlen=256)  # monotonic arrival of recent poses (the pose rate)
-        self.stats_clients: set[web.WebSocketResponse] = set()
         self._ids = itertools.count()
-        self._out: asyncio.Queue = asyncio.Queue()
+        self._out: deque = deque()  # released frames waiting for the encoder thread (newest 2 kept)
+        self._out_ready = asyncio.Event()
+        self.overrun = 0  # released frames the encoder never got to (it was slower than the renderers)
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="x264")  # one thread keeps packets in order
         self.stream_config: str | None = None
         self.start = cfg.start  # where a desktop viewer begins: --start, else the first renderer's scene says
@@ -82,14 +130,20 @@ class Session:
         self.shape: tuple[int, int] | None = None  # (height, width) of the side-by-side frame
 
     # -- clients ----------------------------------------------------------------------------------------
+    def eye_size(self, e: p.Eye) -> tuple[int, int]:
+        """The stream's size for one eye: the session's width, the viewport's aspect, the height (even) at
+        most twice the width, so one viewer's odd window cannot make every frame cost many times more."""
+        w = self.cfg.eye_width
+        h = int(round(w * e.viewport[3] / e.viewport[2] / 2)) * 2
+        return w, min(max(h, 16), 2 * w)
+
     def on_hello(self, hello: p.Hello, sole: bool = True) -> str:
         """The first hello fixes the stream's views; later clients join that stream. A hello from the only
         client watching (a desktop page entering VR, a resized window) re-shapes the stream to its views."""
         eyes = hello.eyes if self.cfg.stereo else hello.eyes[:1]
         views = []
         for e in eyes:
-            w = self.cfg.eye_width
-            h = int(round(w * e.viewport[3] / e.viewport[2] / 2)) * 2
+            w, h = self.eye_size(e)
             views.append(View(w, h, p.intrinsics_from_projection(e.projection, w, h)))
         if self.scheduler is None or (sole and views != self.scheduler.views):
             self._configure(views, [e.projection for e in eyes])
@@ -99,9 +153,13 @@ class Session:
     def _configure(self, views: list[View], projections: list[np.ndarray]) -> None:
         # Frame indices go on where the old stream stopped, so the client sees one increasing sequence;
         # frames of the old shape still in flight are dropped before encoding (stream()).
-        start = self.scheduler.next_index if self.scheduler else 0
-        self.scheduler = Scheduler(SchedulerConfig(self.cfg.fps, self.cfg.mode,
-                                                   deadline_frames=self.cfg.deadline_frames), views, next_index=start)
+        old = self.scheduler
+        start = old.next_index if old else 0
+        cfg = SchedulerConfig(self.cfg.fps, self.cfg.mode, deadline_frames=self.cfg.deadline_frames,
+                              first_frame_s=self.cfg.first_frame_s)
+        self.scheduler = Scheduler(cfg, views, next_index=start)
+        if old is not None:
+            self.scheduler.carry_over(old)
         for rid in self.renderers:
             self.scheduler.add_renderer(rid)
         self.reorder = ReorderBuffer(next_index=start)
@@ -115,7 +173,7 @@ class Session:
 
     def on_pose(self, pose: p.Pose, client: object = None) -> None:
         """The newest pose from any client drives the stream; a client's stale (reordered) pose does not."""
-        now = time.monotonic()
+        now = self.clock()
         self.pose_times.append(now)
         if pose.seq > self.last_seq.get(client, -1):
             self.last_seq[client] = pose.seq
@@ -124,10 +182,78 @@ class Session:
             if len(self.pose_arrival) > 1024:
                 del self.pose_arrival[next(iter(self.pose_arrival))]
 
+    def join(self, ws, outbox: Outbox, hello: p.Hello) -> Viewer | None:
+        """An authenticated hello: the socket becomes a viewer (None when the session is full)."""
+        v = self.viewers.get(ws)
+        if v is None:
+            if len(self.viewers) >= self.cfg.max_viewers:
+                return None
+            v = self.viewers[ws] = Viewer(ws, outbox, self.cfg)
+        v.stats = hello.stats
+        self.send_control(v, self.on_hello(hello, sole=set(self.viewers) <= {ws}))
+        return v
+
+    def leave(self, ws) -> None:
+        self.viewers.pop(ws, None)
+        self.last_seq.pop(ws, None)
+        self.last_client = self.clock()
+
+    def receive(self, v: Viewer, data: str | bytes) -> None:
+        """A viewer's message. Past its rate limit it is not even decoded: only the newest such message
+        is kept (a pose flood then costs one decode per tick, and the newest pose still wins)."""
+        if not v.bucket.take(self.clock()):
+            v.pending = data
+            return
+        v.decoded += 1
+        try:
+            m = p.decode_client(data)
+        except p.ProtocolError as e:
+            self.send_control(v, p.error_message("bad-message", str(e)))
+            return
+        if isinstance(m, p.Pose):
+            self.on_pose(m, v.ws)
+        elif isinstance(m, p.Hello):  # the socket is authenticated already: a re-shape (entering VR)
+            self.join(v.ws, v.outbox, m)
+        elif isinstance(m, p.KeyframeRequest):
+            self._ask_key(v)
+        elif isinstance(m, p.Move):
+            text = data if isinstance(data, str) else data.decode()
+            for box in self.renderers.values():
+                self._to_renderer(box, text)
+
+    def _flush_pending(self) -> None:
+        for v in list(self.viewers.values()):
+            if v.pending is not None:
+                data, v.pending = v.pending, None
+                self.receive(v, data)  # kept pending again if the budget is still spent
+
+    def _ask_key(self, v: Viewer) -> None:
+        now = self.clock()
+        if now - v.key_asked >= 1.0:  # a viewer that keeps losing packets cannot turn the stream into key frames
+            v.key_asked = now
+            self.want_key = True
+
+    def send_control(self, v: Viewer, text: str) -> None:
+        """Config and error messages must arrive: a viewer too far behind to take one is cut off."""
+        if not v.outbox.offer(text):
+            v.outbox.kill()
+
+    def _deliver(self, v: Viewer, packet: bytes, key: bool, timing: str) -> None:
+        if v.needs_key and not key:
+            v.dropped += 1
+            return
+        if v.outbox.offer(packet):
+            v.needs_key = False
+            if v.stats:
+                v.outbox.offer(timing)
+        else:  # too slow for the stream: drop, and resume on a key frame once it has caught up
+            v.dropped += 1
+            v.needs_key = True
+
     # -- renderers --------------------------------------------------------------------------------------
     def learn_start(self, start: dict) -> bool:
         """A renderer's scene says where a desktop viewer begins (the encoder itself has no scene); True when
-        that changes the stream's config, which clients already watching must then be sent again."""
+        that changes the stream's config, which clients already watching are then sent again."""
         if self.start is not None:
             return False
         self.start = start
@@ -136,11 +262,13 @@ class Session:
         self.stream_config = p.config_message(self.video.codec_string, self.video.width, self.video.height,
                                               self.projections, start)
         self.want_key = True  # a client reconfigures its decoder on a config: it needs a key frame next
+        for v in list(self.viewers.values()):
+            self.send_control(v, self.stream_config)
         return True
 
-    def add_renderer(self, ws) -> str:
+    def add_renderer(self, outbox: Outbox) -> str:
         rid = f"r{next(self._ids)}"
-        self.renderers[rid] = ws
+        self.renderers[rid] = outbox
         if self.scheduler is not None:
             self.scheduler.add_renderer(rid)
         return rid
@@ -155,42 +283,68 @@ class Session:
         r = p.decode_response(data)
         if self.scheduler is None:
             return
-        now = time.monotonic()
+        now = self.clock()
         frame = self.scheduler.complete(rid, r, now)
         if frame is not None:
             self._release(self.reorder.push(frame.index, frame, now))
         elif self.scheduler.failed(r.index):
             self.reorder.cancel(r.index)
 
+    @staticmethod
+    def _to_renderer(box: Outbox, msg: bytes | str) -> None:
+        if not box.offer(msg):
+            box.kill()  # a renderer that does not read its requests is as good as gone
+
     def _release(self, frames) -> None:
         for _, frame in frames:
-            self._out.put_nowait((frame, time.monotonic()))
+            self._out.append((frame, self.clock()))
+            if len(self._out) > 2:  # the encoder is behind: the oldest frame is the one not worth showing
+                self._out.popleft()
+                self.overrun += 1
+            self._out_ready.set()
 
     # -- the two loops ----------------------------------------------------------------------------------
+    def step(self, now: float) -> None:
+        """One tick: the newest pose becomes a frame's requests; overdue work is taken back or given up."""
+        self._flush_pending()
+        s = self.scheduler
+        if s is None:
+            return
+        reissued, lost = s.expire(now)
+        for i in lost:
+            self.reorder.cancel(i)
+        requests = list(reissued)
+        if self.pose is not None and self.viewers and self.renderers:
+            for rid, req in s.issue(now, self.pose.eyes, self.pose.seq, self.pose.t, now - self.t0):
+                if req.eye == 0 and req.tile[1] == 0:
+                    self.reorder.expect(req.index, s.deadline(req.index))
+                requests.append((rid, req))
+        for rid, req in requests:
+            box = self.renderers.get(rid)
+            if box is not None:
+                self._to_renderer(box, p.encode_request(req))
+        self._release(self.reorder.poll(now))
+
     async def tick(self) -> None:
-        """Issue frames at the target rate from the newest pose; skip overdue missing frames."""
         n = 0
         while True:
             n += 1
-            await asyncio.sleep(max(0.0, self.t0 + n / self.cfg.fps - time.monotonic()))
-            now = time.monotonic()
-            s = self.scheduler
-            if s is not None and self.pose is not None and self.clients and self.renderers:
-                for rid, req in s.issue(now, self.pose.eyes, self.pose.seq, self.pose.t, now - self.t0):
-                    ws = self.renderers.get(rid)
-                    if ws is not None:
-                        if req.eye == 0 and req.tile[1] == 0:
-                            self.reorder.expect(req.index, s.deadline(req.index))
-                        await ws.send_bytes(p.encode_request(req))
-            self._release(self.reorder.poll(now))
+            await asyncio.sleep(max(0.0, self.t0 + n / self.cfg.fps - self.clock()))
+            self.step(self.clock())
 
     async def stream(self) -> None:
-        """Encode released frames in order and send them to every client."""
+        """Encode released frames in order and offer them to every viewer."""
         loop = asyncio.get_running_loop()
         while True:
-            frame, released = await self._out.get()
+            while not self._out:
+                self._out_ready.clear()
+                await self._out_ready.wait()
+            frame, released = self._out.popleft()
             if frame.rgb.shape[:2] != self.shape:
                 continue  # rendered for the stream's previous shape
+            for v in self.viewers.values():  # a viewer that dropped packets and has caught up
+                if v.needs_key and v.outbox.empty:
+                    self._ask_key(v)
             key, self.want_key = self.want_key, False
             t0 = time.perf_counter()
             rgb = draw_overlay(frame) if self.cfg.overlay else frame.rgb
@@ -199,7 +353,7 @@ class Session:
                 self.want_key |= key  # re-shaped while this frame encoded: its packet is the old stream's
                 continue
             enc_ms = (time.perf_counter() - t0) * 1e3
-            now, epoch = time.monotonic(), time.time()
+            now, epoch = self.clock(), time.time()
             arrival, arrival_epoch, owner = self.pose_arrival.get((frame.pose_seq, frame.client_ms),
                                                                   (frame.issued, epoch, None))
             packets = [p.encode_video(frame.index, is_key, frame.pose_seq, frame.client_ms, data, own)
@@ -209,18 +363,17 @@ class Session:
                                       render_ms=(frame.completed - frame.issued) * 1e3, renderer_ms=frame.render_ms,
                                       reorder_ms=(released - frame.completed) * 1e3, encode_ms=enc_ms,
                                       sent=epoch * 1e3)
-            for ws in list(self.clients):
-                if not ws.closed:
-                    try:
-                        await ws.send_bytes(packets[ws is owner])
-                        if ws in self.stats_clients:
-                            await ws.send_str(timing)
-                    except ConnectionError:
-                        pass
+            for ws, v in list(self.viewers.items()):
+                self._deliver(v, packets[ws is owner], is_key, timing)
             self.sent.append((now, (now - arrival) * 1e3, enc_ms, (now - released) * 1e3))
 
+    def health(self) -> dict:
+        now = self.clock()
+        return {"ok": True, "clients": len(self.viewers), "renderers": len(self.renderers),
+                "idle_seconds": 0.0 if self.viewers else round(now - self.last_client, 1)}
+
     def status(self) -> dict:
-        now = time.monotonic()
+        now = self.clock()
         recent = [s for s in self.sent if now - s[0] < 5.0]
         span = min(5.0, now - self.t0)
         lat = sorted(s[1] for s in recent)
@@ -229,21 +382,22 @@ class Session:
         last = None if self.pose is None else {"seq": self.pose.seq, "t": self.pose.t,
                                                 "eye_positions": [e[:3, 3].round(5).tolist() for e in self.pose.eyes]}
         return {
-            "clients": len(self.clients), "renderers": len(self.renderers),
+            **self.health(),
             "pose_hz": round((len(poses) - 1) / (poses[-1] - poses[0]), 1) if len(poses) > 2 else 0.0,
             "last_pose": last,
             "delivered_fps": round(len(recent) / span, 2) if span > 0 else 0.0,
             "latency_ms_p50": round(lat[len(lat) // 2], 2) if lat else None,
             "encoder_ms_p50": round(sorted(x[2] for x in recent)[len(recent) // 2], 2) if recent else None,
-            "idle_seconds": 0.0 if self.clients else round(now - self.last_client, 1),
             "frames": {"issued": s.issued if s else 0, "not_issued": s.not_issued if s else 0,
                        "released": self.reorder.stats.released, "skipped": self.reorder.stats.skipped,
-                       "late": self.reorder.stats.late},
+                       "late": self.reorder.stats.late, "expired": s.expired if s else 0,
+                       "reissued": s.reissued if s else 0, "encoder_overrun": self.overrun},
+            "viewers_dropped": sorted(v.dropped for v in self.viewers.values()),
+            "renderers_stalled": sum(bool(s and s.stalled(r)) for r in self.renderers),
         }
 
 
 SESSION = web.AppKey("session", Session)
-BAD_TOKEN, SESSION_ENDED = 4401, 4410  # WebSocket close codes the client treats as final (no reconnect)
 
 
 def draw_overlay(frame) -> np.ndarray:
@@ -255,71 +409,101 @@ def draw_overlay(frame) -> np.ndarray:
     return img
 
 
-async def client_ws(request: web.Request) -> web.WebSocketResponse:
+def _outbox(request: web.Request, ws: web.WebSocketResponse, cfg: SessionConfig, **limits) -> Outbox:
+    transport = request.transport
+
+    async def send(msg):
+        await (ws.send_str(msg) if isinstance(msg, str) else ws.send_bytes(msg))
+
+    return Outbox(send, lambda: transport is not None and transport.abort(), send_timeout=cfg.send_timeout,
+                  **limits).start()
+
+
+async def _refuse(ws: web.WebSocketResponse, code: str, message: str, close_code: int) -> None:
+    with contextlib.suppress(ConnectionError, TimeoutError, RuntimeError):
+        await asyncio.wait_for(ws.send_str(p.error_message(code, message)), 2.0)
+        await asyncio.wait_for(ws.close(code=close_code, message=code.encode()), 2.0)
+
+
+async def _hello(ws: web.WebSocketResponse, session: Session, query_token: str | None):
+    """Wait (bounded) for the socket's hello. Returns it, or None once the socket has been refused."""
+    cfg = session.cfg
+    loop = asyncio.get_running_loop()
+    end = loop.time() + cfg.hello_timeout
+    for _ in range(8):  # a few malformed messages are answered, then the socket must get it right
+        try:
+            msg = await ws.receive(timeout=max(0.0, end - loop.time()))
+        except TimeoutError:
+            await _refuse(ws, "hello-first", f"no hello within {cfg.hello_timeout:g} s", BAD_TOKEN)
+            return None
+        if msg.type not in (WSMsgType.TEXT, WSMsgType.BINARY):
+            return None
+        try:
+            m = p.decode_client(msg.data)
+        except p.ProtocolError as e:
+            with contextlib.suppress(ConnectionError, TimeoutError, RuntimeError):
+                await asyncio.wait_for(ws.send_str(p.error_message("bad-message", str(e))), 2.0)
+            continue
+        if not isinstance(m, p.Hello):
+            await _refuse(ws, "hello-first", "send hello with the session token first", BAD_TOKEN)
+            return None
+        if not (token_ok(query_token, cfg.token) or token_ok(m.token, cfg.token)):
+            await _refuse(ws, "bad-token", "wrong or missing session token", BAD_TOKEN)
+            return None
+        return m
+    await _refuse(ws, "hello-first", "send hello with the session token first", BAD_TOKEN)
+    return None
+
+
+async def client_ws(request: web.Request) -> web.StreamResponse:
     session: Session = request.app[SESSION]
+    if session.waiting >= session.cfg.max_waiting:
+        return web.Response(status=503, text="too many sockets waiting to say hello\n")
     ws = web.WebSocketResponse(max_msg_size=p.MAX_CLIENT_MESSAGE, heartbeat=10)
     await ws.prepare(request)
-    authed = token_ok(request.query.get("token"), session.cfg.token)
-
-    async def error(code: str, message: str) -> None:
-        await ws.send_str(p.error_message(code, message))
-
+    session.waiting += 1
     try:
-        async for msg in ws:
-            if msg.type not in (WSMsgType.TEXT, WSMsgType.BINARY):
-                continue
-            try:
-                m = p.decode_client(msg.data)
-            except p.ProtocolError as e:
-                await error("bad-message", str(e))
-                continue
-            if isinstance(m, p.Hello):
-                if not (authed or token_ok(m.token, session.cfg.token)):
-                    await error("bad-token", "wrong or missing session token")
-                    await ws.close(code=BAD_TOKEN, message=b"bad token")
-                    break
-                authed = True
-                await ws.send_str(session.on_hello(m, sole=session.clients <= {ws}))
-                session.clients.add(ws)
-                if m.stats:
-                    session.stats_clients.add(ws)
-            elif not authed:
-                await error("hello-first", "send hello with the session token first")
-                await ws.close(code=BAD_TOKEN, message=b"hello first")
-                break
-            elif isinstance(m, p.Pose):
-                session.on_pose(m, ws)
-            elif isinstance(m, p.KeyframeRequest):
-                session.want_key = True
-            elif isinstance(m, p.Move):
-                for r in list(session.renderers.values()):
-                    await r.send_str(msg.data if isinstance(msg.data, str) else msg.data.decode())
+        hello = await _hello(ws, session, request.query.get("token"))
     finally:
-        session.clients.discard(ws)
-        session.stats_clients.discard(ws)
-        session.last_seq.pop(ws, None)
-        session.last_client = time.monotonic()
+        session.waiting -= 1
+    if hello is None:
+        return ws
+    box = _outbox(request, ws, session.cfg, max_messages=2 * session.cfg.queued_frames + 4)
+    try:
+        if session.join(ws, box, hello) is None:
+            await _refuse(ws, "session-full", f"this session has {session.cfg.max_viewers} viewers", SESSION_FULL)
+            return ws
+        async for msg in ws:
+            v = session.viewers.get(ws)
+            if v is None or box.dead:
+                break
+            if msg.type in (WSMsgType.TEXT, WSMsgType.BINARY):
+                session.receive(v, msg.data)
+    finally:
+        session.leave(ws)
+        await box.close()
     return ws
 
 
 async def renderer_ws(request: web.Request) -> web.StreamResponse:
     session: Session = request.app[SESSION]
     given = request.headers.get("Authorization", "").removeprefix("Bearer ")
-    if session.cfg.renderer_token and not token_ok(given, session.cfg.renderer_token):
+    if not token_ok(given, session.cfg.renderer_token):
         return web.Response(status=401, text="bad renderer token\n")
     if request.headers.get(p.START_HEADER):
         try:
-            if session.learn_start(p.parse_start(request.headers[p.START_HEADER])):
-                for c in list(session.clients):
-                    with contextlib.suppress(ConnectionError):
-                        await c.send_str(session.stream_config)
+            session.learn_start(p.parse_start(request.headers[p.START_HEADER]))
         except p.ProtocolError as e:
             print(f"encoder: a renderer's {p.START_HEADER} ignored: {e}", file=sys.stderr)
-    ws = web.WebSocketResponse(max_msg_size=64 << 20, heartbeat=10)
+    ws = web.WebSocketResponse(max_msg_size=p.response_limit(2 * session.cfg.eye_width ** 2), heartbeat=10)
     await ws.prepare(request)
-    rid = session.add_renderer(ws)
+    # requests are ~330 bytes and a renderer holds a handful: a backlog of 64 means it stopped reading
+    box = _outbox(request, ws, session.cfg, max_messages=64)
+    rid = session.add_renderer(box)
     try:
         async for msg in ws:
+            if box.dead:
+                break
             if msg.type == WSMsgType.BINARY:
                 try:
                     session.on_response(rid, msg.data)
@@ -328,18 +512,29 @@ async def renderer_ws(request: web.Request) -> web.StreamResponse:
                     break
     finally:
         session.remove_renderer(rid)
-        await ws.close()
+        await box.close()
+        with contextlib.suppress(ConnectionError, TimeoutError, RuntimeError):
+            await asyncio.wait_for(ws.close(), 2.0)
     return ws
 
 
+async def healthz(request: web.Request) -> web.Response:
+    return web.json_response(request.app[SESSION].health())
+
+
 async def status(request: web.Request) -> web.Response:
-    return web.json_response(request.app[SESSION].status())
+    session: Session = request.app[SESSION]
+    given = request.headers.get("Authorization", "").removeprefix("Bearer ")
+    if not (token_ok(given, session.cfg.token) or token_ok(given, session.cfg.renderer_token)):
+        return web.Response(status=401, text="/status needs Authorization: Bearer TOKEN (/healthz does not)\n")
+    return web.json_response(session.status())
 
 
 def make_app(cfg: SessionConfig) -> web.Application:
     app = web.Application()
     app[SESSION] = Session(cfg)
-    app.add_routes([web.get("/session", client_ws), web.get("/renderers", renderer_ws), web.get("/status", status)])
+    app.add_routes([web.get("/session", client_ws), web.get("/renderers", renderer_ws), web.get("/status", status),
+                    web.get("/healthz", healthz)])
     if (WEB / "index.html").is_file():
         async def index(_):
             return web.FileResponse(WEB / "index.html")
@@ -356,12 +551,9 @@ def make_app(cfg: SessionConfig) -> web.Application:
 
     async def end(app):
         """The session is over (the encoder stops): tell clients so they stop reconnecting."""
-        for ws in list(app[SESSION].clients):
-            try:
-                await ws.send_str(p.error_message("session-ended", "this session has ended"))
-                await ws.close(code=SESSION_ENDED, message=b"session ended")
-            except ConnectionError:
-                pass
+        viewers = list(app[SESSION].viewers)
+        await asyncio.gather(*(_refuse(ws, "session-ended", "this session has ended", SESSION_ENDED)
+                               for ws in viewers))
 
     app.on_shutdown.append(end)
     app.cleanup_ctx.append(loops)
@@ -380,5 +572,6 @@ async def serve(cfg: SessionConfig, host: str, port: int, stop: asyncio.Event, c
     return runner
 
 
-def session_url(host: str, port: int, token: str, tls: bool) -> str:
-    return f"{'https' if tls else 'http'}://{host}:{port}/?token={token}"
+def session_url(host: str, port: int, tls: bool) -> str:
+    """The page's address without its token (which never goes to a log)."""
+    return f"{'https' if tls else 'http'}://{host}:{port}/"

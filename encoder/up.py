@@ -8,6 +8,7 @@ stops everything cleanly on Ctrl-C or SIGTERM.
 from __future__ import annotations
 
 import json
+import os
 import secrets
 import signal
 import subprocess
@@ -16,9 +17,15 @@ import time
 import urllib.request
 from pathlib import Path
 
+from .protocol import RENDERER_TOKEN_ENV, TOKEN_ENV
 
-def _cli(*args: str) -> list[str]:
-    return [sys.executable, "-m", "instantxr.renderer.cli", *args]
+
+def _encoder(*args: str) -> list[str]:
+    return [sys.executable, "-m", "instantxr.encoder", *args]
+
+
+def _renderer(*args: str) -> list[str]:
+    return [sys.executable, "-m", "instantxr.renderer.cli", "renderer", *args]
 
 
 def wait_for(url: str, ok, timeout: float, procs: list[subprocess.Popen]) -> dict:
@@ -26,7 +33,7 @@ def wait_for(url: str, ok, timeout: float, procs: list[subprocess.Popen]) -> dic
     while time.monotonic() < deadline:
         for pr in procs:
             if pr.poll() is not None:
-                raise RuntimeError(f"{' '.join(pr.args[3:5])} exited with status {pr.returncode}")
+                raise RuntimeError(f"{pr.args[2]} exited with status {pr.returncode}")
         try:
             with urllib.request.urlopen(url, timeout=1) as r:
                 s = json.loads(r.read())
@@ -39,14 +46,15 @@ def wait_for(url: str, ok, timeout: float, procs: list[subprocess.Popen]) -> dic
 
 
 def up(scene: Path | None, renderers: int, host: str = "127.0.0.1", port: int = 8080, eye_width: int = 640,
-       fps: float = 30.0, mode: str = "frames", token: str | None = None, synthetic_ms: float | None = None,
+       fps: float = 30.0, mode: str = "frames", synthetic_ms: float | None = None,
        device: str = "cpu", ready_timeout: float = 120.0, on_ready=None, stop_after: float | None = None) -> int:
-    """Run until interrupted (or for stop_after seconds); returns the exit status."""
-    token = token or secrets.token_urlsafe(18)
-    rtoken = secrets.token_urlsafe(18)
-    enc = subprocess.Popen(_cli("encoder", "--host", host, "--port", str(port), f"--token={token}",
-                                f"--renderer-token={rtoken}", "--eye-width", str(eye_width), "--fps", str(fps),
-                                "--mode", mode))
+    """Run until interrupted (or for stop_after seconds); returns the exit status: 1 when a process died.
+    The session token is $INSTANTXR_TOKEN or a new random one; both tokens reach the children through
+    their environment (argv is visible to every user of the machine)."""
+    token = os.environ.get(TOKEN_ENV) or secrets.token_urlsafe(18)
+    env = {**os.environ, TOKEN_ENV: token, RENDERER_TOKEN_ENV: secrets.token_urlsafe(18)}
+    enc = subprocess.Popen(_encoder("--host", host, "--port", str(port), "--eye-width", str(eye_width),
+                                    "--fps", str(fps), "--mode", mode), env=env)
     procs = [enc]
     stopping = []
 
@@ -55,12 +63,12 @@ def up(scene: Path | None, renderers: int, host: str = "127.0.0.1", port: int = 
 
     old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        status = f"http://{host}:{port}/status"
+        status = f"http://{host}:{port}/healthz"
         wait_for(status, lambda s: True, 30, procs)
         for _ in range(renderers):
             src = ["--synthetic", str(synthetic_ms)] if synthetic_ms is not None else [str(scene)]
-            procs.append(subprocess.Popen(_cli("renderer", *src, "--encoder", f"ws://{host}:{port}/renderers",
-                                               f"--token={rtoken}", "--device", device, "--port", "0")))
+            procs.append(subprocess.Popen(_renderer(*src, "--encoder", f"ws://{host}:{port}/renderers",
+                                                    "--device", device, "--port", "0"), env=env))
         wait_for(status, lambda s: s["renderers"] >= renderers, ready_timeout, procs)
         url = f"http://{host}:{port}/?token={token}"
         print(f"session ready with {renderers} renderer(s): {url}", flush=True)
@@ -72,7 +80,9 @@ def up(scene: Path | None, renderers: int, host: str = "127.0.0.1", port: int = 
                 break
             time.sleep(0.2)
         dead = [pr for pr in procs if pr.poll() is not None]
-        return 1 if dead and not stopping and stop_after is None else 0
+        for pr in dead:
+            print(f"up: {pr.args[2]} exited with status {pr.returncode}", file=sys.stderr)
+        return 1 if dead and not stopping else 0
     finally:
         for pr in procs:
             if pr.poll() is None:

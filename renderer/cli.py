@@ -136,11 +136,10 @@ def cmd_render(a) -> None:
 
 
 def cmd_asset_add(a) -> None:
-    import shutil
-
     from .artifact import ArtifactError, read_manifest
     from .assets.gltf import AssetError, load
     from .assets.placement import Placement, read_placements, write_placements
+    from .assets.sync import copy_model
 
     scene, src = Path(a.scene), Path(a.file)
     read_manifest(scene)
@@ -149,10 +148,12 @@ def cmd_asset_add(a) -> None:
         load(src, name)  # refuse a model that cannot be drawn before it enters the scene
     except AssetError as e:
         raise ArtifactError(str(e)) from e
-    dst = scene / "assets" / src.name
-    dst.parent.mkdir(exist_ok=True)
-    if dst.resolve() != src.resolve():
-        shutil.copyfile(src, dst)
+    (scene / "assets").mkdir(exist_ok=True)
+    dst = copy_model(src, scene / "assets", name)
+    try:
+        load(dst, name)  # the copy, with everything it names, loads on its own
+    except AssetError as e:
+        raise ArtifactError(str(e)) from e
     placement = Placement(name, str(dst.relative_to(scene)), a.translation, a.rotation, a.scale)
     write_placements(scene, [p for p in read_placements(scene) if p.name != name] + [placement])
     print(f"placed {name!r} ({dst.relative_to(scene)}) at {list(placement.translation)} m, scale {a.scale}")
@@ -215,28 +216,14 @@ def cmd_renderer(a) -> None:
 
         read_manifest(Path(a.scene))  # a clear error before anything starts
         backend = SceneBackend(Path(a.scene), str(pick_device(a.device)))
-    daemon = Daemon(backend, a.encoder, a.token)
-    _run_until_signal(lambda stop: serve(daemon, a.host, a.port, stop))
-
-
-def cmd_encoder(a) -> None:
-    from instantxr.encoder.protocol import ProtocolError, parse_start
-    from instantxr.encoder.server import SessionConfig, serve, session_url
+    from instantxr.encoder import protocol as p
 
     try:
-        start = parse_start(a.start) if a.start else None
-    except ProtocolError as e:
-        raise SystemExit(f"encoder: --start: {e}") from None
-    cfg = SessionConfig(a.token, a.renderer_token, a.eye_width, a.fps, a.mode, a.deadline_frames, a.preset, a.crf,
-                        not a.mono, a.overlay, start)
-
-    async def main(stop):
-        runner = await serve(cfg, a.host, a.port, stop, a.cert, a.key)
-        print(f"encoder: {session_url(a.host, a.port, a.token, bool(a.cert))}", file=sys.stderr, flush=True)
-        await stop.wait()
-        await runner.cleanup()
-
-    _run_until_signal(main)
+        token = p.read_token(a.token_file, p.RENDERER_TOKEN_ENV)
+    except ValueError as e:
+        raise SystemExit(f"renderer: {e}") from None
+    daemon = Daemon(backend, a.encoder, token)
+    _run_until_signal(lambda stop: serve(daemon, a.host, a.port, stop))
 
 
 def cmd_up(a) -> None:
@@ -255,7 +242,7 @@ def cmd_up(a) -> None:
             t = Trainer(scene, TrainConfig(max_seconds=a.train_seconds))
             t.run()
             t.save()
-    sys.exit(up(scene, a.renderers, a.host, a.port, a.eye_width, a.fps, a.mode, a.token, a.synthetic, a.device,
+    sys.exit(up(scene, a.renderers, a.host, a.port, a.eye_width, a.fps, a.mode, a.synthetic, a.device,
                 stop_after=a.stop_after))
 
 
@@ -344,7 +331,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("renderer", help="renderer daemon: joins an encoder and renders the frames it asks for")
     s.add_argument("scene", nargs="?", help="scene artifact (omit with --synthetic)")
     s.add_argument("--encoder", required=True, help="the encoder's renderer endpoint, ws://HOST:PORT/renderers")
-    s.add_argument("--token", default="", help="the encoder's renderer token")
+    s.add_argument("--token-file", help="file holding the renderer token (default: $INSTANTXR_RENDERER_TOKEN)")
     s.add_argument("--host", default="127.0.0.1", help="address of the /healthz and /metrics port")
     s.add_argument("--port", type=int, default=8081, help="health and metrics port (0: any free port)")
     s.add_argument("--device", default="auto")
@@ -353,23 +340,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.set_defaults(run=cmd_renderer)
 
-    s = sub.add_parser("encoder", help="session server: clients, scheduling, reordering, H.264 streaming")
-    s.add_argument("--host", default="127.0.0.1")
-    s.add_argument("--port", type=int, default=8080)
-    s.add_argument("--token", required=True, help="the session token clients must present")
-    s.add_argument("--renderer-token", default="", help="the token renderers must present")
-    s.add_argument("--eye-width", type=int, default=640)
-    s.add_argument("--fps", type=float, default=30.0)
-    s.add_argument("--mode", default="frames", choices=["frames", "tiles"])
-    s.add_argument("--deadline-frames", type=float, default=6.0)
-    s.add_argument("--preset", default="ultrafast")
-    s.add_argument("--crf", type=int, default=23)
-    s.add_argument("--mono", action="store_true", help="one eye only")
-    s.add_argument("--overlay", action="store_true", help="debug overlay: index, pose and render ms in each frame")
-    s.add_argument("--cert", help="TLS certificate (WebXR needs a secure context beyond localhost)")
-    s.add_argument("--key", help="TLS private key")
-    s.add_argument("--start", metavar="X,Y,Z,YAW,PITCH", help="where a desktop viewer starts (XR metres, radians)")
-    s.set_defaults(run=cmd_encoder)
+    # the encoder is its own program (instantxr-encoder): `instantxr encoder ARGS` hands ARGS to it
+    sub.add_parser("encoder", add_help=False, help="session server: clients, scheduling, reordering, H.264 streaming")
 
     s = sub.add_parser("up", help="run a session on this machine: the encoder and N renderers")
     s.add_argument("scene", nargs="?")
@@ -379,7 +351,6 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--eye-width", type=int, default=320)
     s.add_argument("--fps", type=float, default=30.0)
     s.add_argument("--mode", default="frames", choices=["frames", "tiles"])
-    s.add_argument("--token", help="session token (default: a new random one)")
     s.add_argument("--device", default="cpu")
     s.add_argument("--synthetic", type=float, metavar="MS", help="synthetic renderers instead of a scene")
     s.add_argument("--train-seconds", type=float, default=120.0, help="training budget if the scene has no model")
@@ -402,6 +373,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["encoder"]:
+        from instantxr.encoder.__main__ import main as encoder_main
+
+        return encoder_main(argv[1:])
     args = build_parser().parse_args(argv)
     from .artifact import ArtifactError
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 import shutil
 import signal
@@ -45,8 +46,9 @@ class Up:
 
     def __init__(self, *args: str, timeout: float = 120):
         self.port = free_port()
-        self.proc = subprocess.Popen(cli("up", *args, "--port", str(self.port), "--token", "test-token"),
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        env = {**os.environ, "INSTANTXR_TOKEN": "test-token"}
+        self.proc = subprocess.Popen(cli("up", *args, "--port", str(self.port)), stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, text=True, env=env)
         deadline = time.monotonic() + timeout
         line = ""
         while "session ready" not in line:
@@ -56,7 +58,9 @@ class Up:
         self.url = re.search(r"(http://\S+)", line).group(1)
 
     def status(self) -> dict:
-        with urllib.request.urlopen(f"http://127.0.0.1:{self.port}/status", timeout=5) as r:
+        req = urllib.request.Request(f"http://127.0.0.1:{self.port}/status",
+                                     headers={"Authorization": "Bearer test-token"})
+        with urllib.request.urlopen(req, timeout=5) as r:
             return json.loads(r.read())
 
     def stop(self) -> None:
@@ -170,10 +174,11 @@ def test_the_client_reconnects_after_the_encoder_dies_and_stops_when_the_session
     """Kill the encoder (no goodbye): the page says it is reconnecting, and comes back to a new encoder on
     the same address; a clean stop (SIGTERM) then ends the session: no more reconnecting."""
     port = free_port()
-    enc_args = cli("encoder", "--port", str(port), "--token", "t", "--renderer-token", "r", "--eye-width", "160")
-    enc = subprocess.Popen(enc_args)
+    env = {**os.environ, "INSTANTXR_TOKEN": "t", "INSTANTXR_RENDERER_TOKEN": "r"}
+    enc_args = cli("encoder", "--port", str(port), "--eye-width", "160")
+    enc = subprocess.Popen(enc_args, env=env)
     ren = subprocess.Popen(cli("renderer", "--synthetic", "20", "--encoder", f"ws://127.0.0.1:{port}/renderers",
-                               "--token", "r", "--port", "0"))
+                               "--port", "0"), env=env)
     driver = None
     try:
         out = OUT / "lifecycle"

@@ -41,7 +41,7 @@ class Stack:
 
     def __init__(self, port: int, renderers: int = 2, median_ms: float = 15.0, **cfg):
         self.port, self.n, self.median_ms = port, renderers, median_ms
-        self.cfg = SessionConfig(TOKEN, RTOKEN, eye_width=160, fps=30.0, **cfg)
+        self.cfg = SessionConfig(**{"token": TOKEN, "renderer_token": RTOKEN, "eye_width": 160, "fps": 30.0, **cfg})
         self.stops, self.tasks = [], []
 
     async def __aenter__(self):
@@ -57,7 +57,7 @@ class Stack:
         self.tasks.append(asyncio.create_task(d.run(stop)))
 
     async def status(self, http):
-        async with http.get(f"http://127.0.0.1:{self.port}/status") as r:
+        async with http.get(f"http://127.0.0.1:{self.port}/status", headers={"Authorization": f"Bearer {TOKEN}"}) as r:
             return await r.json()
 
     async def __aexit__(self, *exc):

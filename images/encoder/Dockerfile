@@ -8,10 +8,9 @@ RUN apt-get update && apt-get install -y --no-install-recommends python3 python3
 RUN python3 -m venv /opt/instantxr
 COPY images/encoder/requirements.txt /tmp/requirements.txt
 RUN --mount=type=cache,target=/root/.cache/pip /opt/instantxr/bin/pip install -q -r /tmp/requirements.txt
-COPY pyproject.toml /src/
-COPY renderer /src/renderer
-COPY encoder /src/encoder
-RUN /opt/instantxr/bin/pip install -q --no-deps /src && rm -rf /src
+# The encoder package alone (its own program: it never imports the renderer), and its launcher.
+COPY encoder /opt/instantxr/lib/python3.11/site-packages/instantxr/encoder
+COPY images/encoder/instantxr-encoder /opt/instantxr/bin/
 COPY web/index.html /opt/instantxr/web/
 COPY web/src /opt/instantxr/web/src
 COPY web/node_modules/three/build/three.module.js web/node_modules/three/build/three.core.js \
@@ -19,5 +18,5 @@ COPY web/node_modules/three/build/three.module.js web/node_modules/three/build/t
 ENV PATH=/opt/instantxr/bin:$PATH INSTANTXR_WEB=/opt/instantxr/web HOME=/tmp PYTHONDONTWRITEBYTECODE=1
 USER 1000:1000
 EXPOSE 8080
-ENTRYPOINT ["instantxr"]
-CMD ["encoder", "--help"]
+ENTRYPOINT ["instantxr-encoder"]
+CMD ["--help"]

@@ -20,12 +20,15 @@ import json
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
+from urllib.parse import unquote
 
 import numpy as np
 from PIL import Image
 
 MAX_FILE_BYTES = 1 << 30
 MAX_TEXTURE_SIDE = 8192  # larger textures are refused: no GPU takes more, and they exhaust memory
+MAX_PIXEL_BYTES = 1 << 30  # what one model's textures may decode to, checked before decoding
+ARRAY_BYTES_PER_FILE_BYTE = 8  # accessors decode to float32: at most 4x their bytes (uint8), plus slack
 SUPPORTED_REQUIRED = {"KHR_materials_unlit"}  # a model *requiring* anything else cannot be drawn correctly
 
 _DTYPES = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
@@ -166,6 +169,17 @@ class _Doc:
 
     def __init__(self, name: str, gltf: dict, buffers: list[bytes]):
         self.name, self.j, self.buffers = name, gltf, buffers
+        # What this document may still decode to, checked before allocating: its arrays in proportion to
+        # the data it carries (a 276-byte file cannot ask for 800 MB), its textures up to a fixed total.
+        self.budget = {"arrays": (16 << 20) + ARRAY_BYTES_PER_FILE_BYTE * sum(len(b) for b in buffers),
+                       "pixels": MAX_PIXEL_BYTES}
+        self._images: dict[int, np.ndarray] = {}  # decoded once, however many primitives use a texture
+
+    def spend(self, nbytes: int, what: str, kind: str = "arrays") -> None:
+        if nbytes > self.budget[kind]:
+            self.fail(f"{what} would decode to {nbytes} bytes, past the model's limit for {kind} "
+                      f"({self.budget[kind]} bytes left)")
+        self.budget[kind] -= nbytes
 
     def fail(self, msg: str):
         raise AssetError(f"{self.name}: {msg}")
@@ -181,8 +195,9 @@ class _Doc:
         buf = self.buffers[bv.get("buffer", 0)] if 0 <= bv.get("buffer", 0) < len(self.buffers) else None
         if buf is None:
             self.fail(f"bufferViews[{v}] names a missing buffer")
-        start, length = int(bv.get("byteOffset", 0)), int(bv["byteLength"])
-        if start < 0 or length < 0 or start + length > len(buf):
+        start, length = bv.get("byteOffset", 0), bv["byteLength"]
+        if not isinstance(start, int) or not isinstance(length, int) or start < 0 or length < 0 or \
+                start + length > len(buf):
             self.fail(f"bufferViews[{v}] runs past the end of its buffer (file truncated?)")
         return buf[start : start + length], start, bv.get("byteStride")
 
@@ -191,16 +206,20 @@ class _Doc:
         if "sparse" in acc:
             self.fail(f"accessors[{a}] is sparse, which is not supported")
         dtype, width = _DTYPES.get(acc.get("componentType")), _WIDTH.get(acc.get("type"))
-        count = int(acc.get("count", 0))
-        if dtype is None or width is None or count <= 0:
+        count = acc.get("count", 0)
+        if dtype is None or width is None or not isinstance(count, int) or count <= 0:
             self.fail(f"accessors[{a}] has an invalid type, component type or count")
+        self.spend(count * width * 4, f"accessors[{a}]")  # float32 is the widest any caller converts to
         if "bufferView" not in acc:
             return np.zeros((count, width), np.float32)
         data, _, stride = self.view_bytes(acc["bufferView"])
         item = np.dtype(dtype).itemsize * width
-        stride = int(stride or item)
-        offset = int(acc.get("byteOffset", 0))
-        if offset < 0 or offset + stride * (count - 1) + item > len(data):
+        if stride is not None and (not isinstance(stride, int) or not 4 <= stride <= 252 or stride % 4
+                                   or stride < item):
+            self.fail(f"accessors[{a}]: byteStride {stride!r} is not a multiple of 4 in {max(item, 4)}..252")
+        stride = stride or item
+        offset = acc.get("byteOffset", 0)
+        if not isinstance(offset, int) or offset < 0 or offset + stride * (count - 1) + item > len(data):
             self.fail(f"accessors[{a}] reads past the end of its buffer view (file truncated?)")
         raw = np.lib.stride_tricks.as_strided(
             np.frombuffer(data, np.uint8, len(data) - offset, offset), (count, item), (stride, 1))
@@ -210,6 +229,11 @@ class _Doc:
         return out
 
     def image(self, i: int) -> np.ndarray:
+        if i not in self._images:
+            self._images[i] = self._decode_image(i)
+        return self._images[i]
+
+    def _decode_image(self, i: int) -> np.ndarray:
         img = self.item("images", i)
         if "bufferView" in img:
             data = self.view_bytes(img["bufferView"])[0]
@@ -222,6 +246,7 @@ class _Doc:
                 w, h = im.size
                 if max(w, h) > MAX_TEXTURE_SIDE:
                     self.fail(f"images[{i}] is {w}x{h}, larger than {MAX_TEXTURE_SIDE} px a side")
+                self.spend(w * h * 4, f"images[{i}]", "pixels")
                 return np.asarray(im.convert("RGBA"))
         except Image.DecompressionBombError:
             self.fail(f"images[{i}] is absurdly large (decompression bomb)")
@@ -239,11 +264,28 @@ def _uri_bytes(doc: _Doc, uri: str) -> bytes:
             doc.fail("a data URI is not valid base64")
     if "://" in uri:
         doc.fail(f"external URI {uri!r} is not fetched; embed it or ship it beside the .gltf")
-    base = getattr(doc, "folder", None)
-    path = (base / uri).resolve() if base else None
-    if path is None or base.resolve() not in path.parents or not path.is_file():
+    path = beside(getattr(doc, "folder", None), uri)
+    if path is None:
         doc.fail(f"file {uri!r} not found beside the model")
+    if path.stat().st_size > MAX_FILE_BYTES:
+        doc.fail(f"file {uri!r} is larger than {MAX_FILE_BYTES} bytes")
     return path.read_bytes()
+
+
+def beside(folder: Path | None, uri: str) -> Path | None:
+    """The file a relative URI of a .gltf names, if it exists inside the model's folder (never outside it)."""
+    if folder is None or uri.startswith("data:") or "://" in uri:
+        return None
+    path = (folder / unquote(uri)).resolve()
+    return path if folder.resolve() in path.parents and path.is_file() else None
+
+
+def external_files(path: Path) -> list[str]:
+    """The files beside a .gltf that it needs (its .bin buffers, its textures), as the URIs it names them by:
+    what must travel with it. A .glb carries everything, unless it too names outside files."""
+    gltf, _ = _read_container(path)
+    uris = [item.get("uri") for kind in ("buffers", "images") for item in gltf.get(kind, []) if isinstance(item, dict)]
+    return sorted({u for u in uris if isinstance(u, str) and not u.startswith("data:") and "://" not in u})
 
 
 def _read_container(path: Path) -> tuple[dict, bytes | None]:
@@ -295,15 +337,18 @@ def load(path: str | Path, name: str | None = None) -> Model:
     missing = set(gltf.get("extensionsRequired", [])) - SUPPORTED_REQUIRED
     if missing:
         raise AssetError(f"{name}: requires unsupported extension(s) {', '.join(sorted(missing))}")
-    doc = _Doc(name, gltf, [])
-    doc.folder = path.parent
+    loader = _Doc(name, gltf, [])
+    loader.folder = path.parent
+    buffers = []
     for i, b in enumerate(gltf.get("buffers", [])):
         if "uri" in b:
-            doc.buffers.append(_uri_bytes(doc, b["uri"]))
+            buffers.append(_uri_bytes(loader, b["uri"]))
         elif i == 0 and binary is not None:
-            doc.buffers.append(binary)
+            buffers.append(binary)
         else:
-            doc.fail(f"buffers[{i}] has no data")
+            loader.fail(f"buffers[{i}] has no data")
+    doc = _Doc(name, gltf, buffers)
+    doc.folder = path.parent
     try:
         return _build(doc)
     except AssetError:
@@ -354,14 +399,17 @@ def _build(doc: _Doc) -> Model:
 def _triangles(doc: _Doc, mode: int, idx: np.ndarray) -> np.ndarray | None:
     if mode == 4:
         return idx[: len(idx) // 3 * 3]
+    if mode not in (5, 6) or len(idx) < 3:
+        return None if mode not in (5, 6) else np.zeros(0, np.uint32)  # points and lines: nothing to draw
+    doc.spend(len(idx) * 12, "a triangle strip or fan")
+    i = np.arange(len(idx) - 2)
     if mode == 5:  # strip: every other triangle flipped to keep the winding
-        tri = [(idx[i], idx[i + 1], idx[i + 2]) if i % 2 == 0 else (idx[i + 1], idx[i], idx[i + 2])
-               for i in range(len(idx) - 2)]
-    elif mode == 6:  # fan
-        tri = [(idx[0], idx[i], idx[i + 1]) for i in range(1, len(idx) - 1)]
-    else:
-        return None  # points and lines: nothing to draw in a composite
-    return np.asarray(tri, np.uint32).reshape(-1)
+        odd = i % 2 == 1
+        a, b = np.where(odd, idx[i + 1], idx[i]), np.where(odd, idx[i], idx[i + 1])
+        tri = np.stack([a, b, idx[i + 2]], 1)
+    else:  # fan
+        tri = np.stack([np.full(len(i), idx[0]), idx[i + 1], idx[i + 2]], 1)
+    return tri.astype(np.uint32).reshape(-1)
 
 
 def _primitives(doc: _Doc, node: int, mesh: int) -> list[Primitive]:
@@ -381,6 +429,9 @@ def _primitives(doc: _Doc, node: int, mesh: int) -> list[Primitive]:
         if tri is None or tri.size == 0:
             continue
         prim = Primitive(node, pos, tri)
+        for a in ("NORMAL", "COLOR_0", *(k for k in attrs if k.startswith("TEXCOORD_"))):
+            if a in attrs and doc.item("accessors", attrs[a]).get("count") != len(pos):  # before decoding it
+                doc.fail(f"meshes[{mesh}] primitive {k}: {a} and POSITION counts differ")
         if "NORMAL" in attrs:
             prim.normals = doc.accessor(attrs["NORMAL"]).astype(np.float32)
         if "COLOR_0" in attrs:

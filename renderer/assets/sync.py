@@ -13,7 +13,7 @@ from pathlib import Path, PurePosixPath
 
 from ..artifact import ArtifactError
 from ..fetch import download, is_url
-from .gltf import AssetError, load
+from .gltf import AssetError, beside, external_files, load
 from .placement import Placement, write_placements
 
 MAX_MODEL_BYTES = 512 << 20
@@ -36,13 +36,34 @@ def _source(entry: dict, dst_dir: Path, photos: Path | None) -> Path:
     path = Path(photos, *rel.parts[1:])
     if not path.is_file():
         raise ArtifactError(f"asset {name!r}: {src} is not in the photo set")
-    if suffix == ".gltf":  # it names its buffers and images beside it: bring its folder
-        folder = dst_dir / name
-        shutil.copytree(path.parent, folder, dirs_exist_ok=True)
-        return folder / path.name
-    dst = dst_dir / f"{name}.glb"
-    shutil.copyfile(path, dst)
-    return dst
+    return copy_model(path, dst_dir, name)
+
+
+def copy_model(src: Path, dst_dir: Path, name: str) -> Path:
+    """Copy a model into a scene's assets folder with the files it names (a .gltf's .bin and textures, at
+    the same relative paths, in a folder of its own); returns the copy's path. The model must have loaded."""
+    try:
+        files = external_files(src)
+    except AssetError as e:
+        raise ArtifactError(f"asset {name!r}: {e}") from e
+    if not files:
+        dst = dst_dir / f"{name}{src.suffix.lower()}"
+        if dst.resolve() != src.resolve():
+            shutil.copyfile(src, dst)
+        return dst
+    folder = dst_dir / name
+    shutil.rmtree(folder, ignore_errors=True)
+    folder.mkdir(parents=True)
+    root = src.parent.resolve()
+    for uri in files:
+        path = beside(src.parent, uri)
+        if path is None:
+            raise ArtifactError(f"asset {name!r}: {uri!r} is not beside {src.name}")
+        out = folder / path.relative_to(root)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(path, out)
+    shutil.copyfile(src, folder / src.name)
+    return folder / src.name
 
 
 def sync(scene: Path, spec: list, photos: Path | None = None) -> list[Placement]:

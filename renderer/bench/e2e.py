@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
@@ -50,9 +51,9 @@ def run_one(n: int, render_ms: float, eye_width: int, fps: float, seconds: float
     port = free_port()
     src = [scene] if scene else ["--synthetic", str(render_ms)]
     up = subprocess.Popen([sys.executable, "-m", "instantxr.renderer.cli", "up", *src, "--renderers", str(n),
-                           "--eye-width", str(eye_width), "--fps", str(fps), "--port", str(port), "--token", "bench",
-                           "--mode", mode],
-                          stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+                           "--eye-width", str(eye_width), "--fps", str(fps), "--port", str(port), "--mode", mode],
+                          stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                          env={**os.environ, "INSTANTXR_TOKEN": "bench"})
     try:
         line = ""
         while "session ready" not in line:

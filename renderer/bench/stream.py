@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import os
 import socket
 import subprocess
 import sys
@@ -65,8 +66,8 @@ async def session_run(n: int, args_for, eye: int, fps: float, seconds: float, st
     await runner.setup()
     await web.TCPSite(runner, "127.0.0.1", port).start()
     session = app[SESSION]
-    procs = [subprocess.Popen(args_for(i) + ["--encoder", f"ws://127.0.0.1:{port}/renderers", "--token", "r"])
-             for i in range(n)]
+    procs = [subprocess.Popen(args_for(i) + ["--encoder", f"ws://127.0.0.1:{port}/renderers"],
+                              env={**os.environ, "INSTANTXR_RENDERER_TOKEN": "r"}) for i in range(n)]
     k = Intrinsics(eye * 0.6, eye * 0.6, eye / 2, eye / 2, eye, eye)
     proj = col(gl_projection(k, 0.05, 100.0))
     eyes = [{"viewport": [0, 0, eye, eye], "projection": proj}] * (2 if stereo else 1)

@@ -246,3 +246,97 @@ def test_gltf_with_external_buffer(tmp_path, raster):
     (tmp_path / "evil.gltf").write_text(json.dumps(gltf))
     with pytest.raises(AssetError, match="evil.gltf: file '../../etc/passwd' not found beside the model"):
         load(tmp_path / "evil.gltf")
+
+
+def glb_json(path: Path) -> tuple[dict, bytes]:
+    data = path.read_bytes()
+    js_len = struct.unpack_from("<I", data, 12)[0]
+    return json.loads(data[20 : 20 + js_len]), data[20 + js_len + 8 :]
+
+
+@pytest.mark.parametrize("stride", [-12, 2, 6, 256, 1.5])
+def test_a_bad_byte_stride_is_refused_before_reading(tmp_path, stride):
+    """Before: a negative stride passed the bounds check and as_strided read outside the buffer (a 404-byte
+    .glb segfaulted `asset add`; with COLOR_0, heap bytes became the model's colours)."""
+    p, n, uv, idx = cube()
+    gltf, _ = glb_json(write_glb(tmp_path / "a.glb", p, idx, n, uv))
+    views = gltf["bufferViews"]
+    views[gltf["accessors"][0]["bufferView"]]["byteStride"] = stride
+    write_glb(tmp_path / "s.glb", p, idx, n, uv, extra={"bufferViews": views})
+    with pytest.raises(AssetError, match=r"^s.glb: accessors\[0\]: byteStride"):
+        load(tmp_path / "s.glb")
+
+
+@pytest.mark.parametrize("count", [50_000_000, 10**12])
+@pytest.mark.parametrize("attribute", ["POSITION", "COLOR_0"])
+def test_a_huge_count_without_data_is_refused_before_allocating(tmp_path, count, attribute, monkeypatch):
+    """Before: an accessor without a bufferView became np.zeros(count): 276 bytes -> 798 MB, and 1e12 a
+    MemoryError traceback. Now a vertex attribute must match POSITION's count before it is decoded, and a
+    model's arrays and pixels together have a budget."""
+    p, n, uv, idx = cube()
+    gltf, _ = glb_json(write_glb(tmp_path / "a.glb", p, idx, n, uv))
+    acc = gltf["accessors"]
+    acc.append({"componentType": 5126, "count": count, "type": "VEC4" if attribute == "COLOR_0" else "VEC3"})
+    meshes = gltf["meshes"]
+    meshes[0]["primitives"][0]["attributes"][attribute] = len(acc) - 1
+    write_glb(tmp_path / "z.glb", p, idx, n, uv, extra={"accessors": acc, "meshes": meshes})
+    zeros = np.zeros
+    monkeypatch.setattr(np, "zeros", lambda shape, *a, **k: zeros(shape, *a, **k) if np.prod(shape) < 1e6 else
+                        pytest.fail(f"allocated {shape}"))
+    expected = "COLOR_0 and POSITION counts differ" if attribute == "COLOR_0" else \
+        r"accessors\[\d+\] would decode to \d+ bytes, past the model's limit for arrays"
+    with pytest.raises(AssetError, match=rf"^z.glb: .*{expected}"):
+        load(tmp_path / "z.glb")
+
+
+def test_a_texture_shared_by_many_primitives_is_decoded_once(tmp_path, monkeypatch):
+    """Before: a 20 KB model of 40 primitives sharing one texture decoded it 40 times (724 MB)."""
+    p, n, uv, idx = cube()
+    gltf, _ = glb_json(write_glb(tmp_path / "a.glb", p, idx, n, uv, checker(64, 8)))
+    meshes = gltf["meshes"]
+    meshes[0]["primitives"] *= 40
+    write_glb(tmp_path / "many.glb", p, idx, n, uv, checker(64, 8), extra={"meshes": meshes})
+    import PIL.Image
+
+    opened = []
+    real = PIL.Image.open
+    monkeypatch.setattr(PIL.Image, "open", lambda *a, **k: opened.append(1) or real(*a, **k))
+    model = load(tmp_path / "many.glb")
+    assert len(model.primitives) == 40 and len(opened) == 1
+    assert all(pr.texture is model.primitives[0].texture for pr in model.primitives)
+
+
+def test_asset_add_of_a_gltf_brings_its_buffers_and_textures(tmp_path):
+    """Before: `asset add` copied the .gltf alone and said "placed"; every render then left it out (its .bin
+    was not found beside the copy). glTF's multi-file form is its most common one."""
+    import subprocess
+    import sys
+
+    from instantxr.renderer.assets.placement import read_placements
+    from instantxr.renderer.example import write_example
+
+    p, n, uv, idx = cube()
+    gltf, binary = glb_json(write_glb(tmp_path / "c.glb", p, idx, n, uv, checker(16, 4)))
+    src = tmp_path / "model"
+    (src / "textures").mkdir(parents=True)
+    (src / "my mesh.bin").write_bytes(binary)
+    img = gltf["images"][0]
+    view = gltf["bufferViews"][img.pop("bufferView")]
+    (src / "textures" / "checker.png").write_bytes(binary[view["byteOffset"] : view["byteOffset"] + view["byteLength"]])
+    img["uri"], img["mimeType"] = "textures/checker.png", "image/png"
+    gltf["buffers"][0]["uri"] = "my%20mesh.bin"
+    (src / "Helmet.gltf").write_text(json.dumps(gltf))
+    (src / "unrelated.txt").write_text("not part of the model")
+    scene = tmp_path / "scene"
+    write_example(tmp_path / "photos", 4, 32, 24)
+    subprocess.run([sys.executable, "-m", "instantxr.renderer.cli", "reconstruct", str(tmp_path / "photos"),
+                    str(scene)], check=True, capture_output=True)
+    r = subprocess.run([sys.executable, "-m", "instantxr.renderer.cli", "asset", "add", str(scene),
+                        str(src / "Helmet.gltf")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    (placed,) = read_placements(scene)
+    copied = sorted(str(f.relative_to(scene)) for f in (scene / "assets").rglob("*") if f.is_file())
+    assert copied == ["assets/Helmet/Helmet.gltf", "assets/Helmet/my mesh.bin", "assets/Helmet/textures/checker.png"]
+    src.rename(tmp_path / "model-moved")  # the scene no longer depends on where the model came from
+    model = load(placed.path(scene))
+    assert model.primitives[0].texture is not None and model.bounds().tolist() == [[-0.5] * 3, [0.5] * 3]

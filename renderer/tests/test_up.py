@@ -2,9 +2,11 @@
 
 import asyncio
 import json
+import os
 import re
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 from aiohttp import ClientSession, WSMsgType
@@ -49,7 +51,7 @@ def test_up_streams_the_scene(trained_scene):
             got = []
             async with ClientSession() as http, http.ws_connect(f"ws://127.0.0.1:{port}/session") as ws:
                 await ws.send_str(json.dumps({"type": "hello", "version": 1, "token": token, "eyes": eyes}))
-                for seq in range(400):
+                for seq in range(6000):  # a budget of poses (60 s at 100 Hz), not a time window
                     await ws.send_str(json.dumps({"type": "pose", "seq": seq, "t": seq * 10.0,
                                                   "eyes": [col(c2w), col(c2w)]}))
                     try:
@@ -76,12 +78,24 @@ def test_up_streams_the_scene(trained_scene):
         assert err < 12, f"the stream does not show the scene (mean error {err:.1f} of 255)"
 
 
-def test_a_token_may_begin_with_a_dash():
-    """Random URL-safe tokens start with '-' one time in 64: passed as a separate argument, such a token was
-    taken for an option and `up` failed to start."""
+def test_tokens_never_reach_argv_or_the_encoders_log():
+    """Random URL-safe tokens start with '-' one time in 64 (taken for an option once, when they were
+    arguments); now they travel in the environment: no process's command line holds one, and the encoder's
+    log does not either. Only `up` prints the page's URL with it, to the user who started it."""
     port = free_port()
-    r = subprocess.run([sys.executable, "-m", "instantxr.renderer.cli", "up", "--synthetic", "5", "--renderers", "1",
-                        "--port", str(port), "--token=-looks-like-an-option", "--stop-after", "1"],
-                       capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0 and "session ready" in r.stdout, r.stderr
-    assert "token=-looks-like-an-option" in r.stdout
+    token = "-looks-like-an-option"
+    pr = subprocess.Popen([sys.executable, "-m", "instantxr.renderer.cli", "up", "--synthetic", "5", "--renderers",
+                           "1", "--port", str(port), "--stop-after", "2"], stdout=subprocess.PIPE,
+                          stderr=subprocess.PIPE, text=True, env={**os.environ, "INSTANTXR_TOKEN": token})
+    line = pr.stdout.readline()
+    argvs = [Path(f"/proc/{c}/cmdline").read_bytes() for c in _children(pr.pid)]
+    out, err = pr.communicate(timeout=120)
+    assert pr.returncode == 0 and "session ready" in line, err
+    assert f"token={token}" in line
+    assert len(argvs) == 2 and not any(token.encode() in a for a in argvs), argvs
+    assert token not in err, "the encoder or a renderer logged the token"
+
+
+def _children(pid: int) -> list[int]:
+    kids = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    return [int(k) for k in kids]

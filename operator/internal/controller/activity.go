@@ -12,7 +12,7 @@ import (
 	"instantxr.dev/operator/internal/objects"
 )
 
-// Activity is what a session's encoder says of its viewers (its GET /status).
+// Activity is what a session's encoder says of its viewers (its GET /healthz: counts only, no token needed).
 type Activity struct {
 	Clients     int32   `json:"clients"`
 	Renderers   int32   `json:"renderers"`
@@ -24,7 +24,7 @@ type ActivityProbe interface {
 	Activity(ctx context.Context, x *v1.XRSession) (Activity, error)
 }
 
-// HTTPProbe reads the encoder's /status over HTTP; BaseURL maps a session to its encoder (in-cluster DNS
+// HTTPProbe reads the encoder's /healthz over HTTP; BaseURL maps a session to its encoder (in-cluster DNS
 // by default).
 type HTTPProbe struct {
 	Client  *http.Client
@@ -45,7 +45,7 @@ func (p HTTPProbe) Activity(ctx context.Context, x *v1.XRSession) (Activity, err
 	if base == nil {
 		base = ClusterURL
 	}
-	req, err := http.NewRequestWithContext(ctx, http.MethodGet, base(x)+"/status", nil)
+	req, err := http.NewRequestWithContext(ctx, http.MethodGet, base(x)+"/healthz", nil)
 	if err != nil {
 		return Activity{}, err
 	}

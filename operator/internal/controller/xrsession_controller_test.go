@@ -103,9 +103,14 @@ func TestASessionWaitsForItsSceneThenRunsScalesAndIsCleanedUp(t *testing.T) {
 		return err
 	})
 	enc, _ := deployment(t, ns, "demo-encoder")
-	args := strings.Join(enc.Spec.Template.Spec.Containers[0].Args, " ")
-	if !strings.Contains(args, "--eye-width 640 --fps 30 --mode frames") || !strings.Contains(args, "--token=$(SESSION_TOKEN)") {
-		t.Errorf("encoder runs %q", args)
+	ec := enc.Spec.Template.Spec.Containers[0]
+	args := strings.Join(ec.Args, " ")
+	if !strings.Contains(args, "--eye-width 640 --fps 30 --mode frames") || strings.Contains(args, "token") {
+		t.Errorf("encoder runs %q (tokens belong in its environment, not its arguments)", args)
+	}
+	if env := ec.Env; len(env) < 2 || env[0].Name != "INSTANTXR_TOKEN" || env[0].ValueFrom.SecretKeyRef.Name != "demo-token" ||
+		env[1].Name != "INSTANTXR_RENDERER_TOKEN" {
+		t.Errorf("encoder environment %v", env)
 	}
 	ren, _ := deployment(t, ns, "demo-renderer")
 	rc := ren.Spec.Template.Spec.Containers[0]
@@ -182,14 +187,14 @@ func startEncoder(t *testing.T, token string) string {
 	must(t, err)
 	port := l.Addr().(*net.TCPAddr).Port
 	l.Close()
-	cmd := exec.Command(py, "-m", "instantxr.renderer.cli", "encoder", "--port", fmt.Sprint(port), "--token", token,
-		"--eye-width", "64")
+	cmd := exec.Command(py, "-m", "instantxr.encoder", "--port", fmt.Sprint(port), "--eye-width", "64")
+	cmd.Env = append(os.Environ(), "INSTANTXR_TOKEN="+token, "INSTANTXR_RENDERER_TOKEN=renderer-"+token)
 	cmd.Stderr = os.Stderr
 	must(t, cmd.Start())
 	t.Cleanup(func() { _ = cmd.Process.Kill(); _ = cmd.Wait() })
 	url := fmt.Sprintf("http://127.0.0.1:%d", port)
 	eventually(t, 30*time.Second, "the encoder", func() error {
-		resp, err := http.Get(url + "/status")
+		resp, err := http.Get(url + "/healthz")
 		if err == nil {
 			resp.Body.Close()
 		}

@@ -141,6 +141,14 @@ func TestSessionObjects(t *testing.T) {
 	}
 	r := RendererDeployment(x, scene(), "/data/scene-abc", 3, cfg)
 	rc := r.Spec.Template.Spec.Containers[0]
+	for _, c := range []corev1.Container{enc.Spec.Template.Spec.Containers[0], rc} {
+		if strings.Contains(strings.Join(c.Args, " "), "token") || strings.Contains(strings.Join(c.Args, " "), "$(") {
+			t.Errorf("%s: a token in its arguments is visible to every process on the node: %q", c.Name, c.Args)
+		}
+	}
+	if p := enc.Spec.Template.Spec.Containers[0].LivenessProbe.HTTPGet.Path; p != "/healthz" {
+		t.Errorf("the encoder's probes need no token: %s", p)
+	}
 	if *r.Spec.Replicas != 3 || rc.Resources.Limits["nvidia.com/gpu"] != resource.MustParse("1") ||
 		rc.Args[1] != "/data/scene-abc" || !rc.VolumeMounts[0].ReadOnly {
 		t.Errorf("renderer %v %+v", rc.Args, rc.Resources)

@@ -23,6 +23,9 @@ const (
 	KeyToken         = "token"          // opens the session page
 	KeyRendererToken = "renderer-token" // lets a renderer join the encoder
 	KeyURL           = "url"            // the page with its token
+	// The environment variables the encoder and the renderers read their tokens from (encoder/protocol.py).
+	EnvToken         = "INSTANTXR_TOKEN"
+	EnvRendererToken = "INSTANTXR_RENDERER_TOKEN"
 )
 
 // IngressHost is the host a session's Ingress serves: its own, else NAME-NAMESPACE under the operator's
@@ -85,9 +88,8 @@ func httpProbe(path string, port int32, period, timeout, failures int32) *corev1
 // EncoderDeployment is the session server: the page, the client and renderer WebSockets, H.264.
 func EncoderDeployment(x *v1.XRSession, cfg Config) *appsv1.Deployment {
 	sel := map[string]string{LabelSession: x.Name, LabelComponent: "encoder"}
-	args := []string{"encoder", "--host", "0.0.0.0", "--port", strconv.Itoa(EncoderPort),
-		// one argument each: a random token may begin with "-", which a separate argument would make an option
-		"--token=$(SESSION_TOKEN)", "--renderer-token=$(RENDERER_TOKEN)",
+	// The tokens reach the encoder in its environment, never its arguments (which any process may read).
+	args := []string{"--host", "0.0.0.0", "--port", strconv.Itoa(EncoderPort),
 		"--eye-width", strconv.Itoa(int(x.Spec.EyeWidth)), "--fps", strconv.Itoa(int(x.Spec.FPS)),
 		"--mode", x.Spec.Mode}
 	if x.Spec.Stereo != nil && !*x.Spec.Stereo {
@@ -95,12 +97,12 @@ func EncoderDeployment(x *v1.XRSession, cfg Config) *appsv1.Deployment {
 	}
 	// Readiness decides traffic and may be quick to fail; liveness restarts the pod (ending the session for
 	// every viewer), so it waits out a busy node: 6 misses of 5 s each.
-	ready := httpProbe("/status", EncoderPort, 5, 3, 3)
-	live := httpProbe("/status", EncoderPort, 10, 5, 6)
+	ready := httpProbe("/healthz", EncoderPort, 5, 3, 3)
+	live := httpProbe("/healthz", EncoderPort, 10, 5, 6)
 	c := corev1.Container{
 		Name: "encoder", Image: cfg.EncoderImage, ImagePullPolicy: cfg.PullPolicy,
-		Command: []string{"instantxr"}, Args: args,
-		Env: []corev1.EnvVar{secretEnv(x, "SESSION_TOKEN", KeyToken), secretEnv(x, "RENDERER_TOKEN", KeyRendererToken),
+		Command: []string{"instantxr-encoder"}, Args: args,
+		Env: []corev1.EnvVar{secretEnv(x, EnvToken, KeyToken), secretEnv(x, EnvRendererToken, KeyRendererToken),
 			{Name: "HOME", Value: "/tmp"}},
 		Ports:          []corev1.ContainerPort{{Name: "http", ContainerPort: EncoderPort}},
 		ReadinessProbe: ready, LivenessProbe: live, Resources: cfg.EncoderResources,
@@ -142,9 +144,9 @@ func RendererDeployment(x *v1.XRSession, scene *v1.Scene, sceneDir string, repli
 		Name: "renderer", Image: cfg.RendererImage, ImagePullPolicy: cfg.PullPolicy,
 		Command: []string{"instantxr"},
 		Args: []string{"renderer", sceneDir, "--encoder",
-			fmt.Sprintf("ws://%s:%d/renderers", EncoderName(x), EncoderPort), "--token=$(RENDERER_TOKEN)",
+			fmt.Sprintf("ws://%s:%d/renderers", EncoderName(x), EncoderPort),
 			"--host", "0.0.0.0", "--port", strconv.Itoa(RendererPort), "--device", cfg.RendererDevice},
-		Env:            []corev1.EnvVar{secretEnv(x, "RENDERER_TOKEN", KeyRendererToken), {Name: "HOME", Value: "/tmp"}},
+		Env:            []corev1.EnvVar{secretEnv(x, EnvRendererToken, KeyRendererToken), {Name: "HOME", Value: "/tmp"}},
 		Ports:          []corev1.ContainerPort{{Name: "metrics", ContainerPort: RendererPort}},
 		ReadinessProbe: probe, Resources: res,
 		VolumeMounts: []corev1.VolumeMount{{Name: "data", MountPath: DataMount, ReadOnly: true},
