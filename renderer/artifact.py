@@ -96,13 +96,17 @@ def check_rigid(m, where: str) -> np.ndarray:
 
 
 def resolve_image(folder: Path, file_path: str) -> Path:
-    """NeRF-synthetic writes file_path without a suffix ("./train/r_0")."""
+    """The photo a frame names, inside `folder` (never outside it: a `../` or absolute file_path would copy
+    any file the process can read into the artifact). NeRF-synthetic writes it without a suffix ("./train/r_0")."""
+    if not isinstance(file_path, str) or not file_path:
+        raise ArtifactError(f"{folder}: a frame's file_path is not a path")
     p = folder / file_path
-    if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file():
-        return p
-    for s in IMAGE_SUFFIXES:
-        if p.with_name(p.name + s).is_file():
-            return p.with_name(p.name + s)
+    root = folder.resolve()
+    for c in (p, *(p.with_name(p.name + s) for s in IMAGE_SUFFIXES)):
+        if c.suffix.lower() in IMAGE_SUFFIXES and c.is_file():
+            if root not in c.resolve().parents:
+                raise ArtifactError(f"{folder}: file_path {file_path!r} points outside the photo set")
+            return c
     raise ArtifactError(f"{folder / file_path}: image not found")
 
 

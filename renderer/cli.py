@@ -18,7 +18,7 @@ def report(a, result: dict) -> None:
 def cmd_fetch(a) -> None:
     from .fetch import fetch
 
-    r = fetch(a.source, Path(a.out), a.sha256)
+    r = fetch(a.source, Path(a.out), a.sha256, allow_private=a.allow_private_networks)
     print(f"{a.out}: {r['photos']} photos from {a.source}" + (" (already there)" if r["skipped"] else ""))
     report(a, r)
 
@@ -171,7 +171,7 @@ def cmd_asset_sync(a) -> None:
         from .artifact import ArtifactError
 
         raise ArtifactError(f"--spec is not JSON ({e})") from e
-    placed = sync(scene, spec, Path(a.photos) if a.photos else None)
+    placed = sync(scene, spec, Path(a.photos) if a.photos else None, a.allow_private_networks)
     print(f"{scene}: {len(placed)} asset(s) placed: {', '.join(p.name for p in placed) or 'none'}")
     report(a, {"assets": len(placed)})
 
@@ -246,6 +246,7 @@ def cmd_up(a) -> None:
                 stop_after=a.stop_after))
 
 
+PRIVATE_HELP = "let URLs reach private addresses (10/8, 172.16/12, 192.168/16, fc00::/7: an in-cluster store)"
 REPORT_HELP = "write the result (or the error) as one line to this file, e.g. /dev/termination-log"
 
 
@@ -265,6 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("source")
     s.add_argument("--out", required=True, help="the folder to fill (made atomically; unchanged inputs: no-op)")
     s.add_argument("--sha256", help="what a downloaded archive must hash to (required for URLs)")
+    s.add_argument("--allow-private-networks", action="store_true", help=PRIVATE_HELP)
     s.add_argument("--report", help=REPORT_HELP)
     s.set_defaults(run=cmd_fetch)
 
@@ -325,6 +327,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("scene")
     s.add_argument("--spec", required=True, help='[{"name": "cube", "source": URL or photos/..., "transform": {...}}]')
     s.add_argument("--photos", help="the photo folder that photos/... sources are relative to")
+    s.add_argument("--allow-private-networks", action="store_true", help=PRIVATE_HELP)
     s.add_argument("--report", help=REPORT_HELP)
     s.set_defaults(run=cmd_asset_sync)
 

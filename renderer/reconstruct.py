@@ -73,8 +73,8 @@ def list_photos(folder: Path) -> list[Path]:
             with Image.open(p) as im:
                 im.load()  # decodes the whole file: a truncated JPEG fails here, not in SfM
                 sizes.setdefault(im.size, []).append(p.name)
-        except (OSError, UnidentifiedImageError) as e:
-            raise ArtifactError(f"{p}: not a readable image ({e})") from e
+        except (OSError, UnidentifiedImageError, Image.DecompressionBombError, ValueError) as e:
+            raise ArtifactError(f"{p}: not a readable image ({e})") from None
     if len(sizes) > 1:
         desc = "; ".join(f"{w}x{h}: {', '.join(n[:3])}{'...' if len(n) > 3 else ''}" for (w, h), n in sizes.items())
         raise ArtifactError(f"{root}: photos differ in size ({desc}); one camera per photo set is supported")
@@ -93,6 +93,14 @@ def exif_focal_px(path: Path, w: int, h: int) -> float | None:
 
 
 def resize_into(src: Path, dst: Path, max_side: int) -> tuple[int, int]:
+    """Copy a photo, scaled down to max_side; returns the copy's size."""
+    try:
+        return _resize_into(src, dst, max_side)
+    except (OSError, UnidentifiedImageError, Image.DecompressionBombError, ValueError) as e:
+        raise ArtifactError(f"{src}: not a readable image ({e})") from None
+
+
+def _resize_into(src: Path, dst: Path, max_side: int) -> tuple[int, int]:
     with Image.open(src) as im:
         im.load()
         s = min(1.0, max_side / max(im.size))
@@ -161,7 +169,7 @@ def normalise_sfm(c2ws: np.ndarray, points: np.ndarray):
 # -- the two paths ----------------------------------------------------------------
 def import_poses(folder: Path, work: Path, opts: ReconstructOptions) -> Manifest:
     files = given_pose_files(folder)
-    frames, k, aabb = [], None, None
+    frames, k, aabb, sizes = [], None, None, {}
     for path, split in files:
         poses = read_transforms(path, split)
         k = k or poses.intrinsics
@@ -172,7 +180,11 @@ def import_poses(folder: Path, work: Path, opts: ReconstructOptions) -> Manifest
             src = resolve_image(path.parent, f.file_path)
             rel = f"images/{f.split}/{src.name}" if split else f"images/{src.name}"
             size = resize_into(src, work / rel, opts.max_side)
+            sizes.setdefault(size, []).append(src.name)
             frames.append(Frame(rel, f.c2w, f.split))
+    if len(sizes) > 1:  # one set of intrinsics describes them all: mixed sizes would be placed wrongly
+        desc = "; ".join(f"{w}x{h}: {', '.join(n[:3])}{'...' if len(n) > 3 else ''}" for (w, h), n in sizes.items())
+        raise ArtifactError(f"{folder}: the posed photos differ in size ({desc}); their transforms give one camera")
     k = k.scaled(*size)
     c2ws = np.stack([f.c2w for f in frames])
     if aabb is None:

@@ -68,14 +68,16 @@ def test_values_reach_the_operator_and_its_pods():
     docs = render("workloadImages.renderer.tag=v9", "workloadImages.pullPolicy=Never", "renderer.device=cuda",
                   "renderer.resources.limits.nvidia\\.com/gpu=2", "renderer.nodeSelector.gpu=a100",
                   "storageClassName=fast", "ingress.className=nginx", "image.tag=v7",
-                  "encoder.resources.requests.cpu=2", "ingress.domain=xr.example.org")
+                  "encoder.resources.requests.cpu=2", "ingress.domain=xr.example.org",
+                  "fetch.allowPrivateNetworks=true")
     cfg = operator_config(docs)
     assert cfg["encoderResources"] == {"requests": {"cpu": 2, "memory": "256Mi"}, "limits": {"memory": "1Gi"}}
     assert cfg["rendererImage"] == "instantxr/renderer:v9" and cfg["encoderImage"] == "instantxr/encoder:0.1.0"
     assert cfg["imagePullPolicy"] == "Never" and cfg["rendererDevice"] == "cuda"
     assert cfg["rendererResources"]["limits"]["nvidia.com/gpu"] == 2 and cfg["nodeSelector"] == {"gpu": "a100"}
     assert cfg["storageClassName"] == "fast" and cfg["ingressClassName"] == "nginx" and cfg["networkPolicies"]
-    assert cfg["ingressDomain"] == "xr.example.org"
+    assert cfg["ingressDomain"] == "xr.example.org" and cfg["fetchAllowPrivateNetworks"] is True
+    assert operator_config(render())["fetchAllowPrivateNetworks"] is False, "private addresses are opt-in"
     dep = find(docs, "Deployment")
     c = dep["spec"]["template"]["spec"]["containers"][0]
     assert c["image"] == "instantxr/operator:v7" and "--leader-elect=true" in c["args"]
@@ -94,6 +96,7 @@ def test_the_rendered_configuration_is_what_the_operator_reads(tmp_path):
     assert r.returncode == 0, r.stderr
     seen = yaml.safe_load(r.stdout)
     assert seen["tolerations"] == [{"key": "gpu", "operator": "Exists"}] and seen["networkPolicies"] is True
+    assert "fetchAllowPrivateNetworks" not in seen, "false (the default) is omitted: the operator read it"
     cfg.write_text("rendererImage: x\nrendererImagee: y\n")
     r = subprocess.run([str(OPERATOR), "--config", str(cfg), "--check-config"], capture_output=True, text=True)
     assert r.returncode == 2 and "rendererImagee" in r.stderr, "a mistyped key in the config file is refused"

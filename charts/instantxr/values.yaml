@@ -66,8 +66,14 @@ ingress:
 
 networkPolicies:
   # -- Per session: renderers take traffic only from their own encoder and talk only to it; only the
-  # encoder's client port is open. Needs a CNI that enforces NetworkPolicy.
+  # encoder's client port is open. Per Scene: its Jobs take no traffic and reach only DNS and the addresses
+  # fetch may reach (below). Needs a CNI that enforces NetworkPolicy.
   enabled: true
+
+fetch:
+  # -- Let Scenes' photo and asset URLs reach private addresses (10/8, 172.16/12, 192.168/16, fc00::/7):
+  # an in-cluster object store. Loopback and link-local (cloud metadata) are refused whatever this says.
+  allowPrivateNetworks: false
 
 metrics:
   # -- The operator's Prometheus endpoint (controller-runtime metrics) behind a Service.

@@ -19,7 +19,7 @@ from .placement import Placement, write_placements
 MAX_MODEL_BYTES = 512 << 20
 
 
-def _source(entry: dict, dst_dir: Path, photos: Path | None) -> Path:
+def _source(entry: dict, dst_dir: Path, photos: Path | None, allow_private: bool) -> Path:
     name, src = entry["name"], str(entry.get("source", ""))
     suffix = PurePosixPath(src.split("?", 1)[0]).suffix.lower()
     if suffix not in (".glb", ".gltf"):
@@ -28,7 +28,7 @@ def _source(entry: dict, dst_dir: Path, photos: Path | None) -> Path:
         if suffix != ".glb":
             raise ArtifactError(f"asset {name!r}: a downloaded model must be one .glb (a .gltf names other files)")
         dst = dst_dir / f"{name}.glb"
-        download(src, dst, MAX_MODEL_BYTES)
+        download(src, dst, MAX_MODEL_BYTES, allow_private=allow_private)
         return dst
     rel = PurePosixPath(src)
     if rel.parts[:1] != ("photos",) or ".." in rel.parts or photos is None:
@@ -66,7 +66,7 @@ def copy_model(src: Path, dst_dir: Path, name: str) -> Path:
     return folder / src.name
 
 
-def sync(scene: Path, spec: list, photos: Path | None = None) -> list[Placement]:
+def sync(scene: Path, spec: list, photos: Path | None = None, allow_private: bool = False) -> list[Placement]:
     if not isinstance(spec, list) or not all(isinstance(e, dict) and isinstance(e.get("name"), str) for e in spec):
         raise ArtifactError("the asset list must be a JSON list of objects with a name")
     names = [e["name"] for e in spec]
@@ -76,7 +76,7 @@ def sync(scene: Path, spec: list, photos: Path | None = None) -> list[Placement]
     dst_dir.mkdir(exist_ok=True)
     placed = []
     for e in spec:
-        path = _source(e, dst_dir, photos)
+        path = _source(e, dst_dir, photos, allow_private)
         try:
             load(path, e["name"])
         except AssetError as err:

@@ -156,3 +156,33 @@ def test_unknown_artifact_version(example_scene, tmp_path):
     (scene / "scene.json").write_text(json.dumps(meta))
     with pytest.raises(ArtifactError, match="version 99 is not supported"):
         read_manifest(scene)
+
+
+@pytest.mark.parametrize("path", ["../outside.png", "/etc/hostname", "images/../../outside.png"])
+def test_a_given_pose_set_cannot_name_files_outside_itself(example_photos, tmp_path, path):
+    """Before: a file_path with ../ or an absolute path copied a file from outside the set into the artifact."""
+    photos = tmp_path / "photos"
+    shutil.copytree(example_photos, photos)
+    shutil.copyfile(next((photos / "images").iterdir()), tmp_path / "outside.png")
+    meta = json.loads((photos / "transforms.json").read_text())
+    meta["frames"][2]["file_path"] = path
+    (photos / "transforms.json").write_text(json.dumps(meta))
+    expect_error(photos, tmp_path / "out", "outside the photo set" if path != "/etc/hostname" else "outside|not found")
+
+
+@pytest.mark.parametrize("bad", ["mixed", "one-byte", "bomb"])
+def test_given_pose_photos_that_cannot_be_used(example_photos, tmp_path, bad, monkeypatch):
+    """Before: mixed sizes were imported with wrong intrinsics; a 1-byte JPEG and a decompression bomb were
+    tracebacks."""
+    photos = tmp_path / "photos"
+    shutil.copytree(example_photos, photos)
+    victim = sorted((photos / "images").iterdir())[4]
+    if bad == "mixed":
+        Image.open(victim).resize((100, 90)).save(victim)
+        expect_error(photos, tmp_path / "out", "differ in size")
+    elif bad == "one-byte":
+        victim.write_bytes(b"\xff")
+        expect_error(photos, tmp_path / "out", "not a readable image")
+    else:
+        monkeypatch.setattr(Image, "MAX_IMAGE_PIXELS", 1000)  # the example's 320x240 counts as a bomb now
+        expect_error(photos, tmp_path / "out", "not a readable image")

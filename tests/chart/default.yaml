@@ -764,6 +764,7 @@ data:
     ingressDomain: ""
     storageClassName: ""
     networkPolicies: true
+    fetchAllowPrivateNetworks: false
 
 ---
 # Source: instantxr/templates/rbac.yaml
@@ -1000,7 +1001,7 @@ spec:
         helm.sh/chart: instantxr-0.1.0
       annotations:
         # a values change restarts the operator with its new configuration
-        checksum/config: a02b9da5dffa45fb16bf4ff7060b1901f4717ddeabf9cd7a243a7ea22d3b87d9
+        checksum/config: c0f30612a5e30ae7a4ce1b2c76a911ee00f0d1f6050a159ceae9dd0f3b92e70a
     spec:
       serviceAccountName: xr-instantxr-operator
       securityContext:

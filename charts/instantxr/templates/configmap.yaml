@@ -24,3 +24,4 @@ data:
     ingressDomain: {{ .Values.ingress.domain | quote }}
     storageClassName: {{ .Values.storageClassName | quote }}
     networkPolicies: {{ .Values.networkPolicies.enabled }}
+    fetchAllowPrivateNetworks: {{ .Values.fetch.allowPrivateNetworks }}

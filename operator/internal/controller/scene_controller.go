@@ -6,6 +6,7 @@ import (
 
 	batchv1 "k8s.io/api/batch/v1"
 	corev1 "k8s.io/api/core/v1"
+	networkingv1 "k8s.io/api/networking/v1"
 	apierrors "k8s.io/apimachinery/pkg/api/errors"
 	"k8s.io/apimachinery/pkg/api/meta"
 	"k8s.io/apimachinery/pkg/runtime"
@@ -41,6 +42,7 @@ var stageCondition = map[string]struct{ cond, phase string }{
 // +kubebuilder:rbac:groups="",resources=pods,verbs=get;list;watch
 // +kubebuilder:rbac:groups="",resources=persistentvolumeclaims,verbs=get;list;watch;create;patch
 // +kubebuilder:rbac:groups=events.k8s.io,resources=events,verbs=create;patch
+// +kubebuilder:rbac:groups=networking.k8s.io,resources=networkpolicies,verbs=get;list;watch;create;patch
 
 func (r *SceneReconciler) Reconcile(ctx context.Context, req ctrl.Request) (ctrl.Result, error) {
 	var s v1.Scene
@@ -53,6 +55,11 @@ func (r *SceneReconciler) Reconcile(ctx context.Context, req ctrl.Request) (ctrl
 	before := s.Status.DeepCopy()
 	if err := apply(ctx, r.Client, r.Scheme, &s, objects.DataPVC(&s, r.Config)); err != nil {
 		return ctrl.Result{}, fmt.Errorf("scene volume: %w", err)
+	}
+	if r.Config.NetworkPolicies {
+		if err := apply(ctx, r.Client, r.Scheme, &s, objects.SceneNetworkPolicy(&s, r.Config)); err != nil {
+			return ctrl.Result{}, fmt.Errorf("scene network policy: %w", err)
+		}
 	}
 	plan := objects.Plan(&s)
 	st := &s.Status
@@ -268,6 +275,7 @@ func (r *SceneReconciler) SetupWithManager(mgr ctrl.Manager) error {
 		For(&v1.Scene{}).
 		Owns(&batchv1.Job{}).
 		Owns(&corev1.PersistentVolumeClaim{}).
+		Owns(&networkingv1.NetworkPolicy{}).
 		Named("scene").
 		WithOptions(controllerOptions()).
 		Complete(r)

@@ -132,8 +132,12 @@ func TestASessionWaitsForItsSceneThenRunsScalesAndIsCleanedUp(t *testing.T) {
 
 	var nps networkingv1.NetworkPolicyList
 	must(t, k8s.List(context.Background(), &nps, client.InNamespace(ns)))
-	if len(nps.Items) != 2 {
-		t.Errorf("%d network policies, want the renderers' and the encoder's", len(nps.Items))
+	names := map[string]bool{}
+	for _, np := range nps.Items {
+		names[np.Name] = true
+	}
+	if len(nps.Items) != 3 || !names["demo-renderer"] || !names["demo-encoder"] || !names["room-jobs"] {
+		t.Errorf("network policies %v, want the renderers', the encoder's and the scene jobs'", names)
 	}
 
 	markReady(t, ns, "demo-encoder")

@@ -28,8 +28,12 @@ type Config struct {
 	IngressDomain string `json:"ingressDomain,omitempty"`
 	// StorageClassName is used for Scenes' volumes when a Scene names none ("" = the cluster's default).
 	StorageClassName string `json:"storageClassName,omitempty"`
-	// NetworkPolicies: each session gets policies letting its renderers talk only to its own encoder.
+	// NetworkPolicies: each session gets policies letting its renderers talk only to its own encoder, and
+	// each Scene's Jobs may reach only DNS and public addresses (private ones too with FetchAllowPrivate).
 	NetworkPolicies bool `json:"networkPolicies,omitempty"`
+	// FetchAllowPrivate lets Scenes' photo and asset URLs reach private addresses (an in-cluster object
+	// store); loopback and link-local (cloud metadata) are refused whatever this says.
+	FetchAllowPrivate bool `json:"fetchAllowPrivateNetworks,omitempty"`
 	// ServiceAccount the workload pods run as ("" = their namespace's default; tokens are never mounted).
 	ServiceAccount string `json:"workloadServiceAccount,omitempty"`
 }

@@ -219,3 +219,37 @@ func TestTheChartsStorageClassIsTheDefault(t *testing.T) {
 		t.Error("a Scene's own class wins")
 	}
 }
+
+func TestSceneJobsAreBoundedInTimeAndNetwork(t *testing.T) {
+	s := scene()
+	plan := Plan(s)
+	for i, st := range plan {
+		if st.Skip {
+			continue
+		}
+		j := StageJob(s, plan, i, Config{}.Defaults())
+		if j.Spec.ActiveDeadlineSeconds == nil || *j.Spec.ActiveDeadlineSeconds <= 0 {
+			t.Errorf("%s: a Job without a deadline can hang the Scene forever", st.Name)
+		}
+	}
+	fetchArgs := func(cfg Config) string {
+		return strings.Join(StageJob(s, plan, 0, cfg).Spec.Template.Spec.Containers[0].Args, " ")
+	}
+	if strings.Contains(fetchArgs(Config{}.Defaults()), "--allow-private-networks") ||
+		!strings.Contains(fetchArgs(Config{FetchAllowPrivate: true}.Defaults()), "--allow-private-networks") {
+		t.Error("fetch reaches private addresses only when the chart allows them")
+	}
+	np := SceneNetworkPolicy(s, Config{})
+	if len(np.Spec.PolicyTypes) != 2 || len(np.Spec.Ingress) != 0 || np.Spec.PodSelector.MatchLabels[LabelScene] != s.Name {
+		t.Errorf("scene jobs: no ingress at all, egress limited: %+v", np.Spec)
+	}
+	blocked := strings.Join(np.Spec.Egress[1].To[0].IPBlock.Except, " ")
+	for _, cidr := range []string{"169.254.0.0/16", "127.0.0.0/8", "10.0.0.0/8", "192.168.0.0/16"} {
+		if !strings.Contains(blocked, cidr) {
+			t.Errorf("scene jobs may reach %s: %s", cidr, blocked)
+		}
+	}
+	if open := strings.Join(SceneNetworkPolicy(s, Config{FetchAllowPrivate: true}).Spec.Egress[1].To[0].IPBlock.Except, " "); strings.Contains(open, "10.0.0.0/8") || !strings.Contains(open, "169.254.0.0/16") {
+		t.Errorf("with private networks allowed, only loopback and link-local stay blocked: %s", open)
+	}
+}

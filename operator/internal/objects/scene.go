@@ -7,10 +7,13 @@ import (
 	"fmt"
 	"path"
 	"strconv"
+	"time"
 
 	batchv1 "k8s.io/api/batch/v1"
 	corev1 "k8s.io/api/core/v1"
+	networkingv1 "k8s.io/api/networking/v1"
 	metav1 "k8s.io/apimachinery/pkg/apis/meta/v1"
+	"k8s.io/apimachinery/pkg/util/intstr"
 
 	v1 "instantxr.dev/operator/api/v1alpha1"
 )
@@ -105,6 +108,40 @@ func DataPVC(s *v1.Scene, cfg Config) *corev1.PersistentVolumeClaim {
 // ReportPath is where every stage writes its one-line JSON result (the container's termination message).
 const ReportPath = "/dev/termination-log"
 
+// stageDeadline bounds each stage's Job (a training Job with a duration gets that plus 30 minutes): a
+// download that drips or a stage that hangs ends as Failed instead of holding the Scene forever.
+var stageDeadline = map[string]time.Duration{StageFetch: time.Hour, StageReconstruct: 6 * time.Hour,
+	StageTrain: 24 * time.Hour, StageAssets: time.Hour}
+
+// SceneNetworkPolicy lets a Scene's Job pods reach DNS and, over TCP, public addresses only (private ranges
+// too when the chart allows them), never loopback, link-local (cloud metadata) or anything inbound. fetch
+// refuses those itself; this is the same rule kept by the network, for whatever else runs in the pod.
+func SceneNetworkPolicy(s *v1.Scene, cfg Config) *networkingv1.NetworkPolicy {
+	except4 := []string{"169.254.0.0/16", "127.0.0.0/8", "224.0.0.0/4", "240.0.0.0/4"}
+	except6 := []string{"fe80::/10", "::1/128", "ff00::/8"}
+	if !cfg.FetchAllowPrivate {
+		except4 = append(except4, "10.0.0.0/8", "172.16.0.0/12", "192.168.0.0/16", "100.64.0.0/10")
+		except6 = append(except6, "fc00::/7")
+	}
+	tcp, udp := corev1.ProtocolTCP, corev1.ProtocolUDP
+	dns := []networkingv1.NetworkPolicyPort{{Protocol: &udp, Port: ptr(intstr.FromInt32(53))},
+		{Protocol: &tcp, Port: ptr(intstr.FromInt32(53))}}
+	return &networkingv1.NetworkPolicy{
+		ObjectMeta: metav1.ObjectMeta{Name: name(s.Name, "jobs"), Namespace: s.Namespace,
+			Labels: labels("scene-jobs", map[string]string{LabelScene: s.Name})},
+		Spec: networkingv1.NetworkPolicySpec{
+			PodSelector: metav1.LabelSelector{MatchLabels: map[string]string{LabelScene: s.Name}},
+			PolicyTypes: []networkingv1.PolicyType{networkingv1.PolicyTypeIngress, networkingv1.PolicyTypeEgress},
+			Egress: []networkingv1.NetworkPolicyEgressRule{
+				{Ports: dns},
+				{To: []networkingv1.NetworkPolicyPeer{{IPBlock: &networkingv1.IPBlock{CIDR: "0.0.0.0/0", Except: except4}},
+					{IPBlock: &networkingv1.IPBlock{CIDR: "::/0", Except: except6}}},
+					Ports: []networkingv1.NetworkPolicyPort{{Protocol: &tcp}}},
+			},
+		},
+	}
+}
+
 // StageJob is the Job that runs one stage with the renderer image's `instantxr` commands.
 func StageJob(s *v1.Scene, plan []Stage, i int, cfg Config) *batchv1.Job {
 	st := plan[i]
@@ -115,7 +152,7 @@ func StageJob(s *v1.Scene, plan []Stage, i int, cfg Config) *batchv1.Job {
 	var init []corev1.Container
 	var args []string
 	resources := corev1.ResourceRequirements{}
-	var deadline *int64
+	deadline := ptr(int64(stageDeadline[st.Name].Seconds()))
 	switch st.Name {
 	case StageFetch:
 		ph := s.Spec.Photos
@@ -126,6 +163,9 @@ func StageJob(s *v1.Scene, plan []Stage, i int, cfg Config) *batchv1.Job {
 			args = []string{"fetch", path.Join("/source", ph.PVC.Path)}
 		} else {
 			args = []string{"fetch", ph.URL, "--sha256", ph.SHA256}
+			if cfg.FetchAllowPrivate {
+				args = append(args, "--allow-private-networks")
+			}
 		}
 		args = append(args, "--out", photosDir(plan))
 	case StageReconstruct:
@@ -144,6 +184,9 @@ func StageJob(s *v1.Scene, plan []Stage, i int, cfg Config) *batchv1.Job {
 	case StageAssets:
 		spec, _ := json.Marshal(s.Spec.Assets)
 		args = []string{"asset", "sync", SceneDir(plan), "--photos", photosDir(plan), "--spec", string(spec)}
+		if cfg.FetchAllowPrivate {
+			args = append(args, "--allow-private-networks")
+		}
 	}
 	args = append(args, "--report", ReportPath)
 	c := workload(st.Name, cfg, args, mounts, resources)
