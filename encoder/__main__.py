@@ -28,8 +28,13 @@ def positive(kind, upper: float):
     return parse
 
 
+class Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, as every other failure is
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    s = argparse.ArgumentParser(prog="instantxr-encoder",
+    s = Parser(prog="instantxr-encoder",
                                 description="session server: clients, scheduling, reordering, H.264 streaming")
     s.add_argument("--host", default="127.0.0.1")
     s.add_argument("--port", type=positive(int, 65535), default=8080)

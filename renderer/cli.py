@@ -5,8 +5,39 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 from pathlib import Path
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse whose errors are the one line every other failure is (no usage dump)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def bounded(kind, lo: float, hi: float = math.inf, lo_open: bool = False):
+    """An argparse type: a number of `kind` in [lo, hi] ((lo, hi] with lo_open), said plainly when not."""
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {'an integer' if kind is int else 'a number'}") from None
+        if math.isnan(v) or v > hi or v < lo or (lo_open and v == lo):
+            raise argparse.ArgumentTypeError(f"{text} is outside {'(' if lo_open else '['}{lo:g}, {hi:g}]")
+        return v
+    return parse
+
+
+def device(text: str) -> str:
+    if text in ("auto", "cpu", "cuda") or re.fullmatch(r"cuda:\d{1,2}", text):
+        return text
+    raise argparse.ArgumentTypeError(f"{text!r}: the device is auto, cpu, cuda or cuda:N")
+
+
+SIDE, COUNT, SECONDS = bounded(int, 1, 8192), bounded(int, 1, 1 << 31), bounded(float, 0, lo_open=True)
+PORT = bounded(int, 0, 65535)
 
 
 def report(a, result: dict) -> None:
@@ -75,11 +106,16 @@ def cmd_train(a) -> None:
                   f"(val PSNR {old['val_psnr']:.2f} dB); --force to retrain")
             report(a, {k: old.get(k) for k in ("steps", "val_psnr", "train_seconds")} | {"skipped": True})
             return
+    interrupted = _interrupted_run(out, manifest.inputs_sha256, config_json(cfg))
     atomic_write_text(out / "train_config.json", config_json(cfg))  # the run's config, before it starts
-    trainer = Trainer(out, cfg, resume=a.resume)
+    trainer = Trainer(out, cfg, resume=a.resume or interrupted)
+    if interrupted:  # a preempted pod's retry, or a Ctrl-C: carry on from the last checkpoint
+        print(f"resuming an interrupted run at step {trainer.step}", file=sys.stderr)
     print(f"training on {trainer.dev}: {trainer.train_views.images.shape[0]} views at "
           f"{trainer.train_views.intrinsics.w}x{trainer.train_views.intrinsics.h}", file=sys.stderr)
-    res = trainer.run()
+    res = _run_saving_on_signals(trainer, a.checkpoint_seconds)
+    if res.stop_reason == "interrupted":
+        raise SystemExit(f"instantxr train: interrupted at step {res.steps}; saved, and the same command resumes")
     trainer.save()
     metrics = {"steps": res.steps, "train_seconds": round(res.train_seconds, 2), "val_psnr": res.val_psnr,
                "stop_reason": res.stop_reason, "samples_per_ray": res.samples_per_ray, "curve": res.curve,
@@ -92,14 +128,53 @@ def cmd_train(a) -> None:
            | {"registered": manifest.extra.get("registered")})
 
 
+def _interrupted_run(out: Path, inputs_sha256: str, config: str) -> bool:
+    """A checkpoint of these inputs and this configuration, without the metrics a finished run writes."""
+    if (out / "metrics.json").is_file() or not (out / "model.pt").is_file():
+        return False
+    try:
+        return (out / "train_config.json").read_text() == config and _checkpoint_inputs(out) == inputs_sha256
+    except OSError:
+        return False
+
+
+def _checkpoint_inputs(out: Path) -> str | None:
+    from .artifact import ArtifactError
+    from .nerf import checkpoint
+
+    try:
+        return checkpoint.load(out / "model.pt", "cpu")[3].get("inputs_sha256")
+    except ArtifactError:  # a torn or foreign file: simply not a run to resume
+        return None
+
+
+def _run_saving_on_signals(trainer, every: float):
+    import signal
+
+    def stop(*_):
+        trainer.stop_requested = True
+
+    old = {sig: signal.signal(sig, stop) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        return trainer.run(checkpoint_every=every)
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+
+
 def parse_pose(text: str):
     import numpy as np
 
-    from .artifact import check_rigid
+    from .artifact import ArtifactError, check_rigid
 
     p = Path(text)
-    vals = json.loads(p.read_text()) if p.is_file() else [float(v) for v in text.replace(",", " ").split()]
-    return check_rigid(np.asarray(vals, dtype=np.float64).reshape(4, 4), "--pose")
+    try:
+        vals = json.loads(p.read_text()) if p.is_file() else [float(v) for v in text.replace(",", " ").split()]
+        m = np.asarray(vals, dtype=np.float64).reshape(4, 4)
+    except (ValueError, TypeError, OSError):
+        raise ArtifactError(f"--pose {text[:60]!r}: a camera-to-world pose is 16 numbers or a JSON file of them") \
+            from None
+    return check_rigid(m, "--pose")
 
 
 def cmd_render(a) -> None:
@@ -123,6 +198,8 @@ def cmd_render(a) -> None:
     k = poses.intrinsics
     k = k.scaled(a.width or k.w, a.height or round((a.width or k.w) * k.h / k.w))
     tile = Tile(*a.tile) if a.tile else None
+    if tile and (tile.w < 1 or tile.h < 1 or tile.x + tile.w > k.w or tile.y + tile.h > k.h):
+        raise ArtifactError(f"--tile {' '.join(map(str, a.tile))} is not inside the {k.w}x{k.h} image")
     out = hybrid.render(k, c2w, a.time, tile, a.mode, white_bg=a.white)
     metres = out["depth"].numpy() / hybrid.manifest.metres_to_scene
     dst = Path(a.out)
@@ -242,8 +319,11 @@ def cmd_up(a) -> None:
             t = Trainer(scene, TrainConfig(max_seconds=a.train_seconds))
             t.run()
             t.save()
-    sys.exit(up(scene, a.renderers, a.host, a.port, a.eye_width, a.fps, a.mode, a.synthetic, a.device,
-                stop_after=a.stop_after))
+    try:
+        sys.exit(up(scene, a.renderers, a.host, a.port, a.eye_width, a.fps, a.mode, a.synthetic, a.device,
+                    stop_after=a.stop_after))
+    except (RuntimeError, TimeoutError) as e:  # a child that died at start (a port in use) said why already
+        raise SystemExit(f"instantxr up: {e}") from None
 
 
 PRIVATE_HELP = "let URLs reach private addresses (10/8, 172.16/12, 192.168/16, fc00::/7: an in-cluster store)"
@@ -251,14 +331,14 @@ REPORT_HELP = "write the result (or the error) as one line to this file, e.g. /d
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="instantxr", description=__doc__)
+    p = Parser(prog="instantxr", description=__doc__)  # its sub-command parsers are Parsers too
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     s = sub.add_parser("example", help="render the built-in example room (photos, poses, depth)")
     s.add_argument("out")
-    s.add_argument("--views", type=int, default=32)
-    s.add_argument("--width", type=int, default=320)
-    s.add_argument("--height", type=int, default=240)
+    s.add_argument("--views", type=bounded(int, 4, 10000), default=32)
+    s.add_argument("--width", type=bounded(int, 8, 4096), default=320)
+    s.add_argument("--height", type=bounded(int, 8, 4096), default=240)
     s.add_argument("--seed", type=int, default=0)
     s.set_defaults(run=cmd_example)
 
@@ -273,7 +353,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("reconstruct", help="photos -> posed scene artifact (SfM unless poses are given)")
     s.add_argument("photos")
     s.add_argument("out")
-    s.add_argument("--max-side", type=int, default=800, help="longest image side kept (default 800)")
+    s.add_argument("--max-side", type=bounded(int, 16, 8192), default=800, help="longest image side kept (default 800)")
     s.add_argument("--force-sfm", action="store_true", help="run SfM even if the photos carry poses")
     s.add_argument("--require-poses", action="store_true", help="fail unless the photo set carries its poses")
     s.add_argument("--report", help=REPORT_HELP)
@@ -282,15 +362,19 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("train", help="train the radiance field of a scene artifact")
     s.add_argument("scene")
     s.add_argument("out", nargs="?", help="artifact to write (default: SCENE itself)")
-    s.add_argument("--steps", type=int, default=20000, help="step budget (default 20000)")
-    s.add_argument("--seconds", type=float, default=math.inf, help="training-time budget")
-    s.add_argument("--target-psnr", type=float, default=math.inf, help="stop at this validation PSNR")
+    s.add_argument("--steps", type=COUNT, default=20000, help="step budget (default 20000)")
+    s.add_argument("--seconds", type=SECONDS, default=math.inf, help="training-time budget")
+    s.add_argument("--target-psnr", type=bounded(float, 0, lo_open=True), default=math.inf,
+                   help="stop at this validation PSNR")
     s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--max-side", type=int, default=None, help="train on photos resized to this side")
-    s.add_argument("--device", default="auto", help="auto, cpu or cuda")
-    s.add_argument("--grid-res", type=int, default=64, help="occupancy grid cells per side")
-    s.add_argument("--log2-table", type=int, default=None, help="hash table size per level (log2)")
-    s.add_argument("--march-steps", type=int, default=512, help="marching steps across the box diagonal")
+    s.add_argument("--max-side", type=bounded(int, 16, 8192), default=None, help="train on photos resized to this side")
+    s.add_argument("--device", type=device, default="auto", help="auto, cpu or cuda")
+    s.add_argument("--grid-res", type=bounded(int, 8, 512), default=64, help="occupancy grid cells per side")
+    s.add_argument("--log2-table", type=bounded(int, 10, 26), default=None, help="hash table size per level (log2)")
+    s.add_argument("--march-steps", type=bounded(int, 16, 8192), default=512,
+                   help="marching steps across the box diagonal")
+    s.add_argument("--checkpoint-seconds", type=SECONDS, default=60.0,
+                   help="save the model this often, and on SIGTERM/SIGINT (default 60; --resume continues)")
     s.add_argument("--resume", action="store_true", help="continue from SCENE/model.pt")
     s.add_argument("--force", action="store_true", help="retrain even if inputs and config are unchanged")
     s.add_argument("--report", help=REPORT_HELP)
@@ -299,16 +383,17 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("render", help="render RGB, metric depth and opacity of one view")
     s.add_argument("scene")
     s.add_argument("--pose", help="camera-to-world 4x4 (16 numbers, or a JSON file)")
-    s.add_argument("--view", type=int, default=0, help="use the pose of this stored view")
-    s.add_argument("--width", type=int)
-    s.add_argument("--height", type=int)
-    s.add_argument("--tile", type=int, nargs=4, metavar=("X", "Y", "W", "H"))
+    s.add_argument("--view", type=bounded(int, 0), default=0, help="use the pose of this stored view")
+    s.add_argument("--width", type=SIDE)
+    s.add_argument("--height", type=SIDE)
+    s.add_argument("--tile", type=bounded(int, 0, 8192), nargs=4, metavar=("X", "Y", "W", "H"))
     s.add_argument("--white", action="store_true", help="white background (NeRF-synthetic)")
-    s.add_argument("--time", type=float, default=0.0, help="scene time in seconds (animated assets)")
+    s.add_argument("--time", type=bounded(float, -1e9, 1e9), default=0.0,
+                   help="scene time in seconds (animated assets)")
     s.add_argument("--mode", default="transmittance", choices=["transmittance", "depth-test"],
                    help="how assets are composited (default transmittance)")
     s.add_argument("--no-assets", action="store_true", help="the NeRF alone")
-    s.add_argument("--device", default="auto")
+    s.add_argument("--device", type=device, default="auto")
     s.add_argument("--out", default="render-out")
     s.set_defaults(run=cmd_render)
 
@@ -318,10 +403,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("scene")
     s.add_argument("file")
     s.add_argument("--name", help="default: the file name without suffix")
-    s.add_argument("--translation", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("X", "Y", "Z"))
-    s.add_argument("--rotation", type=float, nargs=4, default=(0.0, 0.0, 0.0, 1.0), metavar=("X", "Y", "Z", "W"),
-                   help="unit quaternion")
-    s.add_argument("--scale", type=float, default=1.0)
+    s.add_argument("--translation", type=bounded(float, -1e6, 1e6), nargs=3, default=(0.0, 0.0, 0.0),
+                   metavar=("X", "Y", "Z"))
+    s.add_argument("--rotation", type=bounded(float, -1e6, 1e6), nargs=4, default=(0.0, 0.0, 0.0, 1.0),
+                   metavar=("X", "Y", "Z", "W"), help="unit quaternion")
+    s.add_argument("--scale", type=bounded(float, 0, 1e6, lo_open=True), default=1.0)
     s.set_defaults(run=cmd_asset_add)
     s = asub.add_parser("sync", help="make SCENE's assets exactly a list (JSON: name, source, transform)")
     s.add_argument("scene")
@@ -336,10 +422,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--encoder", required=True, help="the encoder's renderer endpoint, ws://HOST:PORT/renderers")
     s.add_argument("--token-file", help="file holding the renderer token (default: $INSTANTXR_RENDERER_TOKEN)")
     s.add_argument("--host", default="127.0.0.1", help="address of the /healthz and /metrics port")
-    s.add_argument("--port", type=int, default=8081, help="health and metrics port (0: any free port)")
-    s.add_argument("--device", default="auto")
-    s.add_argument("--synthetic", type=float, metavar="MS", help="no scene: a test pattern after MS ms (median)")
-    s.add_argument("--sigma", type=float, default=0.0, help="lognormal sigma of the synthetic render time")
+    s.add_argument("--port", type=PORT, default=8081, help="health and metrics port (0: any free port)")
+    s.add_argument("--device", type=device, default="auto")
+    s.add_argument("--synthetic", type=bounded(float, 0, 60000), metavar="MS",
+                   help="no scene: a test pattern after MS ms (median)")
+    s.add_argument("--sigma", type=bounded(float, 0, 10), default=0.0,
+                   help="lognormal sigma of the synthetic render time")
     s.add_argument("--seed", type=int, default=0)
     s.set_defaults(run=cmd_renderer)
 
@@ -348,16 +436,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("up", help="run a session on this machine: the encoder and N renderers")
     s.add_argument("scene", nargs="?")
-    s.add_argument("--renderers", type=int, default=1)
+    s.add_argument("--renderers", type=bounded(int, 1, 64), default=1)
     s.add_argument("--host", default="127.0.0.1")
-    s.add_argument("--port", type=int, default=8080)
-    s.add_argument("--eye-width", type=int, default=320)
-    s.add_argument("--fps", type=float, default=30.0)
+    s.add_argument("--port", type=bounded(int, 1, 65535), default=8080)
+    s.add_argument("--eye-width", type=bounded(int, 16, 4096), default=320)
+    s.add_argument("--fps", type=bounded(float, 0, 240, lo_open=True), default=30.0)
     s.add_argument("--mode", default="frames", choices=["frames", "tiles"])
-    s.add_argument("--device", default="cpu")
-    s.add_argument("--synthetic", type=float, metavar="MS", help="synthetic renderers instead of a scene")
-    s.add_argument("--train-seconds", type=float, default=120.0, help="training budget if the scene has no model")
-    s.add_argument("--stop-after", type=float, help="stop after this many seconds (tests, demos)")
+    s.add_argument("--device", type=device, default="cpu")
+    s.add_argument("--synthetic", type=bounded(float, 0, 60000), metavar="MS",
+                   help="synthetic renderers instead of a scene")
+    s.add_argument("--train-seconds", type=SECONDS, default=120.0,
+                   help="training budget if the scene has no model")
+    s.add_argument("--stop-after", type=SECONDS, help="stop after this many seconds (tests, demos)")
     s.set_defaults(run=cmd_up)
 
     s = sub.add_parser("export", help="export the trained field to ONNX (render with onnxruntime, no torch)")
@@ -367,9 +457,9 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("eval", help="PSNR and SSIM on held-out views")
     s.add_argument("scene")
     s.add_argument("--split", default="test")
-    s.add_argument("--limit", type=int, default=None, help="only the first N views")
-    s.add_argument("--max-side", type=int, default=None)
-    s.add_argument("--device", default="auto")
+    s.add_argument("--limit", type=COUNT, default=None, help="only the first N views")
+    s.add_argument("--max-side", type=bounded(int, 16, 8192), default=None)
+    s.add_argument("--device", type=device, default="auto")
     s.add_argument("--save", help="folder to save rendered views into")
     s.set_defaults(run=cmd_eval)
     return p
@@ -383,10 +473,11 @@ def main(argv=None) -> int:
         return encoder_main(argv[1:])
     args = build_parser().parse_args(argv)
     from .artifact import ArtifactError
+    from .assets.gltf import AssetError
 
     try:
         args.run(args)
-    except ArtifactError as e:
+    except (ArtifactError, AssetError) as e:  # every expected failure: one line, and the Job's report
         msg = f"instantxr {args.command}: error: {e}"
         print(msg, file=sys.stderr)
         if getattr(args, "report", None):

@@ -186,9 +186,15 @@ class Trainer:
         return psnr(out.rgb.clamp(0, 1), target)
 
     # -- the loop ---------------------------------------------------------------
+    stop_requested = False  # set (from a signal handler) to end the run at the next step, saved
+
     def run(self, on_progress: Callable[[str], None] | None = None,
-            milestones: list[float] | None = None, on_milestone=None) -> TrainResult:
+            milestones: list[float] | None = None, on_milestone=None,
+            checkpoint_every: float = math.inf) -> TrainResult:
+        """Train until a budget or the target is reached. Every `checkpoint_every` seconds the model is saved
+        (a preempted pod loses at most that much), and a stop request ends the run at once, saved."""
         cfg = self.cfg
+        last_save = time.perf_counter()
         log = on_progress or (lambda s: print(s, file=sys.stderr, flush=True))
         milestones = sorted(milestones or [])
         self.field.train()
@@ -196,6 +202,9 @@ class Trainer:
         last_log = -math.inf  # the first step is reported at once
         val_psnr, stop, spr_sum, n = float("nan"), "steps", 0.0, 0
         while True:
+            if self.stop_requested:
+                stop = "interrupted"
+                break
             if self.step >= cfg.max_steps:
                 stop = "steps"
                 break
@@ -220,6 +229,12 @@ class Trainer:
             if now - last_log >= cfg.log_every:
                 log(self._progress_line(stats, val_psnr))
                 last_log = now
+            if now - last_save >= checkpoint_every:
+                self.save()
+                last_save = time.perf_counter()
+        if stop == "interrupted":
+            self.save()
+            return TrainResult(self.step, self.train_seconds, val_psnr, stop, self.curve, spr_sum / max(n, 1))
         if not self.curve or self.curve[-1]["step"] != self.step:
             val_psnr = self.validate()
             self.curve.append({"step": self.step, "seconds": round(self.train_seconds, 3), "val_psnr": val_psnr})

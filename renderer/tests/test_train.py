@@ -141,3 +141,47 @@ def test_model_of_unknown_version_is_refused(trained_scene, tmp_path):
 
     with pytest.raises(ArtifactError, match="version 42"):
         checkpoint.load(tmp_path / "model.pt")
+
+
+@pytest.mark.parametrize("args, says", [
+    (["render", "SCENE", "--width", "-10"], "argument --width: -10 is outside [1, 8192]"),
+    (["render", "SCENE", "--pose", "1 2 3"], "a camera-to-world pose is 16 numbers"),
+    (["render", "SCENE", "--device", "gpu"], "the device is auto, cpu, cuda or cuda:N"),
+    (["render", "SCENE", "--width", "64", "--tile", "40", "0", "32", "24"], "is not inside the 64x48 image"),
+    (["example", "OUT", "--width", "0"], "argument --width: 0 is outside [8, 4096]"),
+    (["train", "SCENE", "--seconds", "-5"], "argument --seconds: -5 is outside (0, inf]"),
+    (["up", "--synthetic", "5", "--fps", "0"], "argument --fps: 0 is outside (0, 240]"),
+    (["up", "--synthetic", "5", "--renderers", "0"], "argument --renderers: 0 is outside [1, 64]"),
+    (["train", "SCENE", "--steps", "many"], "argument --steps: 'many' is not an integer"),
+])
+def test_bad_values_get_one_line_errors(trained_scene, tmp_path, args, says):
+    """Before: tracebacks (--width -10, --pose "1 2 3", --device gpu, example --width 0) or silent acceptance
+    (train --seconds -5 wrote a 0-step model and exited 0; up --fps 0, --renderers 0; an off-image tile)."""
+    args = [str(trained_scene) if a == "SCENE" else str(tmp_path / "out") if a == "OUT" else a for a in args]
+    r = cli(*args)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and says in r.stderr, r.stderr
+
+
+@pytest.mark.slow
+def test_training_saves_on_sigterm_and_the_same_command_resumes(example_scene, tmp_path):
+    """Before: train saved only at the end: Ctrl-C or a preempted pod lost the whole run (and --resume had
+    nothing to resume from). Now it checkpoints every --checkpoint-seconds and on SIGTERM; the same command
+    run again (the Job's retry) carries on from there."""
+    import shutil
+    import signal
+
+    scene = tmp_path / "scene"
+    shutil.copytree(example_scene, scene)
+    cmd = [sys.executable, "-m", "instantxr.renderer.cli", "train", str(scene), "--steps", "400", "--max-side", "64"]
+    pr = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    for line in pr.stderr:  # the first progress line: it is training
+        if line.startswith("step"):
+            break
+    pr.send_signal(signal.SIGTERM)
+    out, err = pr.communicate(timeout=120)
+    assert pr.returncode == 1 and "interrupted at step" in err and (scene / "model.pt").is_file(), err
+    stopped = int(err.split("interrupted at step ")[1].split(";")[0])
+    assert 0 < stopped < 400 and not (scene / "metrics.json").exists()
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0 and f"resuming an interrupted run at step {stopped}" in r.stderr, r.stderr
+    assert json.loads((scene / "metrics.json").read_text())["steps"] == 400
