@@ -96,8 +96,12 @@ operator-test: $(STAMPS)/envtest $(STAMPS)/venv $(STAMPS)/gomod $(CONTROLLER_GEN
 	@rm -rf .build/gen && mkdir -p .build/gen
 	cd operator && $(CONTROLLER_GEN) crd:allowDangerousTypes=true paths=./api/... output:crd:dir=../.build/gen/crds
 	cd operator && $(CONTROLLER_GEN) rbac:roleName=instantxr-operator paths=./internal/... output:rbac:dir=../.build/gen/rbac
-	@diff -r .build/gen/crds $(GEN_CRDS) && diff -r .build/gen/rbac charts/instantxr/files/rbac || \
-	  { echo "operator: generated files are stale: run make operator-generate"; exit 1; }
+	@cp operator/api/v1alpha1/zz_generated.deepcopy.go .build/gen/deepcopy.go
+	cd operator && $(CONTROLLER_GEN) object:headerFile=hack/boilerplate.go.txt paths=./api/...
+	@cmp -s operator/api/v1alpha1/zz_generated.deepcopy.go .build/gen/deepcopy.go; stale=$$?; \
+	  cp .build/gen/deepcopy.go operator/api/v1alpha1/zz_generated.deepcopy.go; \
+	  diff -r .build/gen/crds $(GEN_CRDS) && diff -r .build/gen/rbac charts/instantxr/files/rbac && [ $$stale = 0 ] || \
+	  { echo "operator: generated files (CRDs, RBAC or DeepCopy) are stale: run make operator-generate"; exit 1; }
 	cd operator && test -z "$$(gofmt -l .)" || { gofmt -l operator; echo "operator: gofmt"; exit 1; }
 	cd operator && go vet ./...
 	cd operator && KUBEBUILDER_ASSETS=$(ENVTEST) go test -count=1 ./...

@@ -61,6 +61,7 @@ func main() {
 		HealthProbeBindAddress: probeAddr,
 		LeaderElection:         leaderElect,
 		LeaderElectionID:       "instantxr-operator.instantxr.dev",
+		Cache:                  controller.CacheOptions(),
 	})
 	if err != nil {
 		log.Error(err, "starting the manager")

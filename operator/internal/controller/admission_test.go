@@ -14,6 +14,7 @@ import (
 // The API server itself rejects bad Scenes and XRSessions (OpenAPI and CEL rules in the CRDs), with a message
 // that says what is wrong; unknown fields are refused, as kubectl's strict field validation asks.
 func TestAdmissionRejectsBadSpecsWithReadableMessages(t *testing.T) {
+	needEnvtest(t)
 	ns := namespace(t)
 	cases := []struct{ name, manifest, want string }{
 		{"not a url", `kind: Scene

@@ -120,6 +120,7 @@ func jobsOf(t *testing.T, ns, scene string) []batchv1.Job {
 }
 
 func TestSceneRunsItsStagesInOrderAndReportsMetrics(t *testing.T) {
+	needEnvtest(t)
 	ns := namespace(t)
 	must(t, k8s.Create(context.Background(), newScene(ns, "room")))
 
@@ -184,6 +185,7 @@ func TestSceneRunsItsStagesInOrderAndReportsMetrics(t *testing.T) {
 }
 
 func TestPosesGivenSkipReconstructionAndSpecChangesRerunOnlyWhatTheyReach(t *testing.T) {
+	needEnvtest(t)
 	ns := namespace(t)
 	sc := newScene(ns, "posed")
 	sc.Spec.Photos.HasPoses = true
@@ -253,6 +255,7 @@ func TestPosesGivenSkipReconstructionAndSpecChangesRerunOnlyWhatTheyReach(t *tes
 }
 
 func TestAFailedStageSaysWhyAndNewInputsRecover(t *testing.T) {
+	needEnvtest(t)
 	ns := namespace(t)
 	must(t, k8s.Create(context.Background(), newScene(ns, "bad")))
 	finishJob(t, stageJob(t, ns, "bad", "fetch"), 0, `{}`)
@@ -291,6 +294,7 @@ func TestAFailedStageSaysWhyAndNewInputsRecover(t *testing.T) {
 }
 
 func TestDeletingASceneDeletesItsJobsAndVolume(t *testing.T) {
+	needEnvtest(t)
 	ns := namespace(t)
 	must(t, k8s.Create(context.Background(), newScene(ns, "gone")))
 	job := stageJob(t, ns, "gone", "fetch")

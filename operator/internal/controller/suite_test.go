@@ -31,10 +31,19 @@ import (
 )
 
 var (
-	k8s    client.Client // as a user would talk to the API server
-	scheme = runtime.NewScheme()
-	probe  = &localProbe{}
+	k8s      client.Client // as a user would talk to the API server
+	operator client.Client // as the operator's reconcilers do: through its cache
+	scheme   = runtime.NewScheme()
+	probe    = &localProbe{}
+	noAssets bool // KUBEBUILDER_ASSETS unset: every test here says it is skipped, none passes silently
 )
+
+func needEnvtest(t *testing.T) {
+	t.Helper()
+	if noAssets {
+		t.Skip("KUBEBUILDER_ASSETS is not set: no API server to test against (make operator-test builds one)")
+	}
+}
 
 // localProbe points the session controller at encoders the tests run on loopback.
 type localProbe struct{ url string }
@@ -48,8 +57,8 @@ func (p *localProbe) Activity(ctx context.Context, x *v1.XRSession) (Activity, e
 
 func TestMain(m *testing.M) {
 	if os.Getenv("KUBEBUILDER_ASSETS") == "" {
-		fmt.Println("skipping the envtest suite: KUBEBUILDER_ASSETS is not set (make operator-test builds the binaries)")
-		os.Exit(0)
+		noAssets = true
+		os.Exit(m.Run())
 	}
 	ctrl.SetLogger(zap.New(zap.UseDevMode(true), zap.Level(zapcore.Level(zapLevel()))))
 	utilruntime.Must(clientgoscheme.AddToScheme(scheme))
@@ -73,8 +82,10 @@ func TestMain(m *testing.M) {
 	k8s, err = client.New(cfg, client.Options{Scheme: scheme})
 	utilruntime.Must(err)
 
-	mgr, err := ctrl.NewManager(cfg, ctrl.Options{Scheme: scheme, Metrics: metricsserver.Options{BindAddress: "0"}})
+	mgr, err := ctrl.NewManager(cfg, ctrl.Options{Scheme: scheme, Metrics: metricsserver.Options{BindAddress: "0"},
+		Cache: CacheOptions()})
 	utilruntime.Must(err)
+	operator = mgr.GetClient()
 	rec := mgr.GetEventRecorder("instantxr-operator")
 	conf := objects.Config{NetworkPolicies: true}.Defaults()
 	utilruntime.Must((&SceneReconciler{Client: mgr.GetClient(), Scheme: scheme, Recorder: rec, Config: conf}).

@@ -46,7 +46,10 @@ type XRSessionReconciler struct {
 // +kubebuilder:rbac:groups=instantxr.dev,resources=xrsessions/status,verbs=get;update;patch
 // +kubebuilder:rbac:groups=instantxr.dev,resources=scenes,verbs=get;list;watch
 // +kubebuilder:rbac:groups=apps,resources=deployments,verbs=get;list;watch;create;patch;delete
-// +kubebuilder:rbac:groups="",resources=services;secrets,verbs=get;list;watch;create;patch;delete
+// +kubebuilder:rbac:groups="",resources=services,verbs=get;list;watch;create;patch;delete
+// Secrets: no delete (the garbage collector removes a session's with it), and the cache holds only the
+// operator's own (CacheOptions), so a cluster's other Secrets never sit in its memory.
+// +kubebuilder:rbac:groups="",resources=secrets,verbs=get;list;watch;create;patch
 // +kubebuilder:rbac:groups=networking.k8s.io,resources=ingresses,verbs=get;list;watch;create;patch;delete
 // +kubebuilder:rbac:groups=networking.k8s.io,resources=networkpolicies,verbs=get;list;watch;create;patch
 // +kubebuilder:rbac:groups=events.k8s.io,resources=events,verbs=create;patch

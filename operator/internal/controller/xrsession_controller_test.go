@@ -81,6 +81,7 @@ func replicas(t *testing.T, ns, name string, want int32) {
 }
 
 func TestASessionWaitsForItsSceneThenRunsScalesAndIsCleanedUp(t *testing.T) {
+	needEnvtest(t)
 	ns := namespace(t)
 	probe.url = ""
 	must(t, k8s.Create(context.Background(), newSession(ns, "demo", "room", 2)))
@@ -225,6 +226,7 @@ func watchSession(t *testing.T, base, token string) *websocket.Conn {
 }
 
 func TestAnIdleSessionScalesToZeroAndComesBackWhenAClientConnects(t *testing.T) {
+	needEnvtest(t)
 	ns := namespace(t)
 	probe.url = startEncoder(t, "tok")
 	defer func() { probe.url = "" }()
@@ -262,6 +264,7 @@ func TestAnIdleSessionScalesToZeroAndComesBackWhenAClientConnects(t *testing.T) 
 }
 
 func TestAnIdleSessionThatShouldEndEnds(t *testing.T) {
+	needEnvtest(t)
 	ns := namespace(t)
 	probe.url = startEncoder(t, "tok")
 	defer func() { probe.url = "" }()
@@ -317,6 +320,7 @@ func gauge(t *testing.T, name string, labels map[string]string) float64 {
 }
 
 func TestAnIngressWithoutAHostSaysSoUntilItHasOne(t *testing.T) {
+	needEnvtest(t)
 	ns := namespace(t)
 	readyScene(t, ns, "room")
 	x := newSession(ns, "walk", "room", 1)
@@ -350,4 +354,28 @@ func TestAnIngressWithoutAHostSaysSoUntilItHasOne(t *testing.T) {
 		}
 		return nil
 	})
+}
+
+// Before: the operator watched every Secret of the cluster (get/list/watch/delete everywhere, all cached in
+// its 256 Mi). Now its cache holds only the session token Secrets it made.
+func TestTheOperatorSeesOnlyItsOwnSecrets(t *testing.T) {
+	needEnvtest(t)
+	ns := namespace(t)
+	ctx := context.Background()
+	other := &corev1.Secret{ObjectMeta: metav1.ObjectMeta{Name: "db-password", Namespace: ns},
+		StringData: map[string]string{"password": "hunter2"}}
+	must(t, k8s.Create(ctx, other))
+	readyScene(t, ns, "room")
+	must(t, k8s.Create(ctx, newSession(ns, "mine", "room", 1)))
+	eventually(t, 15*time.Second, "the session's token secret in the operator's cache", func() error {
+		return operator.Get(ctx, types.NamespacedName{Namespace: ns, Name: "mine-token"}, &corev1.Secret{})
+	})
+	var seen corev1.SecretList
+	must(t, operator.List(ctx, &seen, client.InNamespace(ns)))
+	if len(seen.Items) != 1 || seen.Items[0].Name != "mine-token" {
+		t.Errorf("the operator's cache holds %d secrets here, want only mine-token", len(seen.Items))
+	}
+	if err := operator.Get(ctx, types.NamespacedName{Namespace: ns, Name: "db-password"}, &corev1.Secret{}); err == nil {
+		t.Error("another application's Secret is in the operator's cache")
+	}
 }

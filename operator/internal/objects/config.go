@@ -75,8 +75,15 @@ const (
 	LabelStage     = "instantxr.dev/stage"
 )
 
+// ManagedBy marks what the operator made; ComponentSessionToken its session token Secrets (its cache holds
+// no other Secrets).
+const (
+	ManagedBy             = "instantxr-operator"
+	ComponentSessionToken = "session-token"
+)
+
 func labels(component string, extra map[string]string) map[string]string {
-	l := map[string]string{LabelName: "instantxr", LabelComponent: component, LabelManagedBy: "instantxr-operator"}
+	l := map[string]string{LabelName: "instantxr", LabelComponent: component, LabelManagedBy: ManagedBy}
 	for k, v := range extra {
 		l[k] = v
 	}

@@ -59,7 +59,7 @@ func ServiceURL(x *v1.XRSession, cfg Config) string {
 func Secret(x *v1.XRSession, token, rendererToken string, cfg Config) *corev1.Secret {
 	return &corev1.Secret{
 		ObjectMeta: metav1.ObjectMeta{Name: TokenSecret(x), Namespace: x.Namespace,
-			Labels: labels("session-token", map[string]string{LabelSession: x.Name})},
+			Labels: labels(ComponentSessionToken, map[string]string{LabelSession: x.Name})},
 		Type: corev1.SecretTypeOpaque,
 		StringData: map[string]string{KeyToken: token, KeyRendererToken: rendererToken,
 			KeyURL: ServiceURL(x, cfg) + "?token=" + token},

@@ -8,6 +8,7 @@ rules:
   - ""
   resources:
   - persistentvolumeclaims
+  - secrets
   verbs:
   - create
   - get
@@ -25,7 +26,6 @@ rules:
 - apiGroups:
   - ""
   resources:
-  - secrets
   - services
   verbs:
   - create
