@@ -110,12 +110,22 @@ def test_switches_leave_their_objects_out():
     assert "--metrics-bind-address=0" in args and "--leader-elect=false" in args
 
 
-def test_the_cluster_role_is_the_generated_one():
-    role = yaml.safe_load((CHART / "files" / "rbac" / "role.yaml").read_text())
+CONTROLLER_GEN = CACHE / "bin" / "controller-gen-v0.23.0"
+
+
+@pytest.mark.skipif(not CONTROLLER_GEN.exists(), reason="no controller-gen (make deps-k8s builds it)")
+def test_the_cluster_role_is_the_generated_one(tmp_path):
+    """The chart's ClusterRole against rules generated now from the reconcilers' markers (not against the file
+    it was rendered from, which could not fail), and what those rules must never grant."""
+    subprocess.run([str(CONTROLLER_GEN), "rbac:roleName=instantxr-operator", "paths=./internal/...",
+                    f"output:rbac:dir={tmp_path}"], cwd=ROOT / "operator", check=True, capture_output=True)
+    role = yaml.safe_load((tmp_path / "role.yaml").read_text())
     assert find(render(), "ClusterRole")["rules"] == role["rules"]
     verbs = {(g, r): set(rule["verbs"]) for rule in role["rules"] for g in rule["apiGroups"] for r in rule["resources"]}
     assert verbs[("instantxr.dev", "scenes")] == {"get", "list", "watch"}, "scenes are read; only status is written"
     assert "delete" not in verbs[("", "pods")] and "create" not in verbs[("", "pods")]
+    assert "delete" not in verbs[("", "secrets")], "the garbage collector deletes a session's token Secret"
+    assert not any("*" in r["verbs"] or "*" in r["resources"] for r in role["rules"])
 
 
 def test_every_object_carries_the_release_labels():

@@ -784,6 +784,7 @@ rules:
     - ""
     resources:
     - persistentvolumeclaims
+    - secrets
     verbs:
     - create
     - get
@@ -801,7 +802,6 @@ rules:
   - apiGroups:
     - ""
     resources:
-    - secrets
     - services
     verbs:
     - create
