@@ -120,6 +120,8 @@ def rigid(m, where: str, tol: float = 1e-3) -> np.ndarray:
         raise ProtocolError(f"{where}: not 16 numbers") from e
     if not np.all(np.isfinite(m)):
         raise ProtocolError(f"{where}: NaN or inf")
+    if np.abs(m).max() > 1e6:  # a million metres: no room, and the rigidity check below would overflow
+        raise ProtocolError(f"{where}: values beyond 1e6")
     r = m[:3, :3]
     if not np.allclose(m[3], [0, 0, 0, 1], atol=tol) or not np.allclose(r.T @ r, np.eye(3), atol=tol) or \
             np.linalg.det(r) < 0:

@@ -2,13 +2,15 @@
 
 import json
 import math
+import struct
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from instantxr.encoder import protocol as p
+from instantxr.encoder.scheduler import Scheduler, SchedulerConfig, View
 from instantxr.renderer.camera import Intrinsics, gl_projection, look_at
 
 
@@ -122,3 +124,101 @@ def test_the_encoder_never_imports_torch():
     code = ("import sys, instantxr.encoder.server, instantxr.encoder.up, instantxr.encoder.video; "
             "sys.exit('torch' in sys.modules)")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+# -- structure-aware fuzzing: valid framing, mutated fields, so the checks past the first are reached ------
+
+_u32, _f64 = st.integers(0, 2**32 - 1), st.floats(allow_nan=True, allow_infinity=True, width=64)
+_REQ_FIELDS = [  # (format character of protocol._REQ after the header, strategy)
+    *[("Q", st.integers(0, 2**64 - 1))] * 2, ("B", st.integers(0, 255)), *[("I", _u32)] * 6, *[("d", _f64)] * 22]
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.data())
+def test_a_request_with_any_field_mutated_decodes_or_is_refused(data):
+    """A valid request with one field of its packed layout replaced by any value of that field's type: the
+    decoder returns a request within the documented bounds or raises ProtocolError, nothing else."""
+    fields = list(p._REQ.unpack(p.encode_request(request())))
+    i = data.draw(st.integers(3, len(fields) - 1), label="field")  # past magic, version, reserved
+    fields[i] = data.draw(_REQ_FIELDS[i - 3][1], label="value")
+    try:
+        r = p.decode_request(p._REQ.pack(*fields))
+    except p.ProtocolError:
+        return
+    x, y, w, h = r.tile
+    assert 0 < r.width <= p.MAX_SIDE and 0 < r.height <= p.MAX_SIDE and x + w <= r.width and y + h <= r.height
+    assert np.isfinite(r.c2w).all() and r.budget_ms > 0 and all(math.isfinite(v) for v in r.intrinsics)
+
+
+@settings(max_examples=400, deadline=None)
+@given(status=st.integers(0, 2**16 - 1), tile=st.tuples(_u32, _u32, st.integers(0, 64), st.integers(0, 64)),
+       n_rgb=st.integers(0, 64 * 64 * 3 + 8), n_depth=st.integers(0, 64 * 64 * 2 + 8), eye=st.integers(0, 255),
+       index=st.integers(0, 8), extra=st.integers(-8, 8))
+def test_a_response_with_mutated_fields_never_breaks_the_scheduler(status, tile, n_rgb, n_depth, eye, index, extra):
+    """A response header with its tile, lengths, status and eye mutated (and a body of about the size it says)
+    is refused, or it reaches the scheduler, which takes it or ignores it but never raises."""
+    head = struct.pack("<4sHHQQB3x4I3fII", b"IXRF", p.VERSION, status, index, 0, eye, *tile, 1.0, 2.0, 3.0,
+                       n_rgb, n_depth)
+    body = bytes(max(0, n_rgb + n_depth + (extra if extra < 0 or n_rgb == 0 else 0)))
+    try:
+        r = p.decode_response(head + body)
+    except p.ProtocolError:
+        return
+    s = Scheduler(SchedulerConfig(), [View(64, 32, (50.0, 50.0, 32.0, 16.0))] * 2)
+    s.add_renderer("r")
+    s.issue(0.0, [np.eye(4)] * 2)
+    s.complete("r", r, 0.01)
+    s.expire(100.0)
+
+
+_json_values = st.recursive(st.none() | st.booleans() | st.integers(-2**70, 2**70) | st.floats() | st.text(max_size=8),
+                            lambda c: st.lists(c, max_size=20) | st.dictionaries(st.text(max_size=8), c, max_size=4),
+                            max_leaves=40)
+
+
+def _valid_client_messages():
+    proj = np.asarray(gl_projection(Intrinsics(80.0, 80.0, 80.0, 60.0, 160, 120), 0.1, 100.0)).T.reshape(-1).tolist()
+    eye = np.eye(4).reshape(-1).tolist()
+    return [{"type": "hello", "version": 1, "token": "t", "stats": False,
+             "eyes": [{"viewport": [0, 0, 160, 120], "projection": proj}] * 2},
+            {"type": "pose", "seq": 3, "t": 1.5, "eyes": [eye, eye]},
+            {"type": "move", "asset": "cube", "translation": [0, 1, 0], "rotation": [0, 0, 0, 1], "scale": 0.5}]
+
+
+def _paths(v, prefix=()):
+    yield prefix
+    if isinstance(v, dict):
+        for k, x in v.items():
+            yield from _paths(x, (*prefix, k))
+    elif isinstance(v, list):
+        for i, x in enumerate(v[:3]):
+            yield from _paths(x, (*prefix, i))
+
+
+@settings(max_examples=600, deadline=None)
+@given(st.data())
+def test_valid_client_json_with_any_value_mutated_decodes_or_is_refused(data):
+    """Valid hello, pose and move messages with one value anywhere in them replaced by any JSON value: a
+    ProtocolError or a message whose fields have the documented types and bounds."""
+    msg = data.draw(st.sampled_from(_valid_client_messages()))
+    path = data.draw(st.sampled_from([q for q in _paths(msg) if q]), label="path")
+    target = msg
+    for k in path[:-1]:
+        target = target[k]
+    target[path[-1]] = data.draw(_json_values, label="value")
+    try:
+        text = json.dumps(msg)
+    except ValueError:
+        return
+    try:
+        m = p.decode_client(text)
+    except p.ProtocolError:
+        return
+    if isinstance(m, p.Hello):
+        assert 1 <= len(m.eyes) <= 2 and all(1 <= min(e.viewport[2:]) and max(e.viewport[2:]) <= p.MAX_SIDE
+                                              for e in m.eyes)
+        from instantxr.encoder.server import Session, SessionConfig
+
+        Session(SessionConfig("t", "r", eye_width=64)).on_hello(m)  # shapes a stream without raising
+    elif isinstance(m, p.Pose):
+        assert all(np.isfinite(e).all() and e.shape == (4, 4) for e in m.eyes) and m.seq >= 0
