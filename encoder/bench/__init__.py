@@ -1,0 +1,1 @@
+"""Benchmarks of the encoder: run with `python -m instantxr.encoder.bench.NAME`."""
