@@ -52,4 +52,6 @@ def load(path: Path, device="cpu"):
     field = RadianceField(state["aabb"], FieldConfig(**state["field_config"]))
     field.load_state_dict(state["field"])
     grid = OccupancyGrid.from_state(state["grid"])
-    return field.to(device).eval(), grid.to(device), RenderConfig(**state["render_config"]), state
+    known = {f.name for f in dataclasses.fields(RenderConfig)}  # a model saved with a since-removed option loads
+    rcfg = RenderConfig(**{k: v for k, v in state["render_config"].items() if k in known})
+    return field.to(device).eval(), grid.to(device), rcfg, state

@@ -23,7 +23,6 @@ class RenderConfig:
     min_transmittance: float = 1e-4  # inference: a ray this opaque is finished (early termination)
     near: float = 0.05  # no sample closer than this to the camera (scene units)
     chunk: int = 1 << 14  # inference: rays per batch (bounds memory)
-    cull_transmittance: float = 0.0  # training: if > 0, samples behind this much opacity get no gradient pass
 
 
 @dataclass
@@ -50,13 +49,6 @@ def render_train(field: RadianceField, grid: OccupancyGrid, rays_o: Tensor, rays
     ray_idx, t0, t1, _ = march(rays_o, rays_d, near, far, step, grid.occupied, field.aabb, jitter, k0, cfg.n_steps)
     t_mid = 0.5 * (t0 + t1)
     x = rays_o[ray_idx] + rays_d[ray_idx] * t_mid[:, None]
-    if cfg.cull_transmittance > 0 and ray_idx.numel():
-        # A cheap density-only pass finds the samples hidden behind opaque ones; only the
-        # visible ones get the full forward and backward pass (nerfacc's trick).
-        with torch.no_grad():
-            _, trans = render_weight_from_density(t0, t1, field.density(x), ray_idx)
-        vis = trans > cfg.cull_transmittance
-        ray_idx, t0, t1, t_mid, x = ray_idx[vis], t0[vis], t1[vis], t_mid[vis], x[vis]
     sigma, rgb = field(x, rays_d[ray_idx])
     w, _ = render_weight_from_density(t0, t1, sigma, ray_idx)
     opacity = accumulate(w, None, ray_idx, n)

@@ -5,9 +5,9 @@ import shutil
 
 import numpy as np
 import pytest
+from align import camera_centre_errors
 from PIL import Image
 
-from instantxr.renderer.align import camera_centre_errors
 from instantxr.renderer.artifact import ArtifactError, read_manifest, read_transforms
 from instantxr.renderer.reconstruct import ReconstructOptions, reconstruct
 
