@@ -45,6 +45,18 @@ def wait_for(url: str, ok, timeout: float, procs: list[subprocess.Popen]) -> dic
     raise TimeoutError(f"{url}: not ready after {timeout:.0f} s")
 
 
+def stop_all(procs: list[subprocess.Popen], grace: float = 10.0) -> None:
+    """SIGTERM to every process still running, then SIGKILL to any that has not exited after `grace`."""
+    for pr in procs:
+        if pr.poll() is None:
+            pr.terminate()
+    for pr in procs:
+        try:
+            pr.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            pr.kill()
+
+
 def up(scene: Path | None, renderers: int, host: str = "127.0.0.1", port: int = 8080, eye_width: int = 640,
        fps: float = 30.0, mode: str = "frames", synthetic_ms: float | None = None,
        device: str = "cpu", ready_timeout: float = 120.0, on_ready=None, stop_after: float | None = None) -> int:
@@ -84,13 +96,6 @@ def up(scene: Path | None, renderers: int, host: str = "127.0.0.1", port: int = 
             print(f"up: {pr.args[2]} exited with status {pr.returncode}", file=sys.stderr)
         return 1 if dead and not stopping else 0
     finally:
-        for pr in procs:
-            if pr.poll() is None:
-                pr.terminate()
-        for pr in procs:
-            try:
-                pr.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                pr.kill()
+        stop_all(procs)
         for s, h in old.items():
             signal.signal(s, h)

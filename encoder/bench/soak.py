@@ -24,6 +24,8 @@ from pathlib import Path
 import numpy as np
 from aiohttp import ClientSession, WSMsgType
 
+from ..up import stop_all
+
 TOKEN, RTOKEN = "soak-token", "soak-renderer-token"
 
 
@@ -121,13 +123,7 @@ async def soak(seconds: float, calm: float) -> dict:
         stop.set()
         await asyncio.gather(*viewers, return_exceptions=True)
     finally:
-        for pr in procs:
-            pr.terminate()
-        for pr in procs:
-            try:
-                pr.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                pr.kill()
+        stop_all(procs)
     return summarise(samples, seconds, calm)
 
 
