@@ -166,6 +166,8 @@ class Session:
         width, height = sum(v.width for v in views), max(v.height for v in views)
         self.shape = (height, width)
         self.video = H264Encoder(width, height, self.cfg.fps, self.cfg.preset, self.cfg.crf)
+        if old is None:  # said once: which encoder runs matters (NVENC replaces libx264 when it opens)
+            print(f"encoder: H.264 by {self.video.name}", file=sys.stderr, flush=True)
         self.video.encode(np.zeros((height, width, 3), np.uint8), key=True)  # learns the codec string
         self.projections = projections
         self.stream_config = p.config_message(self.video.codec_string, self.video.width, self.video.height,

@@ -46,6 +46,9 @@ class H264Encoder:
         self.ctx.pix_fmt = "yuv420p"
         self.ctx.time_base = Fraction(1, 1000)
         self.ctx.framerate = Fraction(round(fps * 1000), 1000)
+        # The same colour signalling as VUI, through FFmpeg's fields, which NVENC writes into its VUI too
+        # (it has no x264-params): ISO/IEC 23091-2 codes for BT.709 primaries, sRGB transfer, BT.601 matrix.
+        self.ctx.color_primaries, self.ctx.color_trc, self.ctx.colorspace, self.ctx.color_range = 1, 13, 6, 1
         if name == "libx264":
             self.ctx.options = {"preset": preset, "tune": "zerolatency", "crf": str(crf),
                                 "x264-params": "repeat-headers=1:keyint=100000:min-keyint=100000:scenecut=0:" + VUI}

@@ -289,3 +289,21 @@ def test_the_renderers_scene_says_where_a_desktop_viewer_starts(port):
     assert p.parse_start(p.start_header(start)) == start
     with pytest.raises(p.ProtocolError, match="five finite numbers"):
         p.parse_start("1,2,3,inf,0")
+
+
+@pytest.mark.parametrize("through", ["x264-params", "codec fields alone"])
+def test_the_stream_says_how_its_colours_were_made(through):
+    """Without colour signalling a browser assumes BT.709 and greens come out 15% dark. NVENC takes no
+    x264-params: the codec context's own colour fields must say it too (checked here on libx264 with its
+    x264-params removed, as NVENC has none; no GPU here to run NVENC itself)."""
+    import av
+
+    from instantxr.encoder.video import H264Encoder
+
+    enc = H264Encoder(64, 48, codec="libx264")
+    if through != "x264-params":
+        enc.ctx.options = {"preset": "ultrafast", "tune": "zerolatency"}
+    data, key = enc.encode(np.zeros((48, 64, 3), np.uint8), key=True)
+    dec = av.CodecContext.create("h264", "r")
+    assert key and dec.decode(av.Packet(data)) + dec.decode(None)
+    assert (dec.color_primaries, dec.color_trc, dec.colorspace, dec.color_range) == (1, 13, 6, 1)
