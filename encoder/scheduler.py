@@ -15,7 +15,10 @@ Nothing waits forever: a frame has a deadline from the moment it is issued (befo
 known, `first_frame_s`). A request still unanswered at its frame's deadline is taken back, its frame
 given up, and its renderer counted as stalled: it gets no new work until it answers something, and
 the requests it still holds for later frames go to the other renderers while those frames can still
-make it (a hung GPU thread behind a daemon that still answers pings looks exactly like this).
+make it (a hung GPU thread behind a daemon that still answers pings looks exactly like this). A stalled
+renderer holding nothing is given one frame on probation after a backoff (1 s, doubling to 30 s): a
+renderer that was only slow for a moment comes back (all of them may have been), a hung one costs one
+frame per backoff.
 """
 
 from __future__ import annotations
@@ -73,7 +76,9 @@ class Scheduler:
     _turn: int = 0
     _latencies: list = field(default_factory=list)  # seconds from issue to completion, recent frames
     _render_ms: dict[str, float] = field(default_factory=dict)  # renderer -> moving average of its render time
-    _stalled: set = field(default_factory=set)  # renderers that missed a deadline and have not answered since
+    _stalled: dict = field(default_factory=dict)  # renderer that missed a deadline -> when it may try again
+    _backoff: dict = field(default_factory=dict)  # renderer -> its next probation wait (s), reset by an answer
+    now: float = 0.0  # the latest clock the scheduler was given
     reissued: int = 0  # requests moved from a stalled renderer to another
     expired: int = 0  # frames given up at their deadline
 
@@ -81,7 +86,7 @@ class Scheduler:
         """A re-shaped stream keeps what it learnt of its renderers' pace (a cold start again would make
         every frame wait `first_frame_s`)."""
         self._latencies, self._render_ms = list(old._latencies), dict(old._render_ms)
-        self._stalled = set(old._stalled)
+        self._stalled, self._backoff = dict(old._stalled), dict(old._backoff)
 
     @property
     def interval(self) -> float:
@@ -96,7 +101,8 @@ class Scheduler:
         """A renderer left: the frames it owed are abandoned. Returns their indices (cancel them downstream)."""
         keys = self._load.pop(rid, set())
         self._render_ms.pop(rid, None)
-        self._stalled.discard(rid)
+        self._stalled.pop(rid, None)
+        self._backoff.pop(rid, None)
         if rid in self._order:
             self._order.remove(rid)
         lost = sorted({k[0] for k in keys})
@@ -109,9 +115,9 @@ class Scheduler:
     def capacity(self, rid: str) -> int:
         """Requests this renderer may hold: the pipelined cap, or one frame's worth if it is slow; none while
         it is stalled."""
-        if rid in self._stalled:
-            return 0
         one_frame = len(self.views)
+        if rid in self._stalled:  # on probation: one frame, once its backoff is over and it holds nothing
+            return one_frame if self.now >= self._stalled[rid] and not self._load[rid] else 0
         if self._render_ms.get(rid, 0.0) > self.cfg.pipeline_below_ms:
             return one_frame
         return max(self.cfg.in_flight, one_frame)
@@ -129,6 +135,7 @@ class Scheduler:
     def issue(self, now: float, eyes_c2w: list[np.ndarray], pose_seq: int = 0, client_ms: float = 0.0,
               scene_time: float = 0.0) -> list[tuple[str, FrameRequest]]:
         """One frame from the newest pose: the requests to send, or [] if no renderer has room."""
+        self.now = now
         free = self._free()
         if self.cfg.mode == "tiles":
             parts = [(e, t) for e, v in enumerate(self.views) for t in self._tiles(v, max(len(free), 1))]
@@ -161,12 +168,14 @@ class Scheduler:
     def expire(self, now: float) -> tuple[list[tuple[str, FrameRequest]], list[int]]:
         """Take back what is overdue. Returns the requests to send again (moved off stalled renderers) and
         the frames given up (cancel them downstream)."""
+        self.now = now
         lost = sorted(i for i, f in self._frames.items() if now > self.deadline(i))
         for i in lost:
             self._frames.pop(i)
             for rid, keys in self._load.items():
                 if any(k[0] == i for k in keys):
-                    self._stalled.add(rid)
+                    wait = self._backoff.get(rid, 1.0)
+                    self._stalled[rid], self._backoff[rid] = now + wait, min(2 * wait, 30.0)
                     keys -= {k for k in keys if k[0] == i}
         self.expired += len(lost)
         return self._reissue_from_stalled(), lost
@@ -175,7 +184,7 @@ class Scheduler:
         out = []
         for rid in list(self._stalled):
             for key in sorted(self._load.get(rid, ())):
-                free = self._free()
+                free = [r for r in self._free() if r not in self._stalled]
                 if not free:
                     return out
                 self._load[rid].discard(key)
@@ -199,7 +208,8 @@ class Scheduler:
         """A response arrived; returns the frame once all its parts are in (None otherwise, or if it failed)."""
         key = (r.index, r.eye, tuple(r.tile))
         load = self._load.get(rid)
-        self._stalled.discard(rid)  # it answered: it is alive, whatever the answer is
+        self._stalled.pop(rid, None)  # it answered: it is alive, whatever the answer says
+        self._backoff.pop(rid, None)
         if load is None or key not in load:
             return None  # not ours (a lost renderer's late answer, or a duplicate)
         load.discard(key)

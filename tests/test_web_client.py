@@ -197,7 +197,7 @@ def test_the_client_reconnects_after_the_encoder_dies_and_stops_when_the_session
         enc.wait()
         wait_phase("reconnecting")
         time.sleep(1.0)
-        enc = subprocess.Popen(enc_args)
+        enc = subprocess.Popen(enc_args, env=env)
         wait_phase("resumed")
         enc.send_signal(signal.SIGTERM)
         assert driver.wait(timeout=60) == 0, (out / "result.json").read_text()

@@ -138,3 +138,37 @@ def test_simulated_tiles_mode():
 def test_simulated_renderer_death_keeps_order():
     r = simulate(4, "frames", kill_at=5.0)  # 5 s with 4 renderers, then 15 s with 3
     assert r["violations"] == 0 and r["fps"] >= 0.9 * (5 * 40 + 15 * 30) / 20, r
+
+
+def test_renderers_that_all_missed_a_deadline_come_back_on_probation():
+    """A stalled renderer gets no work until it answers; one holding nothing could never answer again, so
+    after a backoff it gets one frame on probation. Before that, a moment of load that made every renderer
+    miss a deadline stopped the stream for good (seen in the browser tests on a busy machine)."""
+    s = Scheduler(SchedulerConfig(fps=30.0, first_frame_s=0.5), VIEWS)
+    for r in ("a", "b"):
+        s.add_renderer(r)
+    sent = s.issue(0.0, POSE) + s.issue(0.0, POSE)
+    assert {rid for rid, _ in sent} == {"a", "b"}
+    _, lost = s.expire(1.0)  # both frames are late: both renderers stalled
+    assert lost == [0, 1] and s.stalled("a") and s.stalled("b")
+    assert s.issue(1.5, POSE) == [], "no work inside the backoff"
+    probe = s.issue(2.1, POSE)  # 1 s after the stall: one frame each on probation, and no more
+    (rid,) = {r for r, _ in probe}
+    (other,) = {r for r, _ in s.issue(2.1, POSE)} - {rid}
+    assert s.issue(2.1, POSE) == []
+    for _, q in probe:
+        s.complete(rid, answer(q), 2.2)
+    assert not s.stalled(rid) and len(s.issue(2.3, POSE)) == 2, "it answered: back to full work"
+
+
+def test_a_renderer_that_never_answers_is_tried_less_and_less_often():
+    s = Scheduler(SchedulerConfig(fps=30.0, first_frame_s=0.5), VIEWS)
+    s.add_renderer("hung")
+    tries, t = [], 0.0
+    while t < 120.0:
+        if s.issue(t, POSE):
+            tries.append(t)
+        s.expire(t)
+        t += 0.05
+    gaps = np.diff(tries)
+    assert len(tries) < 12 and gaps[-1] >= 29.0 and all(b >= a for a, b in zip(gaps, gaps[1:], strict=False))
