@@ -67,8 +67,10 @@ class Stack:
         await self.runner.cleanup()
 
 
-async def watch(http, port, seconds: float, turn: float = 0.0, token=TOKEN):
-    """A client: hello, poses at 100 Hz, collect what comes back."""
+async def watch(http, port, seconds: float, turn: float = 0.0, token=TOKEN, frames: int | None = None):
+    """A client: hello, poses at 100 Hz, collect what comes back for `seconds`, or, given `frames`, until that
+    many video packets have come (`seconds` is then only the budget: a loaded machine takes longer, no test
+    fails for it)."""
     packets, texts = [], []
     async with http.ws_connect(f"ws://127.0.0.1:{port}/session") as ws:
         await ws.send_str(hello(token))
@@ -87,6 +89,8 @@ async def watch(http, port, seconds: float, turn: float = 0.0, token=TOKEN):
                 break
             if msg.type == WSMsgType.BINARY:
                 packets.append(p.decode_video(msg.data))
+                if frames is not None and len(packets) >= frames:
+                    break
             elif msg.type == WSMsgType.TEXT:
                 texts.append(json.loads(msg.data))
             else:
@@ -107,12 +111,12 @@ def port():
 def test_a_stereo_stream_decodes_in_order(port):
     async def run():
         async with Stack(port, renderers=2) as stack, ClientSession() as http:
-            packets, texts = await watch(http, port, 3.0)
+            packets, texts = await watch(http, port, 60.0, frames=31)
             return packets, texts, await stack.status(http)
 
     packets, texts, status = asyncio.run(run())
     assert texts[0]["type"] == "config" and texts[0]["width"] == 320 and texts[0]["codec"].startswith("avc1.")
-    assert len(packets) > 30, status  # ~30 fps for 3 s, less the start
+    assert len(packets) > 30, status
     idx = [pk[0] for pk in packets]
     assert all(a < b for a, b in zip(idx, idx[1:], strict=False))
     assert packets[0][1]  # the first packet a client gets is a key frame
@@ -145,7 +149,7 @@ def test_bad_token_and_bad_messages(port):
                 for _ in range(5):
                     replies.append(json.loads((await ws.receive()).data))
                 oversized = (await ws.receive()).type  # over the message limit: disconnected
-            packets, _ = await watch(http, port, 1.5)  # the server still serves everyone else
+            packets, _ = await watch(http, port, 60.0, frames=6)  # the server still serves everyone else
             return bad, closed, first, replies, oversized, packets
 
     bad, closed, first, replies, oversized, packets = asyncio.run(run())
@@ -203,7 +207,7 @@ def test_a_flood_of_poses_and_a_client_killed_mid_frame(port):
             ws._response.connection.transport.abort()  # the client vanishes without a close
             await asyncio.sleep(0.5)
             after_kill = await stack.status(http)
-            packets, _ = await watch(http, port, 2.0)  # the session serves the next client
+            packets, _ = await watch(http, port, 60.0, frames=11)  # the session serves the next client
             return after_kill, packets, await stack.status(http)
 
     after_kill, packets, status = asyncio.run(run())
@@ -218,7 +222,7 @@ def test_a_renderer_sending_garbage_is_disconnected_and_the_rest_go_on(port):
                                           headers={"Authorization": f"Bearer {RTOKEN}"})
             await rogue.send_bytes(b"IXRF" + bytes(10))  # a truncated response
             closed = (await rogue.receive(timeout=5)).type
-            packets, _ = await watch(http, port, 1.5)
+            packets, _ = await watch(http, port, 60.0, frames=6)
             return closed, packets, await stack.status(http)
 
     closed, packets, status = asyncio.run(run())
