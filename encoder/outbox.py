@@ -23,7 +23,6 @@ class Outbox:
         self._queue: deque[bytes | str] = deque()
         self._bytes = 0
         self._wake = asyncio.Event()
-        self.refused = 0  # messages that did not fit
         self.dead = False
         self._task: asyncio.Task | None = None
 
@@ -34,7 +33,6 @@ class Outbox:
     def offer(self, msg: bytes | str) -> bool:
         """Queue `msg` unless the queue is full (or the peer is dead); False when it was refused."""
         if self.dead or len(self._queue) >= self.max_messages or self._bytes + len(msg) > self.max_bytes:
-            self.refused += 1
             return False
         self._queue.append(msg)
         self._bytes += len(msg)

@@ -169,13 +169,14 @@ class Scheduler:
         """Take back what is overdue. Returns the requests to send again (moved off stalled renderers) and
         the frames given up (cancel them downstream)."""
         self.now = now
-        lost = sorted(i for i, f in self._frames.items() if now > self.deadline(i))
+        wait = self.typical_latency + self.cfg.deadline_frames * self.interval  # deadline(i) - issued, for all i
+        lost = sorted(i for i, f in self._frames.items() if now > f.issued + wait)
         for i in lost:
             self._frames.pop(i)
             for rid, keys in self._load.items():
                 if any(k[0] == i for k in keys):
-                    wait = self._backoff.get(rid, 1.0)
-                    self._stalled[rid], self._backoff[rid] = now + wait, min(2 * wait, 30.0)
+                    backoff = self._backoff.get(rid, 1.0)
+                    self._stalled[rid], self._backoff[rid] = now + backoff, min(2 * backoff, 30.0)
                     keys -= {k for k in keys if k[0] == i}
         self.expired += len(lost)
         return self._reissue_from_stalled(), lost

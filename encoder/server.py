@@ -98,7 +98,7 @@ class Viewer:
         self.key_asked = -1e9  # when it last caused a key frame (at most one a second per viewer)
         self.dropped = 0
         self.bucket = TokenBucket(cfg.message_hz, cfg.message_hz / 4)
-        self.decoded = 0  # messages decoded (the rate limit's effect, for /status and tests)
+        self.decoded = 0  # messages decoded (what the rate limit let through)
         self.pending: str | bytes | None = None  # its newest message over the rate limit, handled later
 
 
@@ -253,20 +253,19 @@ class Session:
             v.needs_key = True
 
     # -- renderers --------------------------------------------------------------------------------------
-    def learn_start(self, start: dict) -> bool:
-        """A renderer's scene says where a desktop viewer begins (the encoder itself has no scene); True when
-        that changes the stream's config, which clients already watching are then sent again."""
+    def learn_start(self, start: dict) -> None:
+        """A renderer's scene says where a desktop viewer begins (the encoder itself has no scene); the first
+        one to say so changes the stream's config, which clients already watching are then sent again."""
         if self.start is not None:
-            return False
+            return
         self.start = start
         if self.video is None:
-            return False
+            return
         self.stream_config = p.config_message(self.video.codec_string, self.video.width, self.video.height,
                                               self.projections, start)
         self.want_key = True  # a client reconfigures its decoder on a config: it needs a key frame next
         for v in list(self.viewers.values()):
             self.send_control(v, self.stream_config)
-        return True
 
     def add_renderer(self, outbox: Outbox) -> str:
         rid = f"r{next(self._ids)}"
@@ -411,6 +410,10 @@ def draw_overlay(frame) -> np.ndarray:
     return img
 
 
+def _bearer(request: web.Request) -> str:
+    return request.headers.get("Authorization", "").removeprefix("Bearer ")
+
+
 def _outbox(request: web.Request, ws: web.WebSocketResponse, cfg: SessionConfig, **limits) -> Outbox:
     transport = request.transport
 
@@ -489,8 +492,7 @@ async def client_ws(request: web.Request) -> web.StreamResponse:
 
 async def renderer_ws(request: web.Request) -> web.StreamResponse:
     session: Session = request.app[SESSION]
-    given = request.headers.get("Authorization", "").removeprefix("Bearer ")
-    if not token_ok(given, session.cfg.renderer_token):
+    if not token_ok(_bearer(request), session.cfg.renderer_token):
         return web.Response(status=401, text="bad renderer token\n")
     if request.headers.get(p.START_HEADER):
         try:
@@ -526,7 +528,7 @@ async def healthz(request: web.Request) -> web.Response:
 
 async def status(request: web.Request) -> web.Response:
     session: Session = request.app[SESSION]
-    given = request.headers.get("Authorization", "").removeprefix("Bearer ")
+    given = _bearer(request)
     if not (token_ok(given, session.cfg.token) or token_ok(given, session.cfg.renderer_token)):
         return web.Response(status=401, text="/status needs Authorization: Bearer TOKEN (/healthz does not)\n")
     return web.json_response(session.status())

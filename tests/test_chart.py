@@ -90,13 +90,13 @@ def test_the_rendered_configuration_is_what_the_operator_reads(tmp_path):
     if not OPERATOR.exists():
         pytest.skip(f"{OPERATOR} not built (make deps)")
     cfg = tmp_path / "config.yaml"
-    cfg.write_text(find(render("renderer.tolerations[0].key=gpu", "renderer.tolerations[0].operator=Exists"),
-                        "ConfigMap")["data"]["config.yaml"])
+    cfg.write_text(find(render("renderer.tolerations[0].key=gpu", "renderer.tolerations[0].operator=Exists",
+                               "fetch.allowPrivateNetworks=true"), "ConfigMap")["data"]["config.yaml"])
     r = subprocess.run([str(OPERATOR), "--config", str(cfg), "--check-config"], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     seen = yaml.safe_load(r.stdout)
     assert seen["tolerations"] == [{"key": "gpu", "operator": "Exists"}] and seen["networkPolicies"] is True
-    assert "fetchAllowPrivateNetworks" not in seen, "false (the default) is omitted: the operator read it"
+    assert seen["fetchAllowPrivateNetworks"] is True, "the operator reads the chart's fetch switch"
     cfg.write_text("rendererImage: x\nrendererImagee: y\n")
     r = subprocess.run([str(OPERATOR), "--config", str(cfg), "--check-config"], capture_output=True, text=True)
     assert r.returncode == 2 and "rendererImagee" in r.stderr, "a mistyped key in the config file is refused"

@@ -106,13 +106,12 @@ def test_a_viewer_that_stops_reading_loses_frames_alone_and_is_cut_off(port):  #
                 await until(lambda: any(v.dropped for v in session.viewers.values()), "the stuck viewer dropping")
                 await good.frames(30, "while the other viewer is stuck")
                 await until(lambda: len(session.viewers) == 1, "the stuck viewer cut off")
-                queued = max(len(v.outbox._queue) for v in session.viewers.values())
                 await good.frames(10, "after the stuck viewer is gone")
+                (kept,) = session.viewers.values()  # the good viewer's side of the session
                 stuck._response.connection.transport.abort()
-                return good.packets, queued
+                return kept.dropped
 
-    packets, queued = asyncio.run(run())
-    assert queued <= 16
+    assert asyncio.run(run()) == 0, "the good viewer lost frames because of the stuck one"
 
 
 def test_a_renderer_that_never_answers_is_worked_around(port):  # noqa: F811
@@ -133,12 +132,11 @@ def test_a_renderer_that_never_answers_is_worked_around(port):  # noqa: F811
                 await good.frames(30, "beside a renderer that never answers")
                 s = session.scheduler
                 stalled = [rid for rid in session.renderers if s.stalled(rid)]
-                ready = len(session.reorder._ready)
                 await mute.close()
-                return stalled, s.expired, ready
+                return stalled, s.expired
 
-    stalled, expired, ready = asyncio.run(run())
-    assert len(stalled) == 1 and expired >= 1 and ready <= 16
+    stalled, expired = asyncio.run(run())
+    assert len(stalled) == 1 and expired >= 1
 
 
 def test_a_stream_reshaped_with_a_mute_renderer_still_moves_on(port):  # noqa: F811

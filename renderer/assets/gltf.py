@@ -167,13 +167,17 @@ def _sample(c: Channel, time: float) -> np.ndarray:
 class _Doc:
     """One parsed glTF document: the JSON plus its loaded buffers."""
 
-    def __init__(self, name: str, gltf: dict, buffers: list[bytes]):
-        self.name, self.j, self.buffers = name, gltf, buffers
+    def __init__(self, name: str, gltf: dict, folder: Path | None = None):
+        self.name, self.j, self.folder = name, gltf, folder
+        self.buffers: list[bytes] = []
         # What this document may still decode to, checked before allocating: its arrays in proportion to
         # the data it carries (a 276-byte file cannot ask for 800 MB), its textures up to a fixed total.
-        self.budget = {"arrays": (16 << 20) + ARRAY_BYTES_PER_FILE_BYTE * sum(len(b) for b in buffers),
-                       "pixels": MAX_PIXEL_BYTES}
+        self.budget = {"arrays": 16 << 20, "pixels": MAX_PIXEL_BYTES}
         self._images: dict[int, np.ndarray] = {}  # decoded once, however many primitives use a texture
+
+    def add_buffer(self, data: bytes) -> None:
+        self.buffers.append(data)
+        self.budget["arrays"] += ARRAY_BYTES_PER_FILE_BYTE * len(data)
 
     def spend(self, nbytes: int, what: str, kind: str = "arrays") -> None:
         if nbytes > self.budget[kind]:
@@ -264,7 +268,7 @@ def _uri_bytes(doc: _Doc, uri: str) -> bytes:
             doc.fail("a data URI is not valid base64")
     if "://" in uri:
         doc.fail(f"external URI {uri!r} is not fetched; embed it or ship it beside the .gltf")
-    path = beside(getattr(doc, "folder", None), uri)
+    path = beside(doc.folder, uri)
     if path is None:
         doc.fail(f"file {uri!r} not found beside the model")
     if path.stat().st_size > MAX_FILE_BYTES:
@@ -337,18 +341,14 @@ def load(path: str | Path, name: str | None = None) -> Model:
     missing = set(gltf.get("extensionsRequired", [])) - SUPPORTED_REQUIRED
     if missing:
         raise AssetError(f"{name}: requires unsupported extension(s) {', '.join(sorted(missing))}")
-    loader = _Doc(name, gltf, [])
-    loader.folder = path.parent
-    buffers = []
+    doc = _Doc(name, gltf, path.parent)
     for i, b in enumerate(gltf.get("buffers", [])):
         if "uri" in b:
-            buffers.append(_uri_bytes(loader, b["uri"]))
+            doc.add_buffer(_uri_bytes(doc, b["uri"]))
         elif i == 0 and binary is not None:
-            buffers.append(binary)
+            doc.add_buffer(binary)
         else:
-            loader.fail(f"buffers[{i}] has no data")
-    doc = _Doc(name, gltf, buffers)
-    doc.folder = path.parent
+            doc.fail(f"buffers[{i}] has no data")
     try:
         return _build(doc)
     except AssetError:
@@ -399,8 +399,10 @@ def _build(doc: _Doc) -> Model:
 def _triangles(doc: _Doc, mode: int, idx: np.ndarray) -> np.ndarray | None:
     if mode == 4:
         return idx[: len(idx) // 3 * 3]
-    if mode not in (5, 6) or len(idx) < 3:
-        return None if mode not in (5, 6) else np.zeros(0, np.uint32)  # points and lines: nothing to draw
+    if mode not in (5, 6):
+        return None  # points and lines: nothing to draw in a composite
+    if len(idx) < 3:
+        return np.zeros(0, np.uint32)
     doc.spend(len(idx) * 12, "a triangle strip or fan")
     i = np.arange(len(idx) - 2)
     if mode == 5:  # strip: every other triangle flipped to keep the winding
