@@ -119,6 +119,7 @@ class Session:
         self.pose_arrival: dict[tuple, tuple] = {}  # (seq, client ms) -> (monotonic, epoch, client) arrival
         self.last_seq: dict[object, int] = {}  # client -> its newest pose sequence (sequences are per client)
         self.pose_times: deque = deque(maxlen=256)  # monotonic arrival of recent poses (the pose rate)
+        self.poses_received = 0
         self._ids = itertools.count()
         self._out: deque = deque()  # released frames waiting for the encoder thread (newest 2 kept)
         self._out_ready = asyncio.Event()
@@ -177,6 +178,7 @@ class Session:
         """The newest pose from any client drives the stream; a client's stale (reordered) pose does not."""
         now = self.clock()
         self.pose_times.append(now)
+        self.poses_received += 1
         if pose.seq > self.last_seq.get(client, -1):
             self.last_seq[client] = pose.seq
             self.pose = pose
@@ -384,6 +386,7 @@ class Session:
                                                 "eye_positions": [e[:3, 3].round(5).tolist() for e in self.pose.eyes]}
         return {
             **self.health(),
+            "poses_received": self.poses_received,
             "pose_hz": round((len(poses) - 1) / (poses[-1] - poses[0]), 1) if len(poses) > 2 else 0.0,
             "last_pose": last,
             "delivered_fps": round(len(recent) / span, 2) if span > 0 else 0.0,

@@ -168,12 +168,10 @@ const scenarios = {
     await page.evaluate(() => window.__xrDevice.position.set(0.3, 1.6, -0.2)); // step and turn: poses follow
     await turnHead(page, 20);
     const n = (await snapshot(page)).summary.shown;
-    const sent0 = (await snapshot(page)).posesSent;
-    const t0 = Date.now();
     await until(page, (k) => window.instantxr.stats.shown >= k + 4, n, 30000, 'frames after moving');
     await page.screenshot({ path: join(out, 'xr.png') });
     const s = await snapshot(page);
-    return { ...s, poseRateHz: ((s.posesSent - sent0) * 1000) / (Date.now() - t0), ipd: IPD };
+    return { ...s, ipd: IPD };
   },
 
   /** Freeze the picture, turn the head: the frozen frame must stay put in the world (move on screen). */
