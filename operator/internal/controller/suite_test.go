@@ -12,6 +12,7 @@ import (
 	"os"
 	"os/exec"
 	"path/filepath"
+	"sync"
 	"testing"
 	"time"
 
@@ -34,7 +35,8 @@ var (
 	k8s      client.Client // as a user would talk to the API server
 	operator client.Client // as the operator's reconcilers do: through its cache
 	scheme   = runtime.NewScheme()
-	probe    = &localProbe{}
+	probe    = &localProbe{asked: map[string]int{}}
+	clock    = &testClock{}
 	noAssets bool // KUBEBUILDER_ASSETS unset: every test here says it is skipped, none passes silently
 )
 
@@ -45,14 +47,48 @@ func needEnvtest(t *testing.T) {
 	}
 }
 
-// localProbe points the session controller at encoders the tests run on loopback.
-type localProbe struct{ url string }
+// localProbe points the session controller at encoders the tests run on loopback, and counts how often
+// each session was asked (a test waits for reconcile passes, not for time to go by).
+type localProbe struct {
+	url   string
+	mu    sync.Mutex
+	asked map[string]int
+}
 
 func (p *localProbe) Activity(ctx context.Context, x *v1.XRSession) (Activity, error) {
+	p.mu.Lock()
+	p.asked[x.Namespace+"/"+x.Name]++
+	p.mu.Unlock()
 	if p.url == "" {
 		return Activity{}, fmt.Errorf("no encoder for %s", x.Name)
 	}
 	return HTTPProbe{BaseURL: func(*v1.XRSession) string { return p.url }}.Activity(ctx, x)
+}
+
+// times is how often the session has been asked who is watching.
+func (p *localProbe) times(ns, name string) int {
+	p.mu.Lock()
+	defer p.mu.Unlock()
+	return p.asked[ns+"/"+name]
+}
+
+// testClock is the session controller's clock: real time plus what the tests skip ahead (an idle timeout
+// passes when a test says so, not after a wall-clock wait).
+type testClock struct {
+	mu     sync.Mutex
+	offset time.Duration
+}
+
+func (c *testClock) Now() time.Time {
+	c.mu.Lock()
+	defer c.mu.Unlock()
+	return time.Now().Add(c.offset)
+}
+
+func (c *testClock) Advance(d time.Duration) {
+	c.mu.Lock()
+	defer c.mu.Unlock()
+	c.offset += d
 }
 
 func TestMain(m *testing.M) {
@@ -91,7 +127,7 @@ func TestMain(m *testing.M) {
 	utilruntime.Must((&SceneReconciler{Client: mgr.GetClient(), Scheme: scheme, Recorder: rec, Config: conf}).
 		SetupWithManager(mgr))
 	utilruntime.Must((&XRSessionReconciler{Client: mgr.GetClient(), Scheme: scheme, Recorder: rec, Config: conf,
-		Probe: probe, PollInterval: 200 * time.Millisecond}).SetupWithManager(mgr))
+		Probe: probe, Now: clock.Now, PollInterval: 200 * time.Millisecond}).SetupWithManager(mgr))
 	ctx, cancel := context.WithCancel(context.Background())
 	go func() { utilruntime.Must(mgr.Start(ctx)) }()
 

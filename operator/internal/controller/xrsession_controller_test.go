@@ -225,6 +225,29 @@ func watchSession(t *testing.T, base, token string) *websocket.Conn {
 	return ws
 }
 
+// passes waits until the controller has asked who watches the session n more times: that many reconcile
+// passes have seen whatever the test set up before.
+func passes(t *testing.T, ns, name string, n int) {
+	t.Helper()
+	from := probe.times(ns, name)
+	eventually(t, 15*time.Second, fmt.Sprintf("%d reconcile passes of %s", n, name), func() error {
+		if got := probe.times(ns, name) - from; got < n {
+			return fmt.Errorf("%d passes", got)
+		}
+		return nil
+	})
+}
+
+// stillAt fails now (no waiting) unless the deployment wants `want` replicas.
+func stillAt(t *testing.T, ns, name string, want int32, why string) {
+	t.Helper()
+	d, err := deployment(t, ns, name)
+	must(t, err)
+	if *d.Spec.Replicas != want {
+		t.Fatalf("%s: %d replicas", why, *d.Spec.Replicas)
+	}
+}
+
 func TestAnIdleSessionScalesToZeroAndComesBackWhenAClientConnects(t *testing.T) {
 	needEnvtest(t)
 	ns := namespace(t)
@@ -232,13 +255,16 @@ func TestAnIdleSessionScalesToZeroAndComesBackWhenAClientConnects(t *testing.T) 
 	defer func() { probe.url = "" }()
 	readyScene(t, ns, "room")
 	x := newSession(ns, "idle", "room", 3)
-	x.Spec.IdleTimeout = &metav1.Duration{Duration: 1500 * time.Millisecond}
+	x.Spec.IdleTimeout = &metav1.Duration{Duration: time.Minute}
 	must(t, k8s.Create(context.Background(), x))
 	replicas(t, ns, "idle-renderer", 3)
 	markReady(t, ns, "idle-encoder")
 	markReady(t, ns, "idle-renderer")
+	passes(t, ns, "idle", 3)
+	stillAt(t, ns, "idle-renderer", 3, "idle before its timeout")
 
-	replicas(t, ns, "idle-renderer", 0) // nobody watched for 1.5 s
+	clock.Advance(61 * time.Second) // nobody watched for longer than the timeout
+	replicas(t, ns, "idle-renderer", 0)
 	x = waitSession(t, ns, "idle", "Idle", func(x *v1.XRSession) bool { return x.Status.Phase == v1.PhaseIdle })
 	if c := condition(x.Status.Conditions, v1.Ready); c.Reason != "Idle" {
 		t.Errorf("Ready while idle: %+v", c)
@@ -252,13 +278,18 @@ func TestAnIdleSessionScalesToZeroAndComesBackWhenAClientConnects(t *testing.T) 
 	waitSession(t, ns, "idle", "a client counted", func(x *v1.XRSession) bool {
 		return x.Status.Clients == 1 && x.Status.Phase != v1.PhaseIdle
 	})
-	time.Sleep(2 * time.Second) // longer than the timeout, but someone is watching
-	replicas(t, ns, "idle-renderer", 3)
+	clock.Advance(2 * time.Minute) // longer than the timeout, but someone is watching
+	passes(t, ns, "idle", 3)
+	stillAt(t, ns, "idle-renderer", 3, "scaled down while watched")
 
 	if v := gauge(t, "instantxr_session_clients", map[string]string{"session": "idle"}); v != 1 {
 		t.Errorf("metric: %v clients", v)
 	}
 	ws.Close()
+	waitSession(t, ns, "idle", "the client gone", func(x *v1.XRSession) bool { return x.Status.Clients == 0 })
+	passes(t, ns, "idle", 2)
+	stillAt(t, ns, "idle-renderer", 3, "scaled down as the last client left, not a timeout later")
+	clock.Advance(61 * time.Second)
 	replicas(t, ns, "idle-renderer", 0)
 	expectEvents(t, ns, "idle", "PhaseIdle")
 }
@@ -270,11 +301,13 @@ func TestAnIdleSessionThatShouldEndEnds(t *testing.T) {
 	defer func() { probe.url = "" }()
 	readyScene(t, ns, "room")
 	x := newSession(ns, "brief", "room", 1)
-	x.Spec.IdleTimeout = &metav1.Duration{Duration: time.Second}
+	x.Spec.IdleTimeout = &metav1.Duration{Duration: time.Minute}
 	x.Spec.OnIdle = "End"
 	must(t, k8s.Create(context.Background(), x))
 	replicas(t, ns, "brief-renderer", 1)
 	markReady(t, ns, "brief-encoder")
+	passes(t, ns, "brief", 2)
+	clock.Advance(61 * time.Second)
 	x = waitSession(t, ns, "brief", "Ended", func(x *v1.XRSession) bool { return x.Status.Phase == v1.PhaseEnded })
 	if c := condition(x.Status.Conditions, v1.Ready); c.Reason != "Ended" || x.Status.URL != "" {
 		t.Errorf("ended session: %+v", x.Status)
