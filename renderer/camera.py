@@ -45,29 +45,71 @@ class Tile:
         return Tile(0, 0, k.w, k.h)
 
 
+# One ray generator and one box test for numpy (the ONNX renderer, which has no torch) and torch (training
+# and the torch renderer): the functions below use only what both array libraries spell the same way.
+
+def _xp(a):
+    """The array library of `a`: numpy, or torch (imported only when a tensor is passed)."""
+    if isinstance(a, np.ndarray):
+        return np
+    import torch
+
+    return torch
+
+
+def _arange(n: int, like):
+    xp = _xp(like)
+    return np.arange(n, dtype=np.float64) if xp is np else xp.arange(n, device=like.device, dtype=like.dtype)
+
+
+def _directions(k: Intrinsics, u, v):
+    """Camera-space directions through pixel centres (u, v), z = -1: distance along one is axis depth."""
+    xp = _xp(u)
+    return xp.stack([(u + 0.5 - k.cx) / k.fl_x, -(v + 0.5 - k.cy) / k.fl_y, -xp.ones_like(u)], -1)
+
+
+def tile_pixels(t: Tile, like):
+    """Column and row of every pixel of a tile, rows first, as arrays like `like` (library, device)."""
+    i = _arange(t.w * t.h, like)
+    return i % t.w + t.x, i // t.w + t.y
+
+
 def camera_directions(k: Intrinsics, tile: Tile | None = None) -> np.ndarray:
     """Un-normalised camera-space ray directions with z = -1.  [h, w, 3]
 
     Because z = -1, a distance t along such a direction *is* depth along the axis.
     """
     t = tile or Tile.full(k)
-    u = np.arange(t.x, t.x + t.w, dtype=np.float64) + 0.5
-    v = np.arange(t.y, t.y + t.h, dtype=np.float64) + 0.5
-    uu, vv = np.meshgrid(u, v)
-    return np.stack([(uu - k.cx) / k.fl_x, -(vv - k.cy) / k.fl_y, -np.ones_like(uu)], axis=-1)
+    u, v = tile_pixels(t, np.zeros(0))
+    return _directions(k, u, v).reshape(t.h, t.w, 3)
 
 
-def world_rays(k: Intrinsics, c2w: np.ndarray, tile: Tile | None = None):
-    """Rays of every pixel of a tile.
+def pixel_rays(k: Intrinsics, c2w, u, v):
+    """Rays through pixel centres, numpy or torch.  c2w [4, 4] or one per pixel [n, 4, 4], u, v [n]
+    -> origins [n, 3], unit directions [n, 3], axis_per_unit [n] (axis depth per unit along the ray)."""
+    xp = _xp(u)
+    d_cam = _directions(k, u, v)
+    norm = ((d_cam * d_cam).sum(-1)) ** 0.5
+    d = xp.einsum("...ij,...j->...i", c2w[..., :3, :3], d_cam / norm[:, None])
+    return xp.broadcast_to(c2w[..., :3, 3], d.shape), d, 1.0 / norm
 
-    Returns origins [n, 3], unit directions [n, 3] and axis_per_unit [n]: the
-    depth along the camera axis per unit of distance along the ray.
+
+def tile_rays(k: Intrinsics, c2w, tile: Tile | None = None):
+    """Rays of every pixel of a tile, rows first (pixel_rays with one camera)."""
+    u, v = tile_pixels(tile or Tile.full(k), c2w)
+    return pixel_rays(k, c2w, u, v)
+
+
+def ray_aabb(o, d, aabb, near_min: float = 0.0):
+    """Entry and exit distance of each ray in the box, numpy or torch.  [n, 3], [n, 3], [2, 3] -> [n], [n]
+
+    Rays parallel to a face use huge slab bounds; a ray that misses gets near = far.
     """
-    d_cam = camera_directions(k, tile).reshape(-1, 3)
-    norm = np.linalg.norm(d_cam, axis=-1)
-    d_world = d_cam @ c2w[:3, :3].T / norm[:, None]
-    origins = np.broadcast_to(c2w[:3, 3], d_world.shape)
-    return origins.astype(np.float32), d_world.astype(np.float32), (1.0 / norm).astype(np.float32)
+    xp = _xp(o)
+    safe = xp.where(abs(d) < 1e-12, 1e-12, d)
+    t0, t1 = (aabb[0] - o) / safe, (aabb[1] - o) / safe
+    near = xp.amax(xp.minimum(t0, t1), -1).clip(min=near_min)
+    return near, xp.maximum(xp.amin(xp.maximum(t0, t1), -1), near)
 
 
 def gl_projection(k: Intrinsics, near: float, far: float) -> np.ndarray:

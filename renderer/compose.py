@@ -28,9 +28,9 @@ from .artifact import ArtifactError, read_manifest
 from .assets.gltf import AssetError, Model, load
 from .assets.placement import Placement, read_placements
 from .assets.raster import Draw, Rasteriser
-from .camera import Intrinsics, Tile
+from .camera import Intrinsics, Tile, tile_rays
 from .nerf import checkpoint
-from .nerf.render import render_infer, tile_rays
+from .nerf.render import render_infer
 
 MODES = ("transmittance", "depth-test")
 

@@ -60,14 +60,6 @@ def load_views(scene: Path, split: str, max_side: int | None = None, limit: int 
     return Views(torch.from_numpy(np.stack(imgs)), c2w, k, [f.file_path for f in frames])
 
 
-def pixel_rays(k: Intrinsics, c2w: Tensor, u: Tensor, v: Tensor):
-    """Rays through pixel centres.  c2w [n, 4, 4], u, v [n] -> o [n, 3], unit d [n, 3], axis_per_unit [n]"""
-    d_cam = torch.stack([(u + 0.5 - k.cx) / k.fl_x, -(v + 0.5 - k.cy) / k.fl_y, -torch.ones_like(u)], -1)
-    norm = d_cam.norm(dim=-1)
-    d = torch.einsum("nij,nj->ni", c2w[:, :3, :3], d_cam / norm[:, None])
-    return c2w[:, :3, 3], d, 1.0 / norm
-
-
 def gt_on_white(img) -> torch.Tensor:
     """A photo as float RGB in [0, 1], RGBA composited on white (the NeRF-synthetic convention)."""
     px = img.float() / 255.0

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..camera import Intrinsics, Tile, world_rays
+from ..camera import Intrinsics, Tile, ray_aabb, tile_rays
 
 
 class OrtField:
@@ -33,13 +33,6 @@ class OrtField:
     def __call__(self, x: np.ndarray, d: np.ndarray):
         sigma, rgb = self.session.run(None, {"x": x.astype(np.float32), "d": d.astype(np.float32)})
         return sigma, rgb
-
-
-def ray_aabb(o, d, aabb, near_min):
-    safe = np.where(np.abs(d) < 1e-12, 1e-12, d)
-    t0, t1 = (aabb[0] - o) / safe, (aabb[1] - o) / safe
-    near = np.maximum(np.minimum(t0, t1).max(-1), near_min)
-    return near, np.maximum(np.maximum(t0, t1).min(-1), near)
 
 
 def _march(f: OrtField, o, d, near, far, step, k0, quota):
@@ -103,7 +96,7 @@ def render_rays(f: OrtField, o, d, bg, chunk: int = 1 << 13):
 def render_view(f: OrtField, k: Intrinsics, c2w: np.ndarray, white_bg: bool = False, tile: Tile | None = None):
     """rgb [h, w, 3] float, depth [h, w] along the camera axis, opacity [h, w] (scene units)."""
     t = tile or Tile.full(k)
-    o, d, axis = world_rays(k, c2w, tile)
+    o, d, axis = (a.astype(np.float32) for a in tile_rays(k, np.asarray(c2w, np.float64), tile))
     bg = np.full(3, 1.0 if white_bg else 0.0, np.float32)
     rgb, opac, dep = render_rays(f, o, d, bg)
     return {"rgb": np.clip(rgb, 0, 1).reshape(t.h, t.w, 3), "depth": (dep * axis).reshape(t.h, t.w),

@@ -8,12 +8,11 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from ..camera import Tile
+from ..camera import Tile, ray_aabb, tile_rays
 from . import kernels
-from .data import pixel_rays
 from .field import RadianceField
 from .occupancy import OccupancyGrid
-from .volume import accumulate, distortion_loss, march, ray_aabb, render_weight_from_density
+from .volume import accumulate, distortion_loss, march, render_weight_from_density
 
 
 @dataclass
@@ -126,15 +125,6 @@ def _render_chunk(field, grid, rays_o, rays_d, near, far, cfg: RenderConfig, bg)
     depth = (t_sum / opacity.clamp(min=1e-6)).clamp(min=0)
     depth = torch.minimum(torch.maximum(depth, near), torch.maximum(far, near))
     return RayBundle(colour + trans[:, None] * bg, opacity, depth, n_samples)
-
-
-def tile_rays(k, c2w: Tensor, tile: Tile | None = None):
-    """Rays of every pixel of a tile, rows first.  c2w [4, 4] -> o, d [n, 3], axis_per_unit [n]"""
-    t = tile or Tile.full(k)
-    dev = c2w.device
-    vv, uu = torch.meshgrid(torch.arange(t.y, t.y + t.h, device=dev), torch.arange(t.x, t.x + t.w, device=dev),
-                            indexing="ij")
-    return pixel_rays(k, c2w.expand(uu.numel(), 4, 4), uu.reshape(-1).float(), vv.reshape(-1).float())
 
 
 def render_view(field, grid, rcfg: RenderConfig, k, c2w, white_bg: bool = False, tile=None) -> dict:

@@ -22,8 +22,9 @@ import torch
 import torch.nn.functional as F
 
 from ..artifact import read_manifest
+from ..camera import pixel_rays
 from . import checkpoint
-from .data import Views, gt_on_white, load_views, pixel_rays
+from .data import Views, gt_on_white, load_views
 from .field import FieldConfig, RadianceField
 from .metrics import psnr
 from .occupancy import OccupancyGrid

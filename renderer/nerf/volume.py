@@ -15,20 +15,6 @@ from . import kernels
 TAU_MAX = 30.0  # optical depth of one sample beyond which alpha == 1 in fp32 anyway
 
 
-def ray_aabb(rays_o: Tensor, rays_d: Tensor, aabb: Tensor, near_min: float = 0.0):
-    """Entry and exit distance of each ray in the box.  [n, 3], [n, 3], [2, 3] -> [n], [n]
-
-    Rays parallel to a face use +-inf slab bounds; a ray that misses gets near = far.
-    """
-    safe_d = torch.where(rays_d.abs() < 1e-12, torch.full_like(rays_d, 1e-12), rays_d)
-    inv = 1.0 / safe_d
-    t0, t1 = (aabb[0] - rays_o) * inv, (aabb[1] - rays_o) * inv
-    near = torch.minimum(t0, t1).amax(-1).clamp(min=near_min)
-    far = torch.maximum(t0, t1).amin(-1)
-    far = torch.maximum(far, near)
-    return near, far
-
-
 def exclusive_cumsum_packed(x: Tensor, ray_idx: Tensor) -> Tensor:
     """sum_{j<i, same ray} x_j for packed samples.  [m] -> [m]
 

@@ -2,7 +2,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from instantxr.renderer.camera import Intrinsics, Tile, camera_directions, gl_projection, look_at, world_rays
+from instantxr.renderer.camera import Intrinsics, Tile, camera_directions, gl_projection, look_at, ray_aabb, tile_rays
 
 
 def test_gl_projection_matches_pixel_rays():
@@ -42,8 +42,30 @@ def test_look_at_is_rigid_and_looks_at_target(x, y, z):
 def test_axis_per_unit_converts_ray_distance_to_axis_depth():
     k = Intrinsics(100.0, 100.0, 40.0, 30.0, 80, 60)
     c2w = look_at([0, 1, 2], [0, 1, 0])
-    o, d, axis = world_rays(k, c2w)
+    o, d, axis = tile_rays(k, c2w)
     t = 3.0
     p = o + d * t
     depth = -((p - c2w[:3, 3]) @ c2w[:3, 2])  # -z in camera space
     np.testing.assert_allclose(depth, t * axis, rtol=1e-5)
+
+
+def test_numpy_and_torch_rays_are_the_same_rays():
+    """The ONNX renderer (numpy) and training and the torch renderer share one ray generator and box test."""
+    import torch
+
+    k = Intrinsics(90.0, 95.0, 41.0, 29.5, 80, 60)
+    c2w = look_at([0.3, 1.2, 2.0], [0, 1, 0])
+    tile = Tile(10, 20, 30, 15)
+    o, d, axis = tile_rays(k, c2w, tile)
+    ot, dt, at = tile_rays(k, torch.tensor(c2w), tile)
+    for a, b in ((o, ot), (d, dt), (axis, at)):
+        np.testing.assert_allclose(a, b.numpy(), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(d, axis=-1), 1.0, atol=1e-12)
+    # the first ray goes through the tile's first pixel
+    np.testing.assert_allclose(d[0] / axis[0], c2w[:3, :3] @ camera_directions(k, tile)[0, 0], atol=1e-12)
+    aabb = np.array([[-1.0, 0.0, -1.0], [1.0, 2.0, 1.0]])
+    near, far = ray_aabb(o, d, aabb, 0.1)
+    nt, ft = ray_aabb(ot, dt, torch.tensor(aabb), 0.1)
+    np.testing.assert_allclose(near, nt.numpy(), atol=1e-12)
+    np.testing.assert_allclose(far, ft.numpy(), atol=1e-12)
+    assert (far > near).any() and (far >= near).all()

@@ -6,6 +6,7 @@ import torch
 from hypothesis import given
 from hypothesis import strategies as st
 
+from instantxr.renderer.camera import ray_aabb
 from instantxr.renderer.nerf import kernels
 from instantxr.renderer.nerf.occupancy import OccupancyGrid
 from instantxr.renderer.nerf.render import RenderConfig, render_infer, render_train
@@ -13,7 +14,6 @@ from instantxr.renderer.nerf.volume import (
     exclusive_cumsum_packed,
     march,
     march_reference,
-    ray_aabb,
     render_weight_from_density,
 )
 
