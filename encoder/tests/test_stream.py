@@ -67,10 +67,22 @@ class Stack:
         await self.runner.cleanup()
 
 
-async def watch(http, port, seconds: float, turn: float = 0.0, token=TOKEN, frames: int | None = None):
+async def status_until(stack, http, what, budget: float = 30.0) -> dict:
+    """Polls /status until `what(status)` holds (a budget, not a wait: it returns as soon as it does)."""
+    end = asyncio.get_running_loop().time() + budget
+    while not what(s := await stack.status(http)):
+        assert asyncio.get_running_loop().time() < end, f"status never got there: {s}"
+        await asyncio.sleep(0.02)
+    return s
+
+
+async def watch(http, port, seconds: float, turn: float = 0.0, token=TOKEN, frames: int | None = None,
+                until=None, on_packet=None):
     """A client: hello, poses at 100 Hz, collect what comes back for `seconds`, or, given `frames`, until that
-    many video packets have come (`seconds` is then only the budget: a loaded machine takes longer, no test
-    fails for it)."""
+    many video packets have come, or, given `until(packets, texts)`, until it is true (`seconds` is then only
+    the budget: a loaded machine takes longer, no test fails for it). `on_packet(n)` runs at each packet."""
+    if frames is not None:
+        until = lambda packets, texts: len(packets) >= frames  # noqa: E731
     packets, texts = [], []
     async with http.ws_connect(f"ws://127.0.0.1:{port}/session") as ws:
         await ws.send_str(hello(token))
@@ -89,11 +101,13 @@ async def watch(http, port, seconds: float, turn: float = 0.0, token=TOKEN, fram
                 break
             if msg.type == WSMsgType.BINARY:
                 packets.append(p.decode_video(msg.data))
-                if frames is not None and len(packets) >= frames:
-                    break
+                if on_packet:
+                    on_packet(len(packets))
             elif msg.type == WSMsgType.TEXT:
                 texts.append(json.loads(msg.data))
             else:
+                break
+            if until and until(packets, texts):
                 break
         sender.cancel()
     return packets, texts
@@ -174,23 +188,20 @@ def test_wrong_renderer_token_is_refused(port):
 def test_a_renderer_dies_mid_stream_and_another_joins(port):
     async def run():
         async with Stack(port, renderers=2) as stack, ClientSession() as http:
-            async def chaos():
-                await asyncio.sleep(1.0)
-                stack.stops[0].set()  # renderer 0 leaves mid-stream
-                await asyncio.sleep(1.0)
-                await stack.add_renderer(seed=7)  # a new one joins
+            def chaos(n: int):
+                if n == 5:
+                    stack.stops[0].set()  # renderer 0 leaves mid-stream
+                elif n == 15:
+                    asyncio.ensure_future(stack.add_renderer(seed=7))  # a new one joins
 
-            task = asyncio.create_task(chaos())
-            packets, _ = await watch(http, port, 4.0)
-            await task
+            packets, _ = await watch(http, port, 60.0, frames=40, on_packet=chaos)
             return packets, await stack.status(http)
 
     packets, status = asyncio.run(run())
     idx = [pk[0] for pk in packets]
+    assert len(packets) == 40, "the stream went on through a renderer leaving and another joining"
     assert all(a < b for a, b in zip(idx, idx[1:], strict=False))
     assert status["renderers"] == 2
-    late = [pk for pk in packets if pk[0] > idx[len(idx) * 3 // 4]]
-    assert len(late) > 5  # still streaming at the end
 
 
 def test_a_flood_of_poses_and_a_client_killed_mid_frame(port):
@@ -271,19 +282,21 @@ def test_the_renderers_scene_says_where_a_desktop_viewer_starts(port):
 
     async def run():
         async with Stack(port, renderers=0) as stack, ClientSession() as http:
-            early = asyncio.create_task(watch(http, port, 2.5))
-            await asyncio.sleep(0.5)
+            started = lambda packets, texts: any("start" in t for t in texts if t["type"] == "config")  # noqa: E731
+            early = asyncio.create_task(watch(http, port, 30.0, until=started))
+            await status_until(stack, http, lambda s: s["clients"] == 1)
             url = f"ws://127.0.0.1:{port}/renderers"
             bad = {"Authorization": f"Bearer {RTOKEN}", p.START_HEADER: "1,2,nan,0"}
             async with http.ws_connect(url, headers=bad):
-                await asyncio.sleep(0.2)
+                await status_until(stack, http, lambda s: s["renderers"] == 1)
+            await status_until(stack, http, lambda s: s["renderers"] == 0)
             backend = PatternBackend(10.0)
             backend.start = start
             stop = asyncio.Event()
             stack.stops.append(stop)
             stack.tasks.append(asyncio.create_task(Daemon(backend, url, RTOKEN).run(stop)))
             _, early_texts = await early
-            _, late_texts = await watch(http, port, 1.0)
+            _, late_texts = await watch(http, port, 30.0, until=lambda packets, texts: bool(texts))
             return early_texts, late_texts
 
     early, late = asyncio.run(run())
