@@ -59,7 +59,8 @@ def test_lego_reaches_21db_in_500_steps(dataset, tmp_path):
     t = Trainer(scene, TrainConfig(max_steps=500, val_every=1e9))
     t.run(on_progress=lambda s: None)
     r = evaluate_views(t.field, t.grid, t.cfg.render, load_views(scene, "test", None, 5))
-    print(f"lego 200x200 after {t.train_seconds:.0f} s ({t.step} steps): {r['psnr']:.2f} dB, {r['ms_per_frame']:.0f} ms/frame")
+    print(f"lego 200x200 after {t.train_seconds:.0f} s ({t.step} steps): {r['psnr']:.2f} dB, "
+          f"{r['ms_per_frame']:.0f} ms/frame")
     assert r["psnr"] > 21.0
 
 
