@@ -4,6 +4,7 @@ Screenshots are kept in test-out/web/."""
 
 from __future__ import annotations
 
+import collections
 import json
 import math
 import os
@@ -13,6 +14,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 import urllib.request
 from pathlib import Path
@@ -56,6 +58,19 @@ class Up:
             if not line and self.proc.poll() is not None or time.monotonic() > deadline:
                 raise RuntimeError(f"instantxr up did not start: {self.proc.stderr.read()}")
         self.url = re.search(r"(http://\S+)", line).group(1)
+        # Its output is drained from here on (a full pipe would block the encoder and freeze the stream) and
+        # the last lines kept for a failing test to show.
+        self.log: collections.deque = collections.deque(maxlen=40)
+        for pipe in (self.proc.stdout, self.proc.stderr):
+            threading.Thread(target=lambda p=pipe: [self.log.append(x.rstrip()) for x in p], daemon=True).start()
+
+    def diagnose(self) -> str:
+        """What the session says about itself: for a failing test's message."""
+        try:
+            status = json.dumps(self.status())
+        except OSError as e:
+            status = f"(no status: {e})"
+        return f"encoder status: {status}\nlast output of instantxr up:\n" + "\n".join(self.log)
 
     def status(self) -> dict:
         req = urllib.request.Request(f"http://127.0.0.1:{self.port}/status",
@@ -76,13 +91,16 @@ def synthetic():
     up.stop()
 
 
-def drive(url: str, scenario: str, *extra: str, timeout: float = 120) -> dict:
+def drive(url: str | Up, scenario: str, *extra: str, timeout: float = 120) -> dict:
     out = OUT / scenario
     out.mkdir(parents=True, exist_ok=True)
-    r = subprocess.run(["node", str(DRIVER), "--url", url, "--scenario", scenario, "--out", str(out), *extra],
+    target = url.url if isinstance(url, Up) else url
+    r = subprocess.run(["node", str(DRIVER), "--url", target, "--scenario", scenario, "--out", str(out), *extra],
                        capture_output=True, text=True, timeout=timeout, cwd=ROOT / "web")
     result = json.loads((out / "result.json").read_text())
-    assert r.returncode == 0 and result["ok"], f"{result.get('failure')}\n{r.stderr}\n{result.get('console')}"
+    if r.returncode != 0 or not result["ok"]:
+        session = url.diagnose() if isinstance(url, Up) else ""
+        pytest.fail(f"{result.get('failure')}\n{r.stderr}\n{result.get('console')}\n{session}")
     return result
 
 
@@ -97,7 +115,7 @@ def eye_mark(img: np.ndarray, x0: int, x1: int) -> float:
 
 def test_vr_poses_for_both_eyes_every_10ms_none_lost_and_each_eye_sees_its_own_image(synthetic):
     before = synthetic.status()["poses_received"]
-    r = drive(synthetic.url, "xr")
+    r = drive(synthetic, "xr")
     s = synthetic.status()
     # Counted, not timed: the client numbers its poses from 0, so the encoder got every one exactly once iff
     # it counted last seq + 1. The rate (a 10 ms timer in a worker) is a wall-clock figure: printed, not
@@ -129,7 +147,7 @@ def edges(row: np.ndarray) -> np.ndarray:
 def test_reprojection_keeps_a_frozen_frame_where_it_was_rendered(synthetic):
     """Freeze the picture, turn the head 10 degrees left: the image must slide right by the angle (through
     each eye's projection), as the world would, not stay glued to the screen."""
-    r = drive(synthetic.url, "reproject")
+    r = drive(synthetic, "reproject")
     before, after = screenshot("reproject", "before.png"), screenshot("reproject", "after.png")
     theta = math.radians(r["turnedDeg"])
     for view in r["views"]:
@@ -148,7 +166,7 @@ def test_reprojection_keeps_a_frozen_frame_where_it_was_rendered(synthetic):
 
 
 def test_desktop_mode_walks_and_shows_the_stream(synthetic):
-    r = drive(synthetic.url, "desktop")
+    r = drive(synthetic, "desktop")
     assert not r["presenting"] and r["config"]["eyes"] >= 1
     assert r["walked"][14] < -0.1, "W walked forward (-z)"
     img = screenshot("desktop", "desktop.png")
@@ -158,7 +176,7 @@ def test_desktop_mode_walks_and_shows_the_stream(synthetic):
 
 
 def test_after_a_gap_the_client_asks_for_a_key_frame_and_resumes_on_it(synthetic):
-    r = drive(synthetic.url, "gap")
+    r = drive(synthetic, "gap")
     assert r["keyRequests"] > r["keyRequestsBefore"], "a key frame was requested"
     # (a key frame decoded and then overtaken by the next one before a draw is never shown: ask the decoder)
     assert r["decoded"] and r["decoded"][0]["key"], "the first frame decoded after the gap is a key frame"
@@ -173,7 +191,7 @@ def test_a_wrong_token_says_so_and_does_not_retry(synthetic):
 
 
 def test_a_browser_without_h264_says_so(synthetic):
-    r = drive(synthetic.url, "nocodec")
+    r = drive(synthetic, "nocodec")
     assert "cannot decode" in r["message"] and "H.264" in r["message"]
 
 
@@ -226,7 +244,7 @@ def test_end_to_end_the_built_in_scene_in_the_browser(trained_scene):
 
     up = Up(str(trained_scene), "--renderers", "1", "--eye-width", "96", "--fps", "5")
     try:
-        r = drive(up.url, "still", "--frames", "2", "--seconds", "150", "--no-hud", "--width", "480",
+        r = drive(up, "still", "--frames", "2", "--seconds", "150", "--no-hud", "--width", "480",
                   "--height", "360", timeout=200)
     finally:
         up.stop()
