@@ -18,7 +18,7 @@ CONTROLLER_GEN := $(CACHE)/bin/controller-gen-v0.23.0
 HELM := $(CACHE)/bin/helm-v4.3.2
 OPERATOR_BIN := .build/bin/instantxr-operator
 
-.PHONY: demo test test-fast bench bench-nerf bench-compose bench-stream bench-e2e bench-soak lint deps deps-k8s clean \
+.PHONY: demo test test-fast bench bench-nerf bench-compose bench-stream bench-e2e bench-soak bench-sfm lint deps deps-k8s clean \
   operator-generate operator-test images cluster-up cluster-down e2e
 
 deps: $(STAMPS)/apt $(STAMPS)/venv $(STAMPS)/kernels $(STAMPS)/npm
@@ -177,6 +177,9 @@ bench-e2e: deps
 	$(PY) -m instantxr.renderer.bench.e2e --out bench-out/e2e
 
 # Ten minutes of good viewers beside hostile clients and renderers: encoder memory and good viewers' fps.
+bench-sfm: deps
+	$(PY) -m instantxr.renderer.bench.sfm --out bench-out/sfm --before $(or $(BEFORE),HEAD)
+
 bench-soak: deps
 	$(PY) -m instantxr.encoder.bench.soak --out bench-out/soak
 

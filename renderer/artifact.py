@@ -95,6 +95,10 @@ def check_rigid(m, where: str) -> np.ndarray:
     return m
 
 
+class MissingImage(ArtifactError):
+    """A frame names a photo that is not there (instant-ngp's own captures list more frames than they ship)."""
+
+
 def resolve_image(folder: Path, file_path: str) -> Path:
     """The photo a frame names, inside `folder` (never outside it: a `../` or absolute file_path would copy
     any file the process can read into the artifact). NeRF-synthetic writes it without a suffix ("./train/r_0")."""
@@ -102,12 +106,15 @@ def resolve_image(folder: Path, file_path: str) -> Path:
         raise ArtifactError(f"{folder}: a frame's file_path is not a path")
     p = folder / file_path
     root = folder.resolve()
+    outside = ArtifactError(f"{folder}: file_path {file_path!r} points outside the photo set")
+    if root not in p.resolve().parents:  # checked before looking: an outside path is an error, never "missing"
+        raise outside
     for c in (p, *(p.with_name(p.name + s) for s in IMAGE_SUFFIXES)):
         if c.suffix.lower() in IMAGE_SUFFIXES and c.is_file():
-            if root not in c.resolve().parents:
-                raise ArtifactError(f"{folder}: file_path {file_path!r} points outside the photo set")
+            if root not in c.resolve().parents:  # a link inside that points out
+                raise outside
             return c
-    raise ArtifactError(f"{folder / file_path}: image not found")
+    raise MissingImage(f"{folder / file_path}: image not found")
 
 
 def _intrinsics(meta: dict, where: Path, image_size) -> Intrinsics:
@@ -144,8 +151,13 @@ def read_transforms(path: Path, split: str | None = None) -> Poses:
     def first_image_size():
         from PIL import Image
 
-        with Image.open(resolve_image(path.parent, frames_meta[0]["file_path"])) as im:
-            return im.size
+        for f in frames_meta:
+            try:
+                with Image.open(resolve_image(path.parent, f.get("file_path") if isinstance(f, dict) else None)) as im:
+                    return im.size
+            except MissingImage:
+                continue
+        raise ArtifactError(f"{path}: none of its {len(frames_meta)} frames' images exist")
 
     k = _intrinsics(meta, path, first_image_size)
     frames = []

@@ -1,9 +1,10 @@
 """Photos -> posed photos: the scene artifact's poses, by SfM or from poses already given.
 
 A photo set with poses (transforms.json, or NeRF-synthetic transforms_{train,val,test}.json)
-skips SfM. Otherwise pycolmap runs SIFT extraction, exhaustive matching and incremental
-mapping; the largest model is kept, undistorted to pinhole, and the scene is normalised:
-rotated so the mean camera up is +y, centred, and boxed around the sparse points.
+skips SfM. Otherwise pycolmap runs SIFT extraction, matching (exhaustive, sequential for large
+sets), incremental mapping and, when that leaves photos out, global mapping (GLOMAP); the model
+registering more photos is kept, undistorted to pinhole (and kept in sparse/ for COLMAP), and the
+scene is normalised: rotated so the mean camera up is +y, centred, and boxed around the points.
 
 Everything is built in a temporary folder beside OUT and moved in at the end, so a
 failure leaves OUT as it was.
@@ -20,13 +21,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from PIL import ExifTags, Image, UnidentifiedImageError
+from PIL import ExifTags, Image, ImageOps, UnidentifiedImageError
 
 from .artifact import (
     IMAGE_SUFFIXES,
     ArtifactError,
     Frame,
     Manifest,
+    MissingImage,
     Poses,
     read_manifest,
     read_transforms,
@@ -36,6 +38,7 @@ from .artifact import (
     write_transforms,
 )
 from .camera import Intrinsics
+from .lens import Undistorter, distortion
 
 MIN_IMAGES = 3
 
@@ -47,6 +50,7 @@ class ReconstructOptions:
     min_registered_fraction: float = 0.5  # fewer registered photos than this is an error
     test_every: int = 8  # every n-th registered photo is held out for evaluation (SfM scenes)
     max_features: int = 4096
+    mapper: str = "auto"  # incremental, then global when photos are left out; or only one of them
 
 
 def log(msg: str) -> None:
@@ -72,13 +76,18 @@ def list_photos(folder: Path) -> list[Path]:
         try:
             with Image.open(p) as im:
                 im.load()  # decodes the whole file: a truncated JPEG fails here, not in SfM
-                sizes.setdefault(im.size, []).append(p.name)
+                sizes.setdefault(upright_size(im), []).append(p.name)
         except (OSError, UnidentifiedImageError, Image.DecompressionBombError, ValueError) as e:
             raise ArtifactError(f"{p}: not a readable image ({e})") from None
     if len(sizes) > 1:
         desc = "; ".join(f"{w}x{h}: {', '.join(n[:3])}{'...' if len(n) > 3 else ''}" for (w, h), n in sizes.items())
         raise ArtifactError(f"{root}: photos differ in size ({desc}); one camera per photo set is supported")
     return photos
+
+
+def upright_size(im: Image.Image) -> tuple[int, int]:
+    """Width and height as shown: EXIF orientations 5-8 turn the stored image by 90 degrees."""
+    return im.size[::-1] if im.getexif().get(0x0112, 1) in (5, 6, 7, 8) else im.size
 
 
 def exif_focal_px(path: Path, w: int, h: int) -> float | None:
@@ -103,6 +112,7 @@ def resize_into(src: Path, dst: Path, max_side: int) -> tuple[int, int]:
 def _resize_into(src: Path, dst: Path, max_side: int) -> tuple[int, int]:
     with Image.open(src) as im:
         im.load()
+        im = ImageOps.exif_transpose(im)  # upright as a viewer shows it (phones store portraits turned)
         s = min(1.0, max_side / max(im.size))
         if s < 1.0:
             im = im.resize((round(im.width * s), round(im.height * s)), Image.Resampling.LANCZOS)
@@ -135,13 +145,13 @@ def rotation_to(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.eye(3) + vx + vx @ vx / (1 + c)
 
 
-def focus_box(c2ws: np.ndarray) -> np.ndarray:
-    """Box of an outside-in capture: around the point nearest all optical axes."""
+def focus_box(c2ws: np.ndarray, scale: float = 1.0) -> np.ndarray:
+    """Box of an outside-in capture: around the point nearest all optical axes, `scale` times the object's."""
     o, d = c2ws[:, :3, 3], -c2ws[:, :3, 2]
     a = sum(np.eye(3) - np.outer(di, di) for di in d)
     b = sum((np.eye(3) - np.outer(di, di)) @ oi for oi, di in zip(o, d, strict=True))
     centre = np.linalg.lstsq(a, b, rcond=None)[0]
-    half = 0.375 * float(np.median(np.linalg.norm(o - centre, axis=1)))
+    half = 0.375 * scale * float(np.median(np.linalg.norm(o - centre, axis=1)))
     return np.stack([centre - half, centre + half])
 
 
@@ -167,31 +177,191 @@ def normalise_sfm(c2ws: np.ndarray, points: np.ndarray):
 
 
 # -- the two paths ----------------------------------------------------------------
+def _names(names: list[str], n: int = 5) -> str:
+    return ", ".join(names[:n]) + (f" and {len(names) - n} more" if len(names) > n else "")
+
+
 def import_poses(folder: Path, work: Path, opts: ReconstructOptions) -> Manifest:
+    """Given poses: the photos copied (scaled, undistorted), frames whose photo is missing skipped and named,
+    and a test split held out when the set has none (a single transforms.json)."""
     files = given_pose_files(folder)
-    frames, k, aabb, sizes = [], None, None, {}
+    frames, k, meta0, aabb, sizes, missing = [], None, None, None, {}, []
     for path, split in files:
         poses = read_transforms(path, split)
-        k = k or poses.intrinsics
         meta = json.loads(path.read_text())
+        k, meta0 = k or poses.intrinsics, meta0 or meta
         if "aabb" in meta:
             aabb = np.asarray(meta["aabb"], dtype=np.float64)
         for f in poses.frames:
-            src = resolve_image(path.parent, f.file_path)
+            try:
+                src = resolve_image(path.parent, f.file_path)
+            except MissingImage:
+                missing.append(f.file_path)
+                continue
             rel = f"images/{f.split}/{src.name}" if split else f"images/{src.name}"
             size = resize_into(src, work / rel, opts.max_side)
             sizes.setdefault(size, []).append(src.name)
             frames.append(Frame(rel, f.c2w, f.split))
+    if missing:
+        log(f"warning: {len(missing)} of {len(missing) + len(frames)} frames have no photo and are skipped: "
+            f"{_names(missing)}")
+    if len(frames) < MIN_IMAGES:
+        raise ArtifactError(f"{folder}: {len(frames)} posed photo(s) found; at least {MIN_IMAGES} are needed")
     if len(sizes) > 1:  # one set of intrinsics describes them all: mixed sizes would be placed wrongly
         desc = "; ".join(f"{w}x{h}: {', '.join(n[:3])}{'...' if len(n) > 3 else ''}" for (w, h), n in sizes.items())
         raise ArtifactError(f"{folder}: the posed photos differ in size ({desc}); their transforms give one camera")
     k = k.scaled(*size)
+    coeffs = distortion(meta0, files[0][0])
+    if coeffs:
+        lens = Undistorter(k, coeffs, meta0.get("camera_model"), files[0][0])
+        for f in frames:
+            undistort_into(work / f.file_path, lens)
+        log(f"lens distortion removed ({', '.join(f'{n} {v:g}' for n, v in coeffs.items())}): "
+            f"{k.w}x{k.h} -> pinhole {lens.intrinsics.w}x{lens.intrinsics.h}")
+        k = lens.intrinsics
+    if all(f.split == "train" for f in frames):  # nothing held out: every n-th photo is, as for SfM scenes
+        frames = [Frame(f.file_path, f.c2w, "test" if i % opts.test_every == opts.test_every - 1 else "train")
+                  for i, f in enumerate(frames)]
+        log(f"no test split given: every {opts.test_every}th photo held out "
+            f"({sum(f.split == 'test' for f in frames)} of {len(frames)})")
     c2ws = np.stack([f.c2w for f in frames])
     if aabb is None:
-        aabb = focus_box(c2ws[[f.split == "train" for f in frames]] if split else c2ws)
+        aabb = focus_box(c2ws[[f.split == "train" for f in frames]], aabb_scale(meta0, files[0][0]))
     write_transforms(work / "transforms.json", Poses(k, frames))
     log(f"poses given for {len(frames)} photos: structure from motion skipped")
-    return Manifest(aabb=aabb, source="given-poses", extra={"registered": len(frames), "photos": len(frames)})
+    return Manifest(aabb=aabb, source="given-poses",
+                    extra={"registered": len(frames), "photos": len(frames) + len(missing), "missing": missing})
+
+
+def aabb_scale(meta: dict, where) -> float:
+    """instant-ngp's `aabb_scale`: how many times larger than the object the scene is (1 .. 128)."""
+    try:
+        s = float(meta.get("aabb_scale", 1))
+    except (TypeError, ValueError):
+        raise ArtifactError(f"{where}: aabb_scale is not a number") from None
+    if not 1 <= s <= 128:
+        raise ArtifactError(f"{where}: aabb_scale {s} is out of range (1 to 128)")
+    return s
+
+
+def undistort_into(path: Path, lens: Undistorter) -> None:
+    try:
+        with Image.open(path) as im:
+            rgb = np.asarray(im.convert("RGB"))
+    except (OSError, UnidentifiedImageError, ValueError) as e:
+        raise ArtifactError(f"{path}: not a readable image ({e})") from None
+    out = Image.fromarray(lens(rgb))
+    out.save(path, quality=95) if path.suffix.lower() in (".jpg", ".jpeg") else out.save(path)
+
+
+EXHAUSTIVE_MAX = 150  # above this many photos, exhaustive matching (quadratic) gives way to sequential
+
+
+def extract(photos: list[Path], raw: Path, db: Path, opts: ReconstructOptions) -> None:
+    """SIFT features of every photo, a few at a time so the user sees i/N (one camera for the set)."""
+    import pycolmap
+
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = "SIMPLE_RADIAL"  # focal from COLMAP's default guess, refined by mapping: never forced
+    extract = pycolmap.FeatureExtractionOptions()
+    extract.sift.max_num_features = opts.max_features
+    names = [p.name for p in photos]
+    chunk = max(8, len(names) // 10)  # about ten progress lines (each call has a start-up cost)
+    for i in range(0, len(names), chunk):
+        pycolmap.extract_features(db, raw, image_names=names[i : i + chunk], camera_mode=pycolmap.CameraMode.SINGLE,
+                                  reader_options=reader, extraction_options=extract, device=pycolmap.Device.auto)
+        reader.existing_camera_id = 1  # later chunks share the first chunk's camera
+        log(f"features: {min(i + chunk, len(names))}/{len(names)} photos")
+
+
+def match(db: Path, n: int) -> None:
+    import pycolmap
+
+    if n <= EXHAUSTIVE_MAX:
+        log(f"matching: every pair of {n} photos ({n * (n - 1) // 2} pairs)")
+        pycolmap.match_exhaustive(db, device=pycolmap.Device.auto)
+    else:  # no vocabulary tree ships with pycolmap (and nothing is downloaded at run time): neighbours in order
+        pairing = pycolmap.SequentialPairingOptions()
+        pairing.overlap, pairing.quadratic_overlap = 20, True
+        log(f"matching: {n} photos, each with its 20 neighbours in name order (sequential; above "
+            f"{EXHAUSTIVE_MAX} photos exhaustive matching is quadratic)")
+        pycolmap.match_sequential(db, pairing_options=pairing, device=pycolmap.Device.auto)
+
+
+def registered_names(rec) -> list[str]:
+    return sorted(img.name for img in rec.images.values() if img.has_pose) if rec is not None else []
+
+
+def largest(models: dict):
+    return max(models.values(), key=lambda r: r.num_reg_images()) if models else None
+
+
+MAPPERS = ("auto", "incremental", "global")
+
+
+def _incremental(db: Path, raw: Path, out: Path):
+    import pycolmap
+
+    opts = pycolmap.IncrementalPipelineOptions()
+    opts.random_seed, opts.num_threads = 0, -1
+    return largest(pycolmap.incremental_mapping(db, raw, out, opts))
+
+
+def _global(db: Path, raw: Path, out: Path):
+    import pycolmap
+
+    opts = pycolmap.GlobalPipelineOptions()
+    opts.random_seed = 0
+    return largest(pycolmap.global_mapping(db, raw, out, opts))
+
+
+def map_photos(db: Path, raw: Path, work: Path, n: int, mapper: str = "auto"):
+    """Incremental mapping, then (auto) global mapping (GLOMAP) when it left photos out; the model that
+    registers more photos is kept. Incremental first: on the room, fox and sceaux both register every photo
+    and incremental takes half the time (make bench-sfm); global is the one that holds when a wrong first
+    pair sends incremental astray."""
+    best, how = None, None
+    for name in ("incremental", "global") if mapper == "auto" else (mapper,):
+        t0 = time.perf_counter()
+        rec = (_incremental if name == "incremental" else _global)(db, raw, work / name)
+        got = len(registered_names(rec))
+        log(f"mapping ({name}): {got}/{n} photos registered in {time.perf_counter() - t0:.1f}s")
+        if best is None or got > len(registered_names(best)):
+            best, how = rec, name
+        if len(registered_names(best)) == n:
+            break
+    return best, how
+
+
+def why_not_registered(db: Path, names: list[str]) -> list[str]:
+    """For each photo left out: its features and how many photos it was matched with (the usual reasons)."""
+    import pycolmap
+
+    database = pycolmap.Database.open(db)
+    try:
+        ids = {img.name: img.image_id for img in database.read_all_images()}
+        partners: dict[int, int] = {}
+        for pair_id, geometry in zip(*database.read_two_view_geometries(), strict=True):
+            if len(geometry.inlier_matches) < 15:  # below the mappers' min_num_matches: not a usable match
+                continue
+            a, b = pycolmap.pair_id_to_image_pair(pair_id)
+            partners[a] = partners.get(a, 0) + 1
+            partners[b] = partners.get(b, 0) + 1
+        return [f"{n} ({database.num_keypoints_for_image(ids[n])} features, matched with "
+                f"{partners.get(ids[n], 0)} photos)" for n in names if n in ids]
+    finally:
+        database.close()
+
+
+def check_focal(rec, photos: list[Path], size: tuple[int, int]) -> None:
+    """EXIF's focal length is only a check on what mapping found (forcing it made real sets diverge)."""
+    exif = exif_focal_px(photos[0], *size)
+    cam = next(iter(rec.cameras.values()))
+    found = float(cam.mean_focal_length())
+    if exif:
+        off = abs(found - exif) / exif
+        log(f"focal length: {found:.1f} px found; EXIF says {exif:.1f} px ({100 * off:.0f}% apart"
+            + ("; check the photos come from one camera and zoom)" if off > 0.25 else ")"))
 
 
 def run_sfm(photos: list[Path], work: Path, opts: ReconstructOptions) -> Manifest:
@@ -200,39 +370,24 @@ def run_sfm(photos: list[Path], work: Path, opts: ReconstructOptions) -> Manifes
     pycolmap.logging.minloglevel = 2  # warnings and errors only: progress is ours to print
     raw = work / "raw"
     sizes = [resize_into(p, raw / p.name, opts.max_side) for p in photos]
-    w, h = sizes[0]
-    reader = pycolmap.ImageReaderOptions()
-    reader.camera_model = "SIMPLE_RADIAL"
-    focal = exif_focal_px(photos[0], w, h)
-    if focal:
-        reader.camera_params = f"{focal},{w / 2},{h / 2},0"
-        log(f"focal length from EXIF: {focal:.1f} px at {w}x{h}")
-    extract = pycolmap.FeatureExtractionOptions()
-    extract.sift.max_num_features = opts.max_features
     db = work / "database.db"
     t0 = time.perf_counter()
-    pycolmap.extract_features(db, raw, camera_mode=pycolmap.CameraMode.SINGLE, reader_options=reader,
-                              extraction_options=extract, device=pycolmap.Device.auto)
-    pycolmap.match_exhaustive(db, device=pycolmap.Device.auto)
+    extract(photos, raw, db, opts)
+    match(db, len(photos))
     log(f"features and matches: {time.perf_counter() - t0:.1f}s")
-    mapper = pycolmap.IncrementalPipelineOptions()
-    mapper.random_seed = 0
-    mapper.num_threads = -1
-    t0 = time.perf_counter()
-    models = pycolmap.incremental_mapping(db, raw, work / "sparse", mapper)
-    log(f"incremental mapping: {time.perf_counter() - t0:.1f}s, {len(models)} model(s)")
     names = [p.name for p in photos]
-    rec = max(models.values(), key=lambda r: r.num_reg_images()) if models else None
-    registered = sorted(img.name for img in rec.images.values() if img.has_pose) if rec else []
+    rec, how = map_photos(db, raw, work, len(names), opts.mapper)
+    registered = registered_names(rec)
     missing = [n for n in names if n not in registered]
     if len(registered) < max(MIN_IMAGES, math.ceil(opts.min_registered_fraction * len(names))):
         raise ArtifactError(
             f"only {len(registered)} of {len(names)} photos registered"
-            + (f"; not registered: {', '.join(missing)}" if missing else "")
+            + (f"; not registered: {_names(why_not_registered(db, missing), 8)}" if missing else "")
             + " (photos need overlap and texture)"
         )
     if missing:
-        log(f"warning: {len(missing)} photo(s) not registered: {', '.join(missing)}")
+        log(f"warning: {len(missing)} photo(s) not registered: {_names(why_not_registered(db, missing), 8)}")
+    check_focal(rec, photos, sizes[0])
     (work / "model").mkdir()
     rec.write(work / "model")
     undist = work / "undistorted"
@@ -258,12 +413,14 @@ def run_sfm(photos: list[Path], work: Path, opts: ReconstructOptions) -> Manifes
         split = "test" if i % opts.test_every == opts.test_every - 1 else "train"
         frames.append(Frame(f"images/{img.name}", c2w, split))
     write_transforms(work / "transforms.json", Poses(k, frames))
+    (work / "sparse").mkdir()
+    rec.write(work / "sparse")  # the undistorted model in SfM units (world_from_sfm maps it): opens in COLMAP
     errors = rec.compute_mean_reprojection_error()
-    extra = {"registered": len(imgs), "photos": len(names), "not_registered": missing,
+    extra = {"registered": len(imgs), "photos": len(names), "not_registered": missing, "mapper": how,
              "points3d": len(points), "mean_reprojection_error_px": errors, "world_from_sfm": world_from_sfm.tolist()}
-    log(f"registered {len(imgs)}/{len(names)} photos, {len(points)} points, "
+    log(f"registered {len(imgs)}/{len(names)} photos ({how} mapping), {len(points)} points, "
         f"mean reprojection error {errors:.3f} px")
-    for d in ("raw", "undistorted", "sparse", "model"):
+    for d in ("raw", "undistorted", "global", "incremental", "model"):
         shutil.rmtree(work / d, ignore_errors=True)
     (work / "database.db").unlink(missing_ok=True)
     return Manifest(aabb=aabb, source="sfm", extra=extra)
@@ -293,11 +450,12 @@ def reconstruct(photos: Path, out: Path, opts: ReconstructOptions | None = None)
         write_manifest(work, manifest)
         out.mkdir(exist_ok=True)
         # New poses make any trained model stale.
-        for stale in ("images", "model.pt", "metrics.json"):
+        for stale in ("images", "sparse", "model.pt", "metrics.json"):
             p = out / stale
             shutil.rmtree(p) if p.is_dir() else p.unlink(missing_ok=True)
-        for name in ("images", "transforms.json", "scene.json"):
-            (work / name).replace(out / name)
+        for name in ("images", "sparse", "transforms.json", "scene.json"):
+            if (work / name).exists():
+                (work / name).replace(out / name)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return manifest

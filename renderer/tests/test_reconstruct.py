@@ -5,10 +5,10 @@ import shutil
 
 import numpy as np
 import pytest
-from align import camera_centre_errors
 from PIL import Image
 
 from instantxr.renderer.artifact import ArtifactError, read_manifest, read_transforms
+from instantxr.renderer.bench.align import camera_centre_errors
 from instantxr.renderer.reconstruct import ReconstructOptions, reconstruct
 
 
@@ -55,6 +55,41 @@ def test_sfm_recovers_the_room_within_one_percent(tmp_path):
     c2w = np.stack([f.c2w for f in est.values()])
     assert c2w[:, :3, 1].mean(0)[1] > 0.9
     assert ((c2w[:, :3, 3] > m.aabb[0]) & (c2w[:, :3, 3] < m.aabb[1])).all()
+
+
+@pytest.mark.slow
+def test_photos_incremental_mapping_leaves_out_go_to_the_global_mapper(tmp_path, capsys):
+    """Two photos of noise among the room's: incremental mapping leaves them out, so the global mapper runs
+    too; neither can place noise, the better model is kept and the two are named with the reason."""
+    from instantxr.renderer.example import write_example
+
+    photos = tmp_path / "photos"
+    write_example(photos, n_views=12, width=320, height=240)
+    (photos / "transforms.json").unlink()
+    rng = np.random.default_rng(1)
+    for name in ("noise_a.png", "noise_b.png"):
+        Image.fromarray(rng.integers(0, 255, (240, 320, 3), dtype=np.uint8)).save(photos / "images" / name)
+    m = reconstruct(photos, tmp_path / "out")
+    out = capsys.readouterr().out
+    assert "mapping (incremental): 12/14" in out and "mapping (global): 12/14" in out
+    assert m.extra["registered"] == 12 and sorted(m.extra["not_registered"]) == ["noise_a.png", "noise_b.png"]
+    assert "noise_a.png (" in out and "matched with 0 photos" in out
+    assert (tmp_path / "out" / "sparse" / "images.bin").is_file()  # the model, for COLMAP
+
+
+@pytest.mark.slow
+def test_the_global_mapper_alone_recovers_the_room(tmp_path):
+    from instantxr.renderer.example import write_example
+
+    photos = tmp_path / "photos"
+    write_example(photos, n_views=16, width=320, height=240)
+    m = reconstruct(photos, tmp_path / "out", ReconstructOptions(force_sfm=True, mapper="global"))
+    assert m.extra["mapper"] == "global" and m.extra["registered"] == 16
+    gt = by_name(read_transforms(photos / "transforms.json"))
+    est = by_name(read_transforms(tmp_path / "out" / "transforms.json"))
+    names = sorted(est)
+    err = camera_centre_errors(np.stack([est[n].c2w for n in names]), np.stack([gt[n].c2w for n in names]))
+    assert err["max_relative"] < 0.01 and err["max_rotation_deg"] < 1.0
 
 
 @pytest.mark.slow
@@ -114,7 +149,8 @@ def test_mixed_image_sizes(tmp_path):
 
 def test_too_few_registered_says_which(tmp_path):
     write_pngs(tmp_path / "photos", 4)  # noise: nothing matches
-    with pytest.raises(ArtifactError, match=r"only \d+ of 4 photos registered"):
+    with pytest.raises(ArtifactError, match=r"only 0 of 4 photos registered; not registered: 0.png "
+                                            r"\(\d+ features, matched with 0 photos\), 1.png"):
         reconstruct(tmp_path / "photos", tmp_path / "out", ReconstructOptions(force_sfm=True))
 
 
@@ -167,7 +203,7 @@ def test_a_given_pose_set_cannot_name_files_outside_itself(example_photos, tmp_p
     meta = json.loads((photos / "transforms.json").read_text())
     meta["frames"][2]["file_path"] = path
     (photos / "transforms.json").write_text(json.dumps(meta))
-    expect_error(photos, tmp_path / "out", "outside the photo set" if path != "/etc/hostname" else "outside|not found")
+    expect_error(photos, tmp_path / "out", "outside the photo set")
 
 
 @pytest.mark.parametrize("bad", ["mixed", "one-byte", "bomb"])
@@ -186,3 +222,71 @@ def test_given_pose_photos_that_cannot_be_used(example_photos, tmp_path, bad, mo
     else:
         monkeypatch.setattr(Image, "MAX_IMAGE_PIXELS", 1000)  # the example's 320x240 counts as a bomb now
         expect_error(photos, tmp_path / "out", "not a readable image")
+
+
+def test_a_transforms_json_without_splits_holds_every_8th_photo_out(example_photos, tmp_path):
+    """Before: a single transforms.json held nothing out and `train` refused it ("no val views")."""
+    photos = tmp_path / "photos"
+    shutil.copytree(example_photos, photos)
+    meta = json.loads((photos / "transforms.json").read_text())
+    for f in meta["frames"]:
+        f.pop("split", None)
+    (photos / "transforms.json").write_text(json.dumps(meta))
+    reconstruct(photos, tmp_path / "out")
+    splits = [f.split for f in read_transforms(tmp_path / "out" / "transforms.json").frames]
+    assert splits == ["test" if i % 8 == 7 else "train" for i in range(len(splits))] and "test" in splits
+
+
+def test_frames_without_photos_are_skipped_and_named(example_photos, tmp_path, capsys):
+    """instant-ngp's own fox lists 67 frames and ships 50: those that exist are imported, the rest named."""
+    photos = tmp_path / "photos"
+    shutil.copytree(example_photos, photos)
+    gone = sorted((photos / "images").iterdir())[3:5]
+    for p in gone:
+        p.unlink()
+    m = reconstruct(photos, tmp_path / "out")
+    out = capsys.readouterr().out
+    assert f"2 of {m.extra['photos']} frames have no photo" in out and gone[0].name in out
+    assert m.extra["registered"] == m.extra["photos"] - 2 and len(m.extra["missing"]) == 2
+    for p in (photos / "images").iterdir():
+        p.unlink()
+    expect_error(photos, tmp_path / "none", "none of its .* frames' images exist|0 posed photo")
+
+
+@pytest.mark.dataset
+def test_fox_imports_with_its_distortion_removed(tmp_path, dataset, capsys):
+    m = reconstruct(dataset("fox"), tmp_path / "fox", ReconstructOptions(max_side=400))
+    out = capsys.readouterr().out
+    assert m.extra["registered"] == 50 and len(m.extra["missing"]) == 17 and "17 of 67" in out
+    k = read_transforms(tmp_path / "fox" / "transforms.json").intrinsics
+    assert "lens distortion removed" in out and (k.w, k.h) != (225, 400)  # pinhole, cropped to valid pixels
+    with Image.open(next((tmp_path / "fox" / "images").iterdir())) as im:
+        assert im.size == (k.w, k.h)
+    assert m.aabb[1][0] - m.aabb[0][0] > 10  # aabb_scale 4: the room around the fox is inside the box
+
+
+def test_undistortion_maps_each_pinhole_pixel_to_where_the_lens_put_it():
+    """The pinhole photo at (u, v) shows what the distorted photo shows where the lens maps that ray."""
+    import pycolmap
+
+    from instantxr.renderer.camera import Intrinsics
+    from instantxr.renderer.lens import Undistorter
+
+    k = Intrinsics(300.0, 310.0, 161.0, 118.0, 320, 240)
+    coeffs = {"k1": -0.2, "k2": 0.05, "p1": 0.001, "p2": -0.002}
+    lens = Undistorter(k, coeffs, None, "test")
+    yy, xx = np.mgrid[0:240, 0:320].astype(np.float64)
+    smooth = np.stack([128 + 100 * np.sin(xx / 23), 128 + 100 * np.cos(yy / 19), 128 + 60 * np.sin((xx + yy) / 31)], -1)
+    out = lens(smooth.round().astype(np.uint8)).astype(np.float64)
+    p = lens.intrinsics
+    assert out.shape == (p.h, p.w, 3)
+    rng = np.random.default_rng(0)
+    u, v = rng.integers(10, p.w - 10, 200) + 0.5, rng.integers(10, p.h - 10, 200) + 0.5  # pixel centres
+    rays = np.stack([(u - p.cx) / p.fl_x, (v - p.cy) / p.fl_y, np.ones_like(u)], -1)
+    distorted = pycolmap.Camera(model="OPENCV", width=320, height=240,
+                                params=[300.0, 310.0, 161.0, 118.0, -0.2, 0.05, 0.001, -0.002])
+    xy = distorted.img_from_cam(rays) - 0.5  # COLMAP's pixel centres are at +0.5
+    want = np.stack([128 + 100 * np.sin(xy[:, 0] / 23), 128 + 100 * np.cos(xy[:, 1] / 19),
+                     128 + 60 * np.sin((xy[:, 0] + xy[:, 1]) / 31)], -1)
+    got = out[v.astype(int), u.astype(int)]
+    assert np.median(np.abs(got - want)) < 2, np.median(np.abs(got - want))

@@ -1,0 +1,168 @@
+"""`make bench-sfm`: structure from motion on real and made photo sets, this code beside an older revision.
+
+Each set goes through `instantxr reconstruct` (forced to SfM) as its own process, once with this checkout
+and, given --before REV, once with that revision (a git worktree): photos registered, seconds, and where the
+set has known poses, camera-centre and rotation error after a similarity alignment (SfM has no scale).
+
+Sets: the built-in room (24 views, poses dropped), fox (its 50 photos without their transforms.json;
+../shared/datasets), sceaux_castle (11 photos, no known poses), and a mixed set made from both (some photos
+resized, some turned by EXIF orientation). Writes bench-out/sfm/results.json and sfm.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from ..artifact import read_transforms
+from ..example import write_example
+from . import machine
+from .align import camera_centre_errors
+from .nerf import DATASETS
+
+
+def room(folder: Path) -> dict:
+    write_example(folder / "given", n_views=24, width=320, height=240)
+    shutil.copytree(folder / "given" / "images", folder / "photos")
+    return {"photos": folder / "photos", "truth": folder / "given" / "transforms.json"}
+
+
+def fox(folder: Path) -> dict:
+    src = DATASETS / "fox"
+    (folder / "photos").mkdir(parents=True)
+    for p in sorted((src / "images").iterdir()):
+        shutil.copy(p, folder / "photos" / p.name)
+    return {"photos": folder / "photos", "truth": src / "transforms.json"}
+
+
+def sceaux(folder: Path) -> dict:
+    return {"photos": DATASETS / "sceaux_castle" / "images", "truth": None}
+
+
+def mixed(folder: Path) -> dict:
+    """Fox's first 20 photos, every third halved, every fourth stored landscape with EXIF saying turn it."""
+    out = folder / "photos"
+    out.mkdir(parents=True)
+    for i, p in enumerate(sorted((DATASETS / "fox" / "images").iterdir())[:20]):
+        im = Image.open(p)
+        if i % 3 == 2:
+            im = im.resize((im.width // 2, im.height // 2), Image.Resampling.LANCZOS)
+        exif = Image.Exif()
+        if i % 4 == 3:  # stored turned; orientation 6 tells a viewer to turn it back
+            im = im.transpose(Image.Transpose.ROTATE_90)
+            exif[0x0112] = 6
+        im.save(out / p.name, quality=95, exif=exif)
+    return {"photos": out, "truth": None}
+
+
+SETS = {"room": room, "fox": fox, "sceaux": sceaux, "mixed": mixed}
+
+
+def package_root(rev: str | None, tmp: Path) -> Path:
+    """A folder whose instantxr/ is this checkout, or a worktree of `rev`."""
+    here = Path(__file__).resolve().parents[2]
+    src = here
+    if rev:
+        src = tmp / "before"
+        subprocess.run(["git", "-C", str(here), "worktree", "add", "--detach", "-q", str(src), rev], check=True)
+    root = tmp / ("pkg-before" if rev else "pkg-now") / "instantxr"
+    root.mkdir(parents=True)
+    for part in ("renderer", "encoder"):
+        (root / part).symlink_to(src / part)
+    return root.parent
+
+
+def run(root: Path, photos: Path, out: Path, max_side: int) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "instantxr.renderer.cli", "reconstruct", str(photos), str(out),
+                        "--force-sfm", "--max-side", str(max_side)], capture_output=True, text=True, env=env, cwd=root)
+    seconds = time.perf_counter() - t0
+    if r.returncode != 0:
+        return {"ok": False, "seconds": seconds, "error": (r.stderr or r.stdout).strip().splitlines()[-1:]}
+    scene = json.loads((out / "scene.json").read_text())
+    extra = scene.get("extra", scene)
+    return {"ok": True, "seconds": seconds, "registered": extra.get("registered"), "photos": extra.get("photos"),
+            "mapper": extra.get("mapper", "incremental"), "log": r.stdout.strip().splitlines()[-6:]}
+
+
+def pose_error(out: Path, truth: Path | None) -> dict | None:
+    if truth is None or not (out / "transforms.json").exists():
+        return None
+    name = lambda f: f.file_path.rsplit("/", 1)[-1]  # noqa: E731
+    gt = {name(f): f.c2w for f in read_transforms(truth).frames}
+    est = {name(f): f.c2w for f in read_transforms(out / "transforms.json").frames}
+    common = sorted(set(gt) & set(est))
+    if len(common) < 3:
+        return None
+    return camera_centre_errors(np.stack([est[n] for n in common]), np.stack([gt[n] for n in common]))
+
+
+def plot(results: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    for i, code in enumerate(sorted({r["code"] for r in results})):
+        rows = [r for r in results if r["code"] == code]
+        x = np.arange(len(rows)) + 0.4 * i
+        ax.bar(x, [100 * (r.get("registered") or 0) / max(r["n"], 1) for r in rows], 0.4, label=code)
+        for xi, r in zip(x, rows, strict=True):
+            ax.text(xi, 2, f"{r['seconds']:.0f}s", ha="center", fontsize=7, rotation=90)
+    ax.set_xticks(np.arange(len(rows)) + 0.2, [r["set"] for r in rows])
+    ax.set_ylabel("photos registered (%)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--out", default="bench-out/sfm")
+    p.add_argument("--sets", default="room,fox,sceaux,mixed")
+    p.add_argument("--before", default=None, help="also run this git revision (e.g. HEAD~3) on each set")
+    p.add_argument("--max-side", type=int, default=800)
+    a = p.parse_args(argv)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    results = []
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        codes = {"now": package_root(None, tmp)}
+        if a.before:
+            codes[f"before ({a.before})"] = package_root(a.before, tmp)
+        try:
+            for name in a.sets.split(","):
+                if name != "room" and not DATASETS.exists():
+                    print(f"{name}: skipped ({DATASETS} is absent)")
+                    continue
+                s = SETS[name](tmp / name)
+                n = sum(1 for q in s["photos"].iterdir() if q.is_file())
+                for code, root in codes.items():  # side by side, one after the other (2 cores: never at once)
+                    scene = tmp / name / f"scene-{len(results)}"
+                    r = {"set": name, "code": code, "n": n, **run(root, s["photos"], scene, a.max_side)}
+                    r["pose_error"] = pose_error(scene, s["truth"]) if r["ok"] else None
+                    print(json.dumps({k: v for k, v in r.items() if k != "log"}), flush=True)
+                    results.append(r)
+        finally:
+            if a.before:
+                subprocess.run(["git", "worktree", "remove", "--force", str(tmp / "before")], check=False)
+    (out / "results.json").write_text(json.dumps({"machine": machine.describe(), "results": results}, indent=1))
+    plot(results, out / "sfm.png")
+    print(f"wrote {out / 'results.json'} and {out / 'sfm.png'}")
+
+
+if __name__ == "__main__":
+    main()
