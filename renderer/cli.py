@@ -67,7 +67,8 @@ def cmd_reconstruct(a) -> None:
 
     if a.require_poses and not given_pose_files(Path(a.photos)):
         raise ArtifactError(f"{a.photos}: the photo set should carry its poses (transforms.json) and does not")
-    opts = ReconstructOptions(max_side=a.max_side, force_sfm=a.force_sfm, mapper=a.mapper)
+    opts = ReconstructOptions(max_side=a.max_side, force_sfm=a.force_sfm, mapper=a.mapper,
+                              camera_height=a.camera_height)
     m = reconstruct(Path(a.photos), Path(a.out), opts)
     print(f"scene artifact {a.out}: {m.extra.get('registered')} posed photos ({m.source}), "
           f"box {[[round(v, 3) for v in row] for row in m.aabb.tolist()]}")
@@ -356,6 +357,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("out")
     s.add_argument("--max-side", type=bounded(int, 16, 8192), default=800, help="longest image side kept (default 800)")
     s.add_argument("--force-sfm", action="store_true", help="run SfM even if the photos carry poses")
+    s.add_argument("--camera-height", type=bounded(float, 0.05, 1000), default=None, metavar="M",
+                   help="metres above the floor the photos were taken from: the SfM scene's scale "
+                   "(default: 1.5, a handheld capture)")
     s.add_argument("--mapper", choices=("auto", "incremental", "global"), default="auto",
                    help="auto (default): incremental, then global (GLOMAP) if photos were left out")
     s.add_argument("--require-poses", action="store_true", help="fail unless the photo set carries its poses")

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 from PIL import ExifTags, Image, ImageOps, UnidentifiedImageError
 
+from .alignment import align
 from .artifact import (
     IMAGE_SUFFIXES,
     ArtifactError,
@@ -51,6 +52,7 @@ class ReconstructOptions:
     test_every: int = 8  # every n-th registered photo is held out for evaluation (SfM scenes)
     max_features: int = 4096
     mapper: str = "auto"  # incremental, then global when photos are left out; or only one of them
+    camera_height: float | None = None  # metres above the floor the photos were taken from (SfM scale)
 
 
 def log(msg: str) -> None:
@@ -406,6 +408,8 @@ def run_sfm(photos: list[Path], work: Path, opts: ReconstructOptions) -> Manifes
         c2ws.append(c2w)
     points = np.array([p.xyz for p in rec.points3D.values()])
     c2ws, aabb, world_from_sfm = normalise_sfm(np.stack(c2ws), points)
+    scene_points = points @ world_from_sfm[:3, :3].T + world_from_sfm[:3, 3]
+    xr = align(scene_points, c2ws, opts.camera_height, log)
     frames = []
     (work / "images").mkdir()
     for i, (img, c2w) in enumerate(zip(imgs, c2ws, strict=True)):
@@ -423,7 +427,7 @@ def run_sfm(photos: list[Path], work: Path, opts: ReconstructOptions) -> Manifes
     for d in ("raw", "undistorted", "global", "incremental", "model"):
         shutil.rmtree(work / d, ignore_errors=True)
     (work / "database.db").unlink(missing_ok=True)
-    return Manifest(aabb=aabb, source="sfm", extra=extra)
+    return Manifest(aabb=aabb, source="sfm", extra=extra, scene_from_xr=xr)
 
 
 def reconstruct(photos: Path, out: Path, opts: ReconstructOptions | None = None) -> Manifest:

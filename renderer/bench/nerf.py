@@ -35,6 +35,12 @@ def prepare(name: str, scenes: Path) -> Path | None:
             print(f"{name}: skipped, {src} is absent", file=sys.stderr)
             return None
         reconstruct(src, out, ReconstructOptions(max_side=int(name[4:])))
+    elif name == "fox":  # a real phone capture with its own poses (instant-ngp's transforms.json)
+        src = DATASETS / "fox"
+        if not src.exists():
+            print(f"{name}: skipped, {src} is absent", file=sys.stderr)
+            return None
+        reconstruct(src, out)
     elif name == "example":
         from ..example import write_example
 
@@ -79,7 +85,7 @@ def depth_error(t: Trainer, views, depth_dir: Path) -> float:
 
 
 def run_one(name: str, scene: Path, minutes: list[float], n_views: int, cfg: TrainConfig,
-            depth_dir: Path | None = None) -> dict:
+            depth_dir: Path | None = None, sweep: bool = True) -> dict:
     views = load_views(scene, "test", cfg.max_side, n_views)
     trainer = Trainer(scene, cfg)
     evals = []
@@ -100,7 +106,7 @@ def run_one(name: str, scene: Path, minutes: list[float], n_views: int, cfg: Tra
     return {"dataset": name, "width": k.w, "height": k.h, "test_views": views.images.shape[0],
             "steps": res.steps, "train_seconds": res.train_seconds, "steps_per_second": res.steps / res.train_seconds,
             "samples_per_ray_train": res.samples_per_ray, "evals": evals, "val_curve": res.curve,
-            "render": render_sweep(trainer, views, min(n_views, 5))}
+            "render": render_sweep(trainer, views, min(n_views, 5)) if sweep else []}
 
 
 def plot(results: dict, path: Path) -> None:
@@ -115,6 +121,8 @@ def plot(results: dict, path: Path) -> None:
         a.plot(xs, [e["psnr"] for e in r["evals"]], "o-", label=f"{r['dataset']} {r['width']}x{r['height']}")
         for grid in (True, False):
             rows = [x for x in r["render"] if x["occupancy_grid"] == grid]
+            if not rows:  # --no-sweep
+                continue
             b.plot([x["samples_per_ray"] for x in rows], [x["ms_per_frame"] for x in rows], "o-" if grid else "x--",
                    label=f"{r['dataset']} {'grid' if grid else 'no grid'}")
             for x in rows:
@@ -122,9 +130,10 @@ def plot(results: dict, path: Path) -> None:
     a.set(xlabel="training minutes", ylabel="test PSNR (dB)", title="time to PSNR")
     a.axhline(30, color="grey", lw=0.5, ls=":")
     a.legend(fontsize=8)
-    b.set(xlabel="samples per ray", ylabel="ms per frame", xscale="log", yscale="log",
-          title="render time against samples per ray (labels: PSNR)")
-    b.legend(fontsize=7)
+    if any(r["render"] for r in results["runs"]):
+        b.set(xlabel="samples per ray", ylabel="ms per frame", xscale="log", yscale="log",
+              title="render time against samples per ray (labels: PSNR)")
+        b.legend(fontsize=7)
     machine.save_figure(fig, results, path)
 
 
@@ -135,6 +144,7 @@ def main(argv=None) -> None:
     p.add_argument("--minutes", default="1,2,5,10", help="evaluate after these training minutes")
     p.add_argument("--views", type=int, default=25, help="first N test views")
     p.add_argument("--march-steps", type=int, default=512)
+    p.add_argument("--no-sweep", action="store_true", help="skip the render-time sweep (slow on large scenes)")
     a = p.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -148,7 +158,7 @@ def main(argv=None) -> None:
         torch.manual_seed(0)
         cfg = TrainConfig(render=RenderConfig(n_steps=a.march_steps), val_every=1e9)
         depth_dir = out / "scenes" / "example-photos" / "depth" if name == "example" else None
-        results["runs"].append(run_one(name, scene, minutes, a.views, cfg, depth_dir))
+        results["runs"].append(run_one(name, scene, minutes, a.views, cfg, depth_dir, not a.no_sweep))
         results["peak_rss_mb"] = machine.peak_rss_mb()
         (out / "results.json").write_text(json.dumps(results, indent=1))
         plot(results, out / "nerf.png")

@@ -42,7 +42,7 @@ def test_sfm_recovers_the_room_within_one_percent(tmp_path):
     photos = tmp_path / "photos"
     write_example(photos, n_views=24, width=320, height=240)
     out = tmp_path / "scene"
-    m = reconstruct(photos, out, ReconstructOptions(force_sfm=True))
+    m = reconstruct(photos, out, ReconstructOptions(force_sfm=True, camera_height=1.5))  # the true median
     assert m.source == "sfm" and m.extra["registered"] == 24
     gt, est = by_name(read_transforms(photos / "transforms.json")), by_name(read_transforms(out / "transforms.json"))
     names = sorted(est)
@@ -55,6 +55,23 @@ def test_sfm_recovers_the_room_within_one_percent(tmp_path):
     c2w = np.stack([f.c2w for f in est.values()])
     assert c2w[:, :3, 1].mean(0)[1] > 0.9
     assert ((c2w[:, :3, 3] > m.aabb[0]) & (c2w[:, :3, 3] < m.aabb[1])).all()
+    # in the headset's world: metres, the floor at y = 0 (the room's poses are in metres, floor at 0)
+    xr_from_scene = np.linalg.inv(m.scene_from_xr)
+    est_xr = np.stack([xr_from_scene[:3, :3] @ est[n].c2w[:3, 3] + xr_from_scene[:3, 3] for n in names])
+    gt_xyz = np.stack([gt[n].c2w[:3, 3] for n in names])
+    print("camera heights, SfM in XR against truth (m):", np.c_[est_xr[:, 1], gt_xyz[:, 1]].round(3).tolist())
+    assert np.abs(est_xr[:, 1] - gt_xyz[:, 1]).max() < 0.03, "the floor is at y = 0 within 3 cm"
+    d_est, d_gt = (np.linalg.norm(a[:, None] - a[None], axis=-1) for a in (est_xr, gt_xyz))
+    assert np.abs(d_est - d_gt).max() < 0.03, "distances are in metres"
+    # the table top (0.77 m) is the densest horizontal layer of sparse points between 0.5 and 1 m
+    import pycolmap
+
+    pts = np.array([p.xyz for p in pycolmap.Reconstruction(out / "sparse").points3D.values()])
+    w = np.asarray(m.extra["world_from_sfm"])
+    pts_xr = (pts @ w[:3, :3].T + w[:3, 3]) @ xr_from_scene[:3, :3].T + xr_from_scene[:3, 3]
+    hist, edges = np.histogram(pts_xr[:, 1], np.arange(0.5, 1.0, 0.01))
+    top = edges[hist.argmax()] + 0.005
+    assert abs(top - 0.77) < 0.05 * 0.77, f"the table top at {top:.3f} m"
 
 
 @pytest.mark.slow

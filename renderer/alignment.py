@@ -1,0 +1,105 @@
+"""An SfM scene placed in the headset's world: floor at y = 0, metres, from the sparse points and the cameras.
+
+SfM knows neither gravity nor scale. Gravity starts as the cameras' mean up (normalise_sfm) and is refined
+to the normal of the floor: the lowest horizontal plane under the cameras that holds a good share of the
+points (a room's table tops are planes too, but higher). Scale comes from what a user knows: how high the
+camera was held above that floor (1.5 m for a handheld capture unless told). The result is the artifact's
+`scene_from_xr`: XR `local-floor` metres -> scene units, with the XR origin on the floor under the first
+training camera.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+HANDHELD_HEIGHT_M = 1.5
+MAX_TILT_DEG = 15.0  # a floor tilted further than this from the cameras' up is not taken for the floor
+
+
+@dataclass
+class Floor:
+    normal: np.ndarray  # unit, scene units, pointing up (towards the cameras)
+    offset: float  # the plane is {x : x . normal = offset}
+    inliers: int
+    tilt_deg: float  # between the floor's normal and the cameras' mean up
+
+
+def height_above(floor: Floor, x: np.ndarray) -> np.ndarray:
+    return x @ floor.normal - floor.offset
+
+
+def fit_plane(pts: np.ndarray) -> tuple[np.ndarray, float]:
+    centre = pts.mean(0)
+    normal = np.linalg.svd(pts - centre)[2][-1]
+    normal = normal if normal[1] >= 0 else -normal
+    return normal, float(centre @ normal)
+
+
+def find_floor(points: np.ndarray, cams: np.ndarray, up=(0.0, 1.0, 0.0)) -> Floor | None:
+    """The floor among the sparse points (scene units, `up` roughly gravity), or None if there is none."""
+    up = np.asarray(up, np.float64)
+    if len(points) < 50:
+        return None
+    size = float(np.linalg.norm(np.percentile(points, 98, 0) - np.percentile(points, 2, 0)))
+    tol = 0.004 * size
+    h = points @ up
+    below = points[h < np.min(cams @ up) - 2 * tol]
+    if len(below) < 30:
+        return None
+    # Heights of the points below every camera: each horizontal plane is a peak; the floor is the lowest
+    # peak holding at least a third of the largest one.
+    hb = below @ up
+    bins = np.arange(hb.min() - tol, hb.max() + 2 * tol, tol)
+    counts, edges = np.histogram(hb, bins)
+    counts = np.convolve(counts, [1, 1, 1], "same")
+    peak = next((i for i in range(len(counts)) if counts[i] >= counts.max() / 3 and counts[i] >= 20
+                 and counts[i] >= counts[max(i - 1, 0) : i + 2].max()), None)
+    if peak is None:
+        return None
+    near = below[np.abs(hb - (edges[peak] + edges[peak + 1]) / 2) < 3 * tol]
+    normal, offset = fit_plane(near)
+    for _ in range(3):  # refit on the points close to the plane (robust to a table leg's foot)
+        close = near[np.abs(near @ normal - offset) < tol]
+        if len(close) < 10:
+            break
+        normal, offset = fit_plane(close)
+    tilt = float(np.degrees(np.arccos(np.clip(normal @ up, -1, 1))))
+    if tilt > MAX_TILT_DEG:
+        return None
+    return Floor(normal, offset, int(np.sum(np.abs(points @ normal - offset) < tol)), tilt)
+
+
+def scene_from_xr(floor: Floor, first_camera: np.ndarray, metres_per_unit: float) -> np.ndarray:
+    """XR local-floor metres -> scene units: y along the floor's normal, origin on the floor under the
+    first camera, -z towards where that camera looks (its view direction along the floor)."""
+    y = floor.normal
+    fwd = -first_camera[:3, 2]
+    fwd = fwd - (fwd @ y) * y
+    if np.linalg.norm(fwd) < 1e-6:  # looking straight down: any heading will do
+        fwd = np.cross(y, [1.0, 0.0, 0.0])
+    z = -fwd / np.linalg.norm(fwd)
+    x = np.cross(y, z)
+    origin = first_camera[:3, 3] - height_above(floor, first_camera[:3, 3]) * y
+    m = np.eye(4)
+    m[:3, :3] = np.stack([x, y, z], 1) / metres_per_unit
+    m[:3, 3] = origin
+    return m
+
+
+def align(points: np.ndarray, c2ws: np.ndarray, camera_height_m: float | None, log) -> np.ndarray:
+    """scene_from_xr for an SfM scene (identity, with a warning, when no floor is found)."""
+    cams = c2ws[:, :3, 3]
+    floor = find_floor(points, cams)
+    if floor is None:
+        log("warning: no floor found under the cameras: the scene stays in SfM units (scene_from_xr = identity)")
+        return np.eye(4)
+    heights = height_above(floor, cams)
+    told = camera_height_m is not None
+    metres = camera_height_m if told else HANDHELD_HEIGHT_M
+    metres_per_unit = metres / float(np.median(heights))
+    log(f"floor: {floor.inliers} points, {floor.tilt_deg:.1f} deg from the cameras' mean up; scale: cameras "
+        f"{'given' if told else 'assumed (a handheld capture; --camera-height to say)'} {metres:.2f} m above it "
+        f"-> 1 scene unit = {metres_per_unit:.3f} m")
+    return scene_from_xr(floor, c2ws[0], metres_per_unit)

@@ -1,0 +1,60 @@
+"""Floor and scale of an SfM scene (renderer/alignment.py) on point sets with a known answer."""
+
+import numpy as np
+
+from instantxr.renderer.alignment import align, find_floor
+from instantxr.renderer.camera import look_at
+
+
+def room_points(rng, tilt_deg=0.0, table_share=2.0):
+    """A floor at y = 0 (n points), a table top at 0.77 (table_share * n points, denser), walls, all turned
+    by tilt_deg about x (gravity is off by that much from the cameras' mean up)."""
+    n = 600
+    floor = np.c_[rng.uniform(-2, 2, n), np.zeros(n), rng.uniform(-2, 2, n)]
+    m = int(table_share * n)
+    table = np.c_[rng.uniform(-0.7, 0.7, m), np.full(m, 0.77), rng.uniform(-0.4, 0.4, m)]
+    wall = np.c_[rng.uniform(-2, 2, 400), rng.uniform(0, 2.5, 400), np.full(400, -2.0)]
+    pts = np.r_[floor, table, wall] + rng.normal(0, 0.002, (n + m + 400, 3))
+    a = np.radians(tilt_deg)
+    rot = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+    cams = np.stack([look_at((1.8 * np.cos(t), 1.5, 1.8 * np.sin(t)), (0, 0.7, 0)) for t in np.linspace(0, 6, 12)])
+    cams[:, :3, :] = rot @ cams[:, :3, :]
+    return pts @ rot.T, cams, rot
+
+
+def test_the_floor_is_the_lowest_plane_not_the_densest():
+    pts, cams, rot = room_points(np.random.default_rng(0))
+    f = find_floor(pts, cams[:, :3, 3])
+    assert abs(f.offset) < 0.01 and f.normal[1] > 0.9999
+
+
+def test_a_floor_tilted_from_the_cameras_up_is_found_and_levelled():
+    pts, cams, rot = room_points(np.random.default_rng(1), tilt_deg=6.0)
+    f = find_floor(pts, cams[:, :3, 3])
+    assert abs(f.tilt_deg - 6.0) < 0.3 and np.allclose(f.normal, rot @ [0, 1, 0], atol=5e-3)
+
+
+def test_scale_and_origin_from_the_camera_height():
+    pts, cams, _ = room_points(np.random.default_rng(2))
+    units = 1 / 0.37  # the scene in arbitrary units: 1 m = 2.7 units
+    logged = []
+    m = align(pts * units, _scaled(cams, units), 1.5, logged.append)
+    xr_from_scene = np.linalg.inv(m)
+    cam_xr = cams[:, :3, 3] * units @ xr_from_scene[:3, :3].T + xr_from_scene[:3, 3]
+    assert np.allclose(cam_xr[:, 1], 1.5, atol=0.01)
+    assert np.allclose(cam_xr[0, [0, 2]], 0, atol=1e-6), "the XR origin is on the floor under the first camera"
+    assert "given 1.50 m" in logged[0]
+
+
+def _scaled(cams, units):
+    out = cams.copy()
+    out[:, :3, 3] *= units
+    return out
+
+
+def test_no_floor_under_the_cameras_leaves_the_scene_as_it_is():
+    rng = np.random.default_rng(3)
+    pts = np.c_[rng.uniform(-2, 2, 500), rng.uniform(2.0, 2.5, 500), rng.uniform(-2, 2, 500)]  # all above
+    cams = np.stack([look_at((np.cos(t), 1.5, np.sin(t)), (0, 1.5, 0)) for t in np.linspace(0, 6, 8)])
+    logged = []
+    assert np.array_equal(align(pts, cams, None, logged.append), np.eye(4)) and "no floor" in logged[0]
