@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from ..artifact import read_transforms
+from ..artifact import IMAGE_SUFFIXES, read_transforms
 from ..example import write_example
 from . import machine
 from .align import camera_centre_errors
@@ -149,7 +149,7 @@ def main(argv=None) -> None:
                     print(f"{name}: skipped ({DATASETS} is absent)")
                     continue
                 s = SETS[name](tmp / name)
-                n = sum(1 for q in s["photos"].iterdir() if q.is_file())
+                n = sum(1 for q in s["photos"].iterdir() if q.suffix.lower() in IMAGE_SUFFIXES)
                 for code, root in codes.items():  # side by side, one after the other (2 cores: never at once)
                     scene = tmp / name / f"scene-{len(results)}"
                     r = {"set": name, "code": code, "n": n, **run(root, s["photos"], scene, a.max_side)}
