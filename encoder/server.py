@@ -96,6 +96,7 @@ class Viewer:
         self.stats = False
         self.needs_key = False  # one of its packets was dropped: deltas are useless to it until a key frame
         self.key_asked = -1e9  # when it last caused a key frame (at most one a second per viewer)
+        self.key_pending = False  # it asked for one inside that second: granted once the second is over
         self.dropped = 0
         self.bucket = TokenBucket(cfg.message_hz, cfg.message_hz / 4)
         self.decoded = 0  # messages decoded (what the rate limit let through)
@@ -232,10 +233,19 @@ class Session:
                 self.receive(v, data)  # kept pending again if the budget is still spent
 
     def _ask_key(self, v: Viewer) -> None:
+        """A viewer needs a key frame. At most one a second per viewer (one that keeps losing packets cannot
+        turn the stream into key frames); a request inside that second is kept for when it is over, never
+        dropped: the viewer shows nothing until its key frame comes."""
+        v.key_pending = True
+        self.grant_keys()
+
+    def grant_keys(self) -> None:
+        """Key frames whose viewer's second is over (on each request, and before each frame is encoded)."""
         now = self.clock()
-        if now - v.key_asked >= 1.0:  # a viewer that keeps losing packets cannot turn the stream into key frames
-            v.key_asked = now
-            self.want_key = True
+        for v in self.viewers.values():
+            if v.key_pending and now - v.key_asked >= 1.0:
+                v.key_pending, v.key_asked = False, now
+                self.want_key = True
 
     def send_control(self, v: Viewer, text: str) -> None:
         """Config and error messages must arrive: a viewer too far behind to take one is cut off."""
@@ -347,7 +357,8 @@ class Session:
                 continue  # rendered for the stream's previous shape
             for v in self.viewers.values():  # a viewer that dropped packets and has caught up
                 if v.needs_key and v.outbox.empty:
-                    self._ask_key(v)
+                    v.key_pending = True
+            self.grant_keys()
             key, self.want_key = self.want_key, False
             t0 = time.perf_counter()
             rgb = draw_overlay(frame) if self.cfg.overlay else frame.rgb

@@ -113,3 +113,35 @@ def test_viewers_hear_that_the_session_ended(port):  # noqa: F811
     texts, code = asyncio.run(run())
     assert any(t.get("code") == "session-ended" for t in texts)
     assert code == SESSION_ENDED
+
+
+def test_a_key_frame_asked_for_within_a_second_of_the_last_comes_when_the_second_is_over():
+    """Before: a request inside a viewer's one-key-a-second limit was dropped, and the client does not ask
+    twice, so its picture froze for good (seen in the browser tests under load: frames sent, none shown)."""
+    from test_stream import RTOKEN
+
+    from instantxr.encoder.outbox import Outbox
+    from instantxr.encoder.server import Session, SessionConfig, Viewer
+
+    now = [100.0]
+
+    async def send(msg):
+        pass
+
+    s = Session(SessionConfig(TOKEN, RTOKEN, eye_width=160), clock=lambda: now[0])
+    v = s.viewers["ws"] = Viewer("ws", Outbox(send, lambda: None), s.cfg)
+    s.want_key = False
+    s.receive(v, '{"type": "keyframe"}')
+    assert s.want_key, "the first request is granted at once"
+    s.want_key = False  # the next frame was encoded as a key frame
+    now[0] += 0.3
+    s.receive(v, '{"type": "keyframe"}')
+    s.grant_keys()
+    assert not s.want_key, "a second request within the second waits"
+    now[0] += 0.71
+    s.grant_keys()  # what the stream does before each frame
+    assert s.want_key, "and is granted once the second is over"
+    s.want_key = False
+    now[0] += 5.0
+    s.grant_keys()
+    assert not s.want_key, "once"

@@ -12,11 +12,24 @@ export class Decoder {
     this.waitKey = true;
     this.generation = 0; // bumps on every configure: outputs of an older decoder are not shown
     this.meta = new Map(); // chunk timestamp (the frame index) -> what travels with the frame
+    this.askedMs = -Infinity; // when a key frame was last asked for
   }
 
   needKey(reason) {
-    if (!this.waitKey) this.on.needKey(reason);
+    if (!this.waitKey) this.ask(reason);
     this.waitKey = true;
+  }
+
+  /** Asks for a key frame, and again each second while none comes: a request lost on the way, or one that
+   * raced a reconfigure (the key frame arrived before the new decoder was ready), must not freeze the
+   * picture for good. */
+  ask(reason) {
+    this.askedMs = this.now();
+    this.on.needKey(reason);
+  }
+
+  now() {
+    return performance.now();
   }
 
   async configure({ codec, width, height }) {
@@ -63,12 +76,10 @@ export class Decoder {
   /** One access unit (Uint8Array, Annex B) with its metadata (index, key, ...). */
   decode(data, m) {
     const d = this.decoder;
-    if (!d || d.state !== 'configured') {
-      this.on.dropped(m.index, 'not configured');
-      return;
-    }
-    if (this.waitKey && !m.key) {
-      this.on.dropped(m.index, 'waiting for a key frame');
+    if (!d || d.state !== 'configured' || (this.waitKey && !m.key)) {
+      this.on.dropped(m.index, d && d.state === 'configured' ? 'waiting for a key frame' : 'not configured');
+      if (this.now() - this.askedMs >= 1000) this.ask('still waiting for a key frame');
+      this.waitKey = true;
       return;
     }
     if (!m.key && d.decodeQueueSize > MAX_QUEUE) {
