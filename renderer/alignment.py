@@ -37,20 +37,19 @@ def fit_plane(pts: np.ndarray) -> tuple[np.ndarray, float]:
     return normal, float(centre @ normal)
 
 
-def find_floor(points: np.ndarray, cams: np.ndarray, up=(0.0, 1.0, 0.0)) -> Floor | None:
-    """The floor among the sparse points (scene units, `up` roughly gravity), or None if there is none."""
-    up = np.asarray(up, np.float64)
+def find_floor(points: np.ndarray, cams: np.ndarray) -> Floor | None:
+    """The floor among the sparse points (scene units, +y roughly gravity: normalise_sfm turned the cameras'
+    mean up there), or None if there is none."""
     if len(points) < 50:
         return None
     size = float(np.linalg.norm(np.percentile(points, 98, 0) - np.percentile(points, 2, 0)))
     tol = 0.004 * size
-    h = points @ up
-    below = points[h < np.min(cams @ up) - 2 * tol]
+    below = points[points[:, 1] < cams[:, 1].min() - 2 * tol]
     if len(below) < 30:
         return None
     # Heights of the points below every camera: each horizontal plane is a peak; the floor is the lowest
     # peak holding at least a third of the largest one.
-    hb = below @ up
+    hb = below[:, 1]
     bins = np.arange(hb.min() - tol, hb.max() + 2 * tol, tol)
     counts, edges = np.histogram(hb, bins)
     counts = np.convolve(counts, [1, 1, 1], "same")
@@ -65,7 +64,7 @@ def find_floor(points: np.ndarray, cams: np.ndarray, up=(0.0, 1.0, 0.0)) -> Floo
         if len(close) < 10:
             break
         normal, offset = fit_plane(close)
-    tilt = float(np.degrees(np.arccos(np.clip(normal @ up, -1, 1))))
+    tilt = float(np.degrees(np.arccos(np.clip(normal[1], -1, 1))))
     if tilt > MAX_TILT_DEG:
         return None
     return Floor(normal, offset, int(np.sum(np.abs(points @ normal - offset) < tol)), tilt)

@@ -48,7 +48,6 @@ class Undistorter:
             name, extra = "FULL_OPENCV", [c["k1"], c["k2"], c["p1"], c["p2"], c["k3"], 0.0, 0.0, 0.0]
         else:
             name, extra = "OPENCV", [c["k1"], c["k2"], c["p1"], c["p2"]]
-        self._pycolmap = pycolmap
         self.distorted = pycolmap.Camera(model=name, width=k.w, height=k.h,
                                          params=[k.fl_x, k.fl_y, k.cx, k.cy, *extra])
         self.options = pycolmap.UndistortCameraOptions()
@@ -58,6 +57,8 @@ class Undistorter:
 
     def __call__(self, rgb: np.ndarray) -> np.ndarray:
         """[h, w, 3] uint8 at the distorted camera's size -> the pinhole photo."""
-        bitmap = self._pycolmap.Bitmap.from_array(np.ascontiguousarray(rgb))
-        out, _ = self._pycolmap.undistort_image(self.options, bitmap, self.distorted)
+        import pycolmap
+
+        bitmap = pycolmap.Bitmap.from_array(np.ascontiguousarray(rgb))
+        out, _ = pycolmap.undistort_image(self.options, bitmap, self.distorted)
         return out.to_array()

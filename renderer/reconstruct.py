@@ -42,6 +42,7 @@ from .camera import Intrinsics
 from .lens import Undistorter, distortion
 
 MIN_IMAGES = 3
+UNREADABLE = (OSError, UnidentifiedImageError, Image.DecompressionBombError, ValueError)  # what PIL raises
 
 
 @dataclass
@@ -79,12 +80,18 @@ def list_photos(folder: Path) -> list[Path]:
             with Image.open(p) as im:
                 im.load()  # decodes the whole file: a truncated JPEG fails here, not in SfM
                 sizes.setdefault(upright_size(im), []).append(p.name)
-        except (OSError, UnidentifiedImageError, Image.DecompressionBombError, ValueError) as e:
+        except UNREADABLE as e:
             raise ArtifactError(f"{p}: not a readable image ({e})") from None
+    one_size(sizes, f"{root}: photos", "one camera per photo set is supported")
+    return photos
+
+
+def one_size(sizes: dict[tuple[int, int], list[str]], what: str, why: str) -> tuple[int, int]:
+    """The one size all photos have ({size: names}), or an error naming a few of each size."""
     if len(sizes) > 1:
         desc = "; ".join(f"{w}x{h}: {', '.join(n[:3])}{'...' if len(n) > 3 else ''}" for (w, h), n in sizes.items())
-        raise ArtifactError(f"{root}: photos differ in size ({desc}); one camera per photo set is supported")
-    return photos
+        raise ArtifactError(f"{what} differ in size ({desc}); {why}")
+    return next(iter(sizes))
 
 
 def upright_size(im: Image.Image) -> tuple[int, int]:
@@ -103,21 +110,38 @@ def exif_focal_px(path: Path, w: int, h: int) -> float | None:
     return None
 
 
-def resize_into(src: Path, dst: Path, max_side: int) -> tuple[int, int]:
-    """Copy a photo, scaled down to max_side; returns the copy's size."""
+def fitted_size(size: tuple[int, int], max_side: int) -> tuple[int, int]:
+    """A photo's size once scaled down to max_side (never up)."""
+    s = min(1.0, max_side / max(size))
+    return (round(size[0] * s), round(size[1] * s)) if s < 1.0 else size
+
+
+def photo_size(path: Path) -> tuple[int, int]:
+    """Width and height as shown, from the header alone."""
     try:
-        return _resize_into(src, dst, max_side)
-    except (OSError, UnidentifiedImageError, Image.DecompressionBombError, ValueError) as e:
+        with Image.open(path) as im:
+            return upright_size(im)
+    except UNREADABLE as e:
+        raise ArtifactError(f"{path}: not a readable image ({e})") from None
+
+
+def resize_into(src: Path, dst: Path, max_side: int, lens: Undistorter | None = None) -> tuple[int, int]:
+    """Copy a photo, scaled down to max_side and, given a lens, undistorted (one decode, one encode);
+    returns the copy's size."""
+    try:
+        return _resize_into(src, dst, max_side, lens)
+    except UNREADABLE as e:
         raise ArtifactError(f"{src}: not a readable image ({e})") from None
 
 
-def _resize_into(src: Path, dst: Path, max_side: int) -> tuple[int, int]:
+def _resize_into(src: Path, dst: Path, max_side: int, lens: Undistorter | None) -> tuple[int, int]:
     with Image.open(src) as im:
         im.load()
         im = ImageOps.exif_transpose(im)  # upright as a viewer shows it (phones store portraits turned)
-        s = min(1.0, max_side / max(im.size))
-        if s < 1.0:
-            im = im.resize((round(im.width * s), round(im.height * s)), Image.Resampling.LANCZOS)
+        if fitted_size(im.size, max_side) != im.size:
+            im = im.resize(fitted_size(im.size, max_side), Image.Resampling.LANCZOS)
+        if lens is not None:
+            im = Image.fromarray(lens(np.asarray(im.convert("RGB"))))
         dst.parent.mkdir(parents=True, exist_ok=True)
         if dst.suffix.lower() in (".jpg", ".jpeg"):
             im.convert("RGB").save(dst, quality=95)
@@ -187,7 +211,7 @@ def import_poses(folder: Path, work: Path, opts: ReconstructOptions) -> Manifest
     """Given poses: the photos copied (scaled, undistorted), frames whose photo is missing skipped and named,
     and a test split held out when the set has none (a single transforms.json)."""
     files = given_pose_files(folder)
-    frames, k, meta0, aabb, sizes, missing = [], None, None, None, {}, []
+    found, k, meta0, aabb, missing = [], None, None, None, []  # found: (photo, its frame in the artifact)
     for path, split in files:
         poses = read_transforms(path, split)
         meta = json.loads(path.read_text())
@@ -201,26 +225,25 @@ def import_poses(folder: Path, work: Path, opts: ReconstructOptions) -> Manifest
                 missing.append(f.file_path)
                 continue
             rel = f"images/{f.split}/{src.name}" if split else f"images/{src.name}"
-            size = resize_into(src, work / rel, opts.max_side)
-            sizes.setdefault(size, []).append(src.name)
-            frames.append(Frame(rel, f.c2w, f.split))
+            found.append((src, Frame(rel, f.c2w, f.split)))
     if missing:
-        log(f"warning: {len(missing)} of {len(missing) + len(frames)} frames have no photo and are skipped: "
+        log(f"warning: {len(missing)} of {len(missing) + len(found)} frames have no photo and are skipped: "
             f"{_names(missing)}")
-    if len(frames) < MIN_IMAGES:
-        raise ArtifactError(f"{folder}: {len(frames)} posed photo(s) found; at least {MIN_IMAGES} are needed")
-    if len(sizes) > 1:  # one set of intrinsics describes them all: mixed sizes would be placed wrongly
-        desc = "; ".join(f"{w}x{h}: {', '.join(n[:3])}{'...' if len(n) > 3 else ''}" for (w, h), n in sizes.items())
-        raise ArtifactError(f"{folder}: the posed photos differ in size ({desc}); their transforms give one camera")
-    k = k.scaled(*size)
-    coeffs = distortion(meta0, files[0][0])
+    if len(found) < MIN_IMAGES:
+        raise ArtifactError(f"{folder}: {len(found)} posed photo(s) found; at least {MIN_IMAGES} are needed")
+    sizes = {}
+    for src, _ in found:  # one set of intrinsics describes them all: mixed sizes would be placed wrongly
+        sizes.setdefault(fitted_size(photo_size(src), opts.max_side), []).append(src.name)
+    k = k.scaled(*one_size(sizes, f"{folder}: the posed photos", "their transforms give one camera"))
+    lens, coeffs = None, distortion(meta0, files[0][0])
     if coeffs:
         lens = Undistorter(k, coeffs, meta0.get("camera_model"), files[0][0])
-        for f in frames:
-            undistort_into(work / f.file_path, lens)
         log(f"lens distortion removed ({', '.join(f'{n} {v:g}' for n, v in coeffs.items())}): "
             f"{k.w}x{k.h} -> pinhole {lens.intrinsics.w}x{lens.intrinsics.h}")
         k = lens.intrinsics
+    for src, f in found:
+        resize_into(src, work / f.file_path, opts.max_side, lens)
+    frames = [f for _, f in found]
     if all(f.split == "train" for f in frames):  # nothing held out: every n-th photo is, as for SfM scenes
         frames = [Frame(f.file_path, f.c2w, "test" if i % opts.test_every == opts.test_every - 1 else "train")
                   for i, f in enumerate(frames)]
@@ -244,16 +267,6 @@ def aabb_scale(meta: dict, where) -> float:
     if not 1 <= s <= 128:
         raise ArtifactError(f"{where}: aabb_scale {s} is out of range (1 to 128)")
     return s
-
-
-def undistort_into(path: Path, lens: Undistorter) -> None:
-    try:
-        with Image.open(path) as im:
-            rgb = np.asarray(im.convert("RGB"))
-    except (OSError, UnidentifiedImageError, ValueError) as e:
-        raise ArtifactError(f"{path}: not a readable image ({e})") from None
-    out = Image.fromarray(lens(rgb))
-    out.save(path, quality=95) if path.suffix.lower() in (".jpg", ".jpeg") else out.save(path)
 
 
 EXHAUSTIVE_MAX = 150  # above this many photos, exhaustive matching (quadratic) gives way to sequential
@@ -298,9 +311,6 @@ def largest(models: dict):
     return max(models.values(), key=lambda r: r.num_reg_images()) if models else None
 
 
-MAPPERS = ("auto", "incremental", "global")
-
-
 def _incremental(db: Path, raw: Path, out: Path):
     import pycolmap
 
@@ -322,15 +332,15 @@ def map_photos(db: Path, raw: Path, work: Path, n: int, mapper: str = "auto"):
     registers more photos is kept. Incremental first: on the room, fox and sceaux both register every photo
     and incremental takes half the time (make bench-sfm); global is the one that holds when a wrong first
     pair sends incremental astray."""
-    best, how = None, None
+    best, how, most = None, None, -1
     for name in ("incremental", "global") if mapper == "auto" else (mapper,):
         t0 = time.perf_counter()
         rec = (_incremental if name == "incremental" else _global)(db, raw, work / name)
         got = len(registered_names(rec))
         log(f"mapping ({name}): {got}/{n} photos registered in {time.perf_counter() - t0:.1f}s")
-        if best is None or got > len(registered_names(best)):
-            best, how = rec, name
-        if len(registered_names(best)) == n:
+        if got > most:
+            best, how, most = rec, name, got
+        if most == n:
             break
     return best, how
 

@@ -90,10 +90,9 @@ def run(root: Path, photos: Path, out: Path, max_side: int) -> dict:
     seconds = time.perf_counter() - t0
     if r.returncode != 0:
         return {"ok": False, "seconds": seconds, "error": (r.stderr or r.stdout).strip().splitlines()[-1:]}
-    scene = json.loads((out / "scene.json").read_text())
-    extra = scene.get("extra", scene)
-    return {"ok": True, "seconds": seconds, "registered": extra.get("registered"), "photos": extra.get("photos"),
-            "mapper": extra.get("mapper", "incremental"), "log": r.stdout.strip().splitlines()[-6:]}
+    scene = json.loads((out / "scene.json").read_text())  # the manifest's extra keys sit at its top level
+    return {"ok": True, "seconds": seconds, "registered": scene.get("registered"), "photos": scene.get("photos"),
+            "mapper": scene.get("mapper", "incremental"), "log": r.stdout.strip().splitlines()[-6:]}
 
 
 def pose_error(out: Path, truth: Path | None) -> dict | None:

@@ -22,6 +22,13 @@ def room_points(rng, tilt_deg=0.0, table_share=2.0):
     return pts @ rot.T, cams, rot
 
 
+def _scaled(cams, units):
+    """The same cameras in a scene `units` times larger."""
+    out = cams.copy()
+    out[:, :3, 3] *= units
+    return out
+
+
 def test_the_floor_is_the_lowest_plane_not_the_densest():
     pts, cams, rot = room_points(np.random.default_rng(0))
     f = find_floor(pts, cams[:, :3, 3])
@@ -44,12 +51,6 @@ def test_scale_and_origin_from_the_camera_height():
     assert np.allclose(cam_xr[:, 1], 1.5, atol=0.01)
     assert np.allclose(cam_xr[0, [0, 2]], 0, atol=1e-6), "the XR origin is on the floor under the first camera"
     assert "given 1.50 m" in logged[0]
-
-
-def _scaled(cams, units):
-    out = cams.copy()
-    out[:, :3, 3] *= units
-    return out
 
 
 def test_no_floor_under_the_cameras_leaves_the_scene_as_it_is():

@@ -267,7 +267,7 @@ def test_frames_without_photos_are_skipped_and_named(example_photos, tmp_path, c
     assert m.extra["registered"] == m.extra["photos"] - 2 and len(m.extra["missing"]) == 2
     for p in (photos / "images").iterdir():
         p.unlink()
-    expect_error(photos, tmp_path / "none", "none of its .* frames' images exist|0 posed photo")
+    expect_error(photos, tmp_path / "none", "0 posed photo")  # the room's transforms give w and h
 
 
 @pytest.mark.dataset
