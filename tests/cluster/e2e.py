@@ -272,7 +272,7 @@ def check_stream(x: dict, work: Path) -> tuple[str, str]:
     c2w_xr = scene_pose(c2w_scene, np.linalg.inv(read_manifest(scene).scene_from_xr))
     col = lambda m: np.asarray(m).T.reshape(-1).tolist()  # noqa: E731
     spec = {"url": url, "eye": list(EYE), "projection": col(gl_projection(k, 0.05, 100.0)), "c2w": col(c2w_xr),
-            "frames": 10, "timeout": 120}
+            "frames": 10, "timeout": 300}  # a budget: CPU renderers are a slideshow
     (work / "spec.json").write_text(json.dumps(spec))
     r = subprocess.run(in_ns(sys.executable, str(Path(__file__).parent / "session_client.py"),
                              str(work / "spec.json"), str(OUT / "client")), capture_output=True, text=True)
