@@ -11,7 +11,9 @@ Contract (format version 1), shared by reconstruct, train, render and the operat
                         "source": "sfm" | "given-poses", "registered": n, ...}
       transforms.json  poses, instant-ngp convention: fl_x fl_y cx cy w h, frames[] of
                         {file_path (relative to SCENE), transform_matrix (camera-to-world,
-                        OpenGL axes), split: "train" | "val" | "test"}
+                        OpenGL axes), split: "train" | "val" | "test"}; a frame whose camera
+                        differs (mixed sizes, portrait and landscape) carries its own
+                        fl_x fl_y cx cy w h, as nerfstudio writes them
       images/          the photos the poses refer to (undistorted pinhole, resized)
       model.pt         trained field (see nerf/checkpoint.py), absent until trained
       metrics.json     training metrics, absent until trained
@@ -38,6 +40,7 @@ from .camera import Intrinsics
 FORMAT = "instantxr.scene"
 FORMAT_VERSION = 1
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+MAX_SIDE = 1 << 15  # pixels: a camera larger than this is a typo or an attack, never a photo
 
 
 class ArtifactError(ValueError):
@@ -49,15 +52,19 @@ class Frame:
     file_path: str  # relative to the folder of the transforms.json
     c2w: np.ndarray  # [4, 4] camera-to-world, OpenGL axes
     split: str = "train"
+    k: Intrinsics | None = None  # this photo's own camera; None: the set's shared one
 
 
 @dataclass
 class Poses:
-    intrinsics: Intrinsics
+    intrinsics: Intrinsics  # the shared camera (the first frame's when every frame has its own)
     frames: list[Frame]
 
     def split(self, name: str) -> list[Frame]:
         return [f for f in self.frames if f.split == name]
+
+    def camera(self, f: Frame) -> Intrinsics:
+        return f.k or self.intrinsics
 
 
 @dataclass
@@ -117,10 +124,21 @@ def resolve_image(folder: Path, file_path: str) -> Path:
     raise MissingImage(f"{folder / file_path}: image not found")
 
 
-def _intrinsics(meta: dict, where: Path, image_size) -> Intrinsics:
+CAMERA_KEYS = ("fl_x", "fl_y", "cx", "cy", "w", "h", "camera_angle_x")
+
+
+def _intrinsics(meta: dict, where, image_size) -> Intrinsics:
+    try:
+        return _checked_intrinsics(meta, where, image_size)
+    except (TypeError, ValueError, OverflowError):
+        raise ArtifactError(f"{where}: intrinsics are not numbers") from None
+
+
+def _checked_intrinsics(meta: dict, where, image_size) -> Intrinsics:
     w, h = meta.get("w"), meta.get("h")
     if w is None or h is None:
         w, h = image_size()
+    w, h = int(w), int(h)
     if "fl_x" in meta:
         fx = float(meta["fl_x"])
         fy = float(meta.get("fl_y", fx))
@@ -129,10 +147,9 @@ def _intrinsics(meta: dict, where: Path, image_size) -> Intrinsics:
         fy = fx
     else:
         raise ArtifactError(f"{where}: no focal length (fl_x or camera_angle_x)")
-    cx, cy = float(meta.get("cx", w / 2)), float(meta.get("cy", h / 2))
-    k = Intrinsics(fx, fy, cx, cy, int(w), int(h))
-    vals = (k.fl_x, k.fl_y, k.cx, k.cy)
-    if not all(math.isfinite(v) for v in vals) or k.fl_x <= 0 or k.fl_y <= 0 or k.w <= 0 or k.h <= 0:
+    k = Intrinsics(fx, fy, float(meta.get("cx", w / 2)), float(meta.get("cy", h / 2)), w, h)
+    finite = all(math.isfinite(v) for v in (k.fl_x, k.fl_y, k.cx, k.cy))
+    if not finite or min(k.fl_x, k.fl_y) <= 0 or not (0 < k.w <= MAX_SIDE and 0 < k.h <= MAX_SIDE):
         raise ArtifactError(f"{where}: invalid intrinsics {k}")
     return k
 
@@ -148,33 +165,44 @@ def read_transforms(path: Path, split: str | None = None) -> Poses:
     if not isinstance(frames_meta, list) or not frames_meta:
         raise ArtifactError(f"{path}: no frames")
 
-    def first_image_size():
+    def image_size(*frames):
         from PIL import Image
 
-        for f in frames_meta:
+        for f in frames:
             try:
                 with Image.open(resolve_image(path.parent, f.get("file_path") if isinstance(f, dict) else None)) as im:
                     return im.size
             except MissingImage:
                 continue
-        raise ArtifactError(f"{path}: none of its {len(frames_meta)} frames' images exist")
+            except OSError as e:
+                raise ArtifactError(f"{path}: {f.get('file_path')}: not a readable image ({e})") from None
+        raise ArtifactError(f"{path}: no w and h given, and no photo to read them from")
 
-    k = _intrinsics(meta, path, first_image_size)
+    shared_keys = {c: meta[c] for c in CAMERA_KEYS if c in meta}
+    shared = None
+    if {"fl_x", "camera_angle_x"} & set(meta):
+        shared = _intrinsics(meta, path, lambda: image_size(*frames_meta))
     frames = []
     for i, f in enumerate(frames_meta):
         where = f"{path} frame {i}"
         if not isinstance(f, dict) or "file_path" not in f or "transform_matrix" not in f:
             raise ArtifactError(f"{where}: needs file_path and transform_matrix")
+        own = None
+        if any(c in f for c in CAMERA_KEYS):  # nerfstudio: a frame may carry its own camera
+            own = _intrinsics({**shared_keys, **f}, where, lambda f=f: image_size(f))
+        elif shared is None:
+            raise ArtifactError(f"{where}: no focal length (fl_x or camera_angle_x), in the frame or the file")
         frames.append(Frame(str(f["file_path"]), check_rigid(f["transform_matrix"], where),
-                            split or f.get("split", "train")))
-    return Poses(k, frames)
+                            split or f.get("split", "train"), None if own == shared else own))
+    return Poses(shared or frames[0].k, frames)
 
 
 def write_transforms(path: Path, poses: Poses, **extra) -> None:
     meta = {**poses.intrinsics.as_dict(), **extra}
     meta["camera_angle_x"] = 2 * math.atan(0.5 * poses.intrinsics.w / poses.intrinsics.fl_x)
     meta["frames"] = [
-        {"file_path": f.file_path, "transform_matrix": f.c2w.tolist(), "split": f.split} for f in poses.frames
+        {"file_path": f.file_path, "transform_matrix": f.c2w.tolist(), "split": f.split,
+         **(f.k.as_dict() if f.k and f.k != poses.intrinsics else {})} for f in poses.frames
     ]
     atomic_write_text(path, json.dumps(meta, indent=1))
 

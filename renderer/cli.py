@@ -68,7 +68,7 @@ def cmd_reconstruct(a) -> None:
     if a.require_poses and not given_pose_files(Path(a.photos)):
         raise ArtifactError(f"{a.photos}: the photo set should carry its poses (transforms.json) and does not")
     opts = ReconstructOptions(max_side=a.max_side, force_sfm=a.force_sfm, mapper=a.mapper,
-                              camera_height=a.camera_height)
+                              camera_height=a.camera_height, stills=a.stills)
     m = reconstruct(Path(a.photos), Path(a.out), opts)
     print(f"scene artifact {a.out}: {m.extra.get('registered')} posed photos ({m.source}), "
           f"box {[[round(v, 3) for v in row] for row in m.aabb.tolist()]}")
@@ -113,8 +113,8 @@ def cmd_train(a) -> None:
     trainer = Trainer(out, cfg, resume=a.resume or interrupted)
     if interrupted:  # a preempted pod's retry, or a Ctrl-C: carry on from the last checkpoint
         print(f"resuming an interrupted run at step {trainer.step}", file=sys.stderr)
-    print(f"training on {trainer.dev}: {trainer.train_views.images.shape[0]} views at "
-          f"{trainer.train_views.intrinsics.w}x{trainer.train_views.intrinsics.h}", file=sys.stderr)
+    print(f"training on {trainer.dev}: {len(trainer.train_views)} views at {trainer.train_views.size_text()}",
+          file=sys.stderr)
     res = _run_saving_on_signals(trainer, a.checkpoint_seconds)
     if res.stop_reason == "interrupted":
         raise SystemExit(f"instantxr train: interrupted at step {res.steps}; saved, and the same command resumes")
@@ -191,13 +191,13 @@ def cmd_render(a) -> None:
     scene = Path(a.scene)
     hybrid = HybridScene(scene, str(pick_device(a.device)), placements=[] if a.no_assets else None)
     poses = read_transforms(scene / "transforms.json")
+    k = poses.intrinsics
     if a.pose:
         c2w = parse_pose(a.pose)
     else:
         if not 0 <= a.view < len(poses.frames):
             raise ArtifactError(f"--view {a.view}: the scene has views 0..{len(poses.frames) - 1}")
-        c2w = poses.frames[a.view].c2w
-    k = poses.intrinsics
+        c2w, k = poses.frames[a.view].c2w, poses.camera(poses.frames[a.view])
     k = k.scaled(a.width or k.w, a.height or round((a.width or k.w) * k.h / k.w))
     tile = Tile(*a.tile) if a.tile else None
     if tile and (tile.w < 1 or tile.h < 1 or tile.x + tile.w > k.w or tile.y + tile.h > k.h):
@@ -352,8 +352,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--report", help=REPORT_HELP)
     s.set_defaults(run=cmd_fetch)
 
-    s = sub.add_parser("reconstruct", help="photos -> posed scene artifact (SfM unless poses are given)")
-    s.add_argument("photos")
+    s = sub.add_parser("reconstruct", help="photos or a video -> posed scene artifact (SfM unless poses are given)")
+    s.add_argument("photos", help="a folder of photos (with transforms.json if posed), or a video file")
     s.add_argument("out")
     s.add_argument("--max-side", type=bounded(int, 16, 8192), default=800, help="longest image side kept (default 800)")
     s.add_argument("--force-sfm", action="store_true", help="run SfM even if the photos carry poses")
@@ -362,6 +362,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default: 1.5, a handheld capture)")
     s.add_argument("--mapper", choices=("auto", "incremental", "global"), default="auto",
                    help="auto (default): incremental, then global (GLOMAP) if photos were left out")
+    s.add_argument("--stills", type=bounded(int, 3, 1000), default=100, metavar="N",
+                   help="from a video: the sharpest frame of each of N equal stretches (default 100)")
     s.add_argument("--require-poses", action="store_true", help="fail unless the photo set carries its poses")
     s.add_argument("--report", help=REPORT_HELP)
     s.set_defaults(run=cmd_reconstruct)

@@ -1,4 +1,4 @@
-"""Photos -> posed photos: the scene artifact's poses, by SfM or from poses already given.
+"""Photos (or a video's stills) -> posed photos: the scene artifact's poses, by SfM or from poses already given.
 
 A photo set with poses (transforms.json, or NeRF-synthetic transforms_{train,val,test}.json)
 skips SfM. Otherwise pycolmap runs SIFT extraction, matching (exhaustive, sequential for large
@@ -39,6 +39,7 @@ from .artifact import (
     write_transforms,
 )
 from .camera import Intrinsics
+from .clip import VIDEO_SUFFIXES, is_clip, write_stills
 from .lens import Undistorter, distortion
 
 MIN_IMAGES = 3
@@ -54,6 +55,7 @@ class ReconstructOptions:
     max_features: int = 4096
     mapper: str = "auto"  # incremental, then global when photos are left out; or only one of them
     camera_height: float | None = None  # metres above the floor the photos were taken from (SfM scale)
+    stills: int = 100  # from a video: the sharpest frame of each of this many equal stretches
 
 
 def log(msg: str) -> None:
@@ -62,10 +64,11 @@ def log(msg: str) -> None:
 
 # -- photo sets -------------------------------------------------------------------
 def list_photos(folder: Path) -> list[Path]:
-    """The photos of a folder (images/ inside it if present), checked to decode and agree in size."""
+    """The photos of a folder (images/ inside it if present), checked to decode (sizes may differ: each size
+    and EXIF camera model gets its own camera)."""
     folder = Path(folder)
     if not folder.is_dir():
-        raise ArtifactError(f"{folder}: not a folder")
+        raise ArtifactError(f"{folder}: not a folder of photos, nor a video ({', '.join(VIDEO_SUFFIXES)})")
     root = folder / "images" if (folder / "images").is_dir() else folder
     photos = sorted(p for p in root.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file())
     others = [p.name for p in root.iterdir() if p.is_file() and p not in photos]
@@ -74,29 +77,26 @@ def list_photos(folder: Path) -> list[Path]:
         raise ArtifactError(f"{root}: no photos (.png, .jpg){hint}")
     if len(photos) < MIN_IMAGES:
         raise ArtifactError(f"{root}: {len(photos)} photo(s); structure from motion needs at least {MIN_IMAGES}")
-    sizes = {}
     for p in photos:
         try:
             with Image.open(p) as im:
                 im.load()  # decodes the whole file: a truncated JPEG fails here, not in SfM
-                sizes.setdefault(upright_size(im), []).append(p.name)
         except UNREADABLE as e:
             raise ArtifactError(f"{p}: not a readable image ({e})") from None
-    one_size(sizes, f"{root}: photos", "one camera per photo set is supported")
     return photos
-
-
-def one_size(sizes: dict[tuple[int, int], list[str]], what: str, why: str) -> tuple[int, int]:
-    """The one size all photos have ({size: names}), or an error naming a few of each size."""
-    if len(sizes) > 1:
-        desc = "; ".join(f"{w}x{h}: {', '.join(n[:3])}{'...' if len(n) > 3 else ''}" for (w, h), n in sizes.items())
-        raise ArtifactError(f"{what} differ in size ({desc}); {why}")
-    return next(iter(sizes))
 
 
 def upright_size(im: Image.Image) -> tuple[int, int]:
     """Width and height as shown: EXIF orientations 5-8 turn the stored image by 90 degrees."""
     return im.size[::-1] if im.getexif().get(0x0112, 1) in (5, 6, 7, 8) else im.size
+
+
+def camera_key(path: Path, size: tuple[int, int]) -> tuple:
+    """What tells two photos' cameras apart: the size SfM sees and EXIF's make, model and focal length."""
+    with Image.open(path) as im:
+        exif = im.getexif()
+        focal = exif.get_ifd(0x8769).get(0x920A, "")
+    return size, str(exif.get(0x010F, "")).strip(), str(exif.get(0x0110, "")).strip(), str(focal)
 
 
 def exif_focal_px(path: Path, w: int, h: int) -> float | None:
@@ -208,54 +208,80 @@ def _names(names: list[str], n: int = 5) -> str:
 
 
 def import_poses(folder: Path, work: Path, opts: ReconstructOptions) -> Manifest:
-    """Given poses: the photos copied (scaled, undistorted), frames whose photo is missing skipped and named,
-    and a test split held out when the set has none (a single transforms.json)."""
+    """Given poses: the photos copied (scaled, undistorted), each with its own camera where the set gives one
+    per frame, frames whose photo is missing skipped and named, and a test split held out when the set has none
+    (a single transforms.json)."""
     files = given_pose_files(folder)
-    found, k, meta0, aabb, missing = [], None, None, None, []  # found: (photo, its frame in the artifact)
+    found, meta0, aabb, missing = [], None, None, []  # found: (photo, its frame, its camera, its file's meta)
     for path, split in files:
         poses = read_transforms(path, split)
         meta = json.loads(path.read_text())
-        k, meta0 = k or poses.intrinsics, meta0 or meta
+        meta0 = meta0 or meta
         if "aabb" in meta:
             aabb = np.asarray(meta["aabb"], dtype=np.float64)
-        for f in poses.frames:
+        for f, f_meta in zip(poses.frames, meta["frames"], strict=True):
             try:
                 src = resolve_image(path.parent, f.file_path)
             except MissingImage:
                 missing.append(f.file_path)
                 continue
             rel = f"images/{f.split}/{src.name}" if split else f"images/{src.name}"
-            found.append((src, Frame(rel, f.c2w, f.split)))
+            found.append((src, Frame(rel, f.c2w, f.split), poses.camera(f), ({**meta, **f_meta}, path)))
     if missing:
         log(f"warning: {len(missing)} of {len(missing) + len(found)} frames have no photo and are skipped: "
             f"{_names(missing)}")
     if len(found) < MIN_IMAGES:
         raise ArtifactError(f"{folder}: {len(found)} posed photo(s) found; at least {MIN_IMAGES} are needed")
-    sizes = {}
-    for src, _ in found:  # one set of intrinsics describes them all: mixed sizes would be placed wrongly
-        sizes.setdefault(fitted_size(photo_size(src), opts.max_side), []).append(src.name)
-    k = k.scaled(*one_size(sizes, f"{folder}: the posed photos", "their transforms give one camera"))
-    lens, coeffs = None, distortion(meta0, files[0][0])
-    if coeffs:
-        lens = Undistorter(k, coeffs, meta0.get("camera_model"), files[0][0])
-        log(f"lens distortion removed ({', '.join(f'{n} {v:g}' for n, v in coeffs.items())}): "
-            f"{k.w}x{k.h} -> pinhole {lens.intrinsics.w}x{lens.intrinsics.h}")
-        k = lens.intrinsics
-    for src, f in found:
+    lenses: dict[tuple, Undistorter] = {}
+    frames = []
+    for src, f, k, (meta, where) in found:
+        k = photo_camera(k, photo_size(src), opts.max_side, src)
+        lens = lens_for(k, meta, where, lenses)
         resize_into(src, work / f.file_path, opts.max_side, lens)
-    frames = [f for _, f in found]
+        frames.append(Frame(f.file_path, f.c2w, f.split, lens.intrinsics if lens else k))
     if all(f.split == "train" for f in frames):  # nothing held out: every n-th photo is, as for SfM scenes
-        frames = [Frame(f.file_path, f.c2w, "test" if i % opts.test_every == opts.test_every - 1 else "train")
+        frames = [Frame(f.file_path, f.c2w, "test" if i % opts.test_every == opts.test_every - 1 else "train", f.k)
                   for i, f in enumerate(frames)]
         log(f"no test split given: every {opts.test_every}th photo held out "
             f"({sum(f.split == 'test' for f in frames)} of {len(frames)})")
     c2ws = np.stack([f.c2w for f in frames])
     if aabb is None:
         aabb = focus_box(c2ws[[f.split == "train" for f in frames]], aabb_scale(meta0, files[0][0]))
-    write_transforms(work / "transforms.json", Poses(k, frames))
+    write_transforms(work / "transforms.json", shared_camera(frames))
     log(f"poses given for {len(frames)} photos: structure from motion skipped")
     return Manifest(aabb=aabb, source="given-poses",
                     extra={"registered": len(frames), "photos": len(frames) + len(missing), "missing": missing})
+
+
+def photo_camera(k: Intrinsics, size: tuple[int, int], max_side: int, src: Path) -> Intrinsics:
+    """A frame's camera at the size its photo is copied at; a photo whose shape is not its camera's is an error
+    (its pixels would be placed wrongly)."""
+    if abs(size[0] * k.h - size[1] * k.w) > 0.01 * k.w * k.h:
+        raise ArtifactError(f"{src}: the photo is {size[0]}x{size[1]} but its camera is {k.w}x{k.h}; "
+                            "each photo needs the camera it was taken with (fl_x, w, h for that frame)")
+    return k.scaled(*fitted_size(size, max_side))
+
+
+def lens_for(k: Intrinsics, meta: dict, where: Path, lenses: dict) -> Undistorter | None:
+    """The undistorter of a frame's camera and its distortion (shared by every frame with the same ones)."""
+    coeffs = distortion(meta, where)
+    if not coeffs:
+        return None
+    key = (k, tuple(sorted(coeffs.items())), meta.get("camera_model"))
+    if key not in lenses:
+        lenses[key] = lens = Undistorter(k, coeffs, meta.get("camera_model"), where)
+        log(f"lens distortion removed ({', '.join(f'{n} {v:g}' for n, v in coeffs.items())}): "
+            f"{k.w}x{k.h} -> pinhole {lens.intrinsics.w}x{lens.intrinsics.h}")
+    return lenses[key]
+
+
+def shared_camera(frames: list[Frame]) -> Poses:
+    """Poses whose shared camera is the most common one; only frames with another camera carry their own."""
+    counts: dict[Intrinsics, int] = {}
+    for f in frames:
+        counts[f.k] = counts.get(f.k, 0) + 1
+    k = max(counts, key=counts.get)
+    return Poses(k, [Frame(f.file_path, f.c2w, f.split, None if f.k == k else f.k) for f in frames])
 
 
 def aabb_scale(meta: dict, where) -> float:
@@ -272,34 +298,47 @@ def aabb_scale(meta: dict, where) -> float:
 EXHAUSTIVE_MAX = 150  # above this many photos, exhaustive matching (quadratic) gives way to sequential
 
 
-def extract(photos: list[Path], raw: Path, db: Path, opts: ReconstructOptions) -> None:
-    """SIFT features of every photo, a few at a time so the user sees i/N (one camera for the set)."""
+def extract(photos: list[Path], sizes: list[tuple[int, int]], raw: Path, db: Path, opts: ReconstructOptions):
+    """SIFT features of every photo, a few at a time so the user sees i/N; one camera per size and EXIF camera
+    (portrait and landscape photos of one phone are two cameras)."""
     import pycolmap
 
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = "SIMPLE_RADIAL"  # focal from COLMAP's default guess, refined by mapping: never forced
     extract = pycolmap.FeatureExtractionOptions()
     extract.sift.max_num_features = opts.max_features
-    names = [p.name for p in photos]
-    chunk = max(8, len(names) // 10)  # about ten progress lines (each call has a start-up cost)
-    for i in range(0, len(names), chunk):
-        pycolmap.extract_features(db, raw, image_names=names[i : i + chunk], camera_mode=pycolmap.CameraMode.SINGLE,
-                                  reader_options=reader, extraction_options=extract, device=pycolmap.Device.auto)
-        reader.existing_camera_id = 1  # later chunks share the first chunk's camera
-        log(f"features: {min(i + chunk, len(names))}/{len(names)} photos")
+    groups: dict[tuple, list[str]] = {}
+    for p, size in zip(photos, sizes, strict=True):
+        groups.setdefault(camera_key(p, size), []).append(p.name)
+    if len(groups) > 1:
+        each = [f"{w}x{h} {make} {model}".strip() + f": {len(v)}" for ((w, h), make, model, _), v in groups.items()]
+        log(f"cameras: {len(groups)} ({'; '.join(each)} photos)")
+    chunk, done = max(8, len(photos) // 10), 0  # about ten progress lines (each call has a start-up cost)
+    for names in groups.values():
+        reader.existing_camera_id = -1  # the group's first chunk makes its camera, later chunks share it
+        for i in range(0, len(names), chunk):
+            pycolmap.extract_features(db, raw, image_names=names[i : i + chunk], reader_options=reader,
+                                      camera_mode=pycolmap.CameraMode.SINGLE, extraction_options=extract,
+                                      device=pycolmap.Device.auto)
+            if reader.existing_camera_id == -1:
+                with pycolmap.Database.open(db) as database:
+                    reader.existing_camera_id = database.read_image_with_name(names[0]).camera_id
+            done += len(names[i : i + chunk])
+            log(f"features: {done}/{len(photos)} photos")
 
 
-def match(db: Path, n: int) -> None:
+def match(db: Path, n: int, ordered: bool = False) -> None:
+    """Exhaustive for a small set; neighbours in name order for a large one or a video's stills (`ordered`)."""
     import pycolmap
 
-    if n <= EXHAUSTIVE_MAX:
+    if n <= EXHAUSTIVE_MAX and not ordered:
         log(f"matching: every pair of {n} photos ({n * (n - 1) // 2} pairs)")
         pycolmap.match_exhaustive(db, device=pycolmap.Device.auto)
     else:  # no vocabulary tree ships with pycolmap (and nothing is downloaded at run time): neighbours in order
         pairing = pycolmap.SequentialPairingOptions()
         pairing.overlap, pairing.quadratic_overlap = 20, True
-        log(f"matching: {n} photos, each with its 20 neighbours in name order (sequential; above "
-            f"{EXHAUSTIVE_MAX} photos exhaustive matching is quadratic)")
+        why = "a video's stills" if ordered else f"above {EXHAUSTIVE_MAX} photos exhaustive matching is quadratic"
+        log(f"matching: {n} photos, each with its 20 neighbours in name order (sequential: {why})")
         pycolmap.match_sequential(db, pairing_options=pairing, device=pycolmap.Device.auto)
 
 
@@ -365,18 +404,29 @@ def why_not_registered(db: Path, names: list[str]) -> list[str]:
         database.close()
 
 
-def check_focal(rec, photos: list[Path], size: tuple[int, int]) -> None:
+def check_focal(rec, photos: list[Path], sizes: list[tuple[int, int]]) -> None:
     """EXIF's focal length is only a check on what mapping found (forcing it made real sets diverge)."""
-    exif = exif_focal_px(photos[0], *size)
-    cam = next(iter(rec.cameras.values()))
-    found = float(cam.mean_focal_length())
-    if exif:
-        off = abs(found - exif) / exif
-        log(f"focal length: {found:.1f} px found; EXIF says {exif:.1f} px ({100 * off:.0f}% apart"
-            + ("; check the photos come from one camera and zoom)" if off > 0.25 else ")"))
+    by_name = {p.name: (p, size) for p, size in zip(photos, sizes, strict=True)}
+    seen = set()
+    for img in sorted(rec.images.values(), key=lambda i: i.name):
+        if not img.has_pose or img.camera_id in seen:
+            continue
+        seen.add(img.camera_id)
+        path, (w, h) = by_name[img.name]
+        exif, found = exif_focal_px(path, w, h), float(rec.cameras[img.camera_id].mean_focal_length())
+        if exif:
+            off = abs(found - exif) / exif
+            log(f"focal length ({w}x{h}): {found:.1f} px found; EXIF says {exif:.1f} px ({100 * off:.0f}% apart"
+                + ("; check the photos come from one camera and zoom)" if off > 0.25 else ")"))
 
 
-def run_sfm(photos: list[Path], work: Path, opts: ReconstructOptions) -> Manifest:
+def pinhole(cam) -> Intrinsics:
+    """An undistorted COLMAP camera (PINHOLE or SIMPLE_PINHOLE) as intrinsics."""
+    fx, fy, cx, cy = cam.params[:4] if cam.model.name == "PINHOLE" else (*cam.params[:1], *cam.params[:3])
+    return Intrinsics(float(fx), float(fy), float(cx), float(cy), int(cam.width), int(cam.height))
+
+
+def run_sfm(photos: list[Path], work: Path, opts: ReconstructOptions, ordered: bool = False) -> Manifest:
     import pycolmap
 
     pycolmap.logging.minloglevel = 2  # warnings and errors only: progress is ours to print
@@ -384,8 +434,8 @@ def run_sfm(photos: list[Path], work: Path, opts: ReconstructOptions) -> Manifes
     sizes = [resize_into(p, raw / p.name, opts.max_side) for p in photos]
     db = work / "database.db"
     t0 = time.perf_counter()
-    extract(photos, raw, db, opts)
-    match(db, len(photos))
+    extract(photos, sizes, raw, db, opts)
+    match(db, len(photos), ordered)
     log(f"features and matches: {time.perf_counter() - t0:.1f}s")
     names = [p.name for p in photos]
     rec, how = map_photos(db, raw, work, len(names), opts.mapper)
@@ -399,15 +449,12 @@ def run_sfm(photos: list[Path], work: Path, opts: ReconstructOptions) -> Manifes
         )
     if missing:
         log(f"warning: {len(missing)} photo(s) not registered: {_names(why_not_registered(db, missing), 8)}")
-    check_focal(rec, photos, sizes[0])
+    check_focal(rec, photos, sizes)
     (work / "model").mkdir()
     rec.write(work / "model")
     undist = work / "undistorted"
     pycolmap.undistort_images(undist, work / "model", raw)
     rec = pycolmap.Reconstruction(undist / "sparse")
-    cam = next(iter(rec.cameras.values()))
-    fx, fy, cx, cy = cam.params[:4] if cam.model.name == "PINHOLE" else (*cam.params[:1], *cam.params[:3])
-    k = Intrinsics(float(fx), float(fy), float(cx), float(cy), int(cam.width), int(cam.height))
     imgs = sorted((img for img in rec.images.values() if img.has_pose), key=lambda i: i.name)
     c2ws = []
     for img in imgs:
@@ -425,8 +472,8 @@ def run_sfm(photos: list[Path], work: Path, opts: ReconstructOptions) -> Manifes
     for i, (img, c2w) in enumerate(zip(imgs, c2ws, strict=True)):
         shutil.move(undist / "images" / img.name, work / "images" / img.name)
         split = "test" if i % opts.test_every == opts.test_every - 1 else "train"
-        frames.append(Frame(f"images/{img.name}", c2w, split))
-    write_transforms(work / "transforms.json", Poses(k, frames))
+        frames.append(Frame(f"images/{img.name}", c2w, split, pinhole(rec.cameras[img.camera_id])))
+    write_transforms(work / "transforms.json", shared_camera(frames))
     (work / "sparse").mkdir()
     rec.write(work / "sparse")  # the undistorted model in SfM units (world_from_sfm maps it): opens in COLMAP
     errors = rec.compute_mean_reprojection_error()
@@ -434,18 +481,27 @@ def run_sfm(photos: list[Path], work: Path, opts: ReconstructOptions) -> Manifes
              "points3d": len(points), "mean_reprojection_error_px": errors, "world_from_sfm": world_from_sfm.tolist()}
     log(f"registered {len(imgs)}/{len(names)} photos ({how} mapping), {len(points)} points, "
         f"mean reprojection error {errors:.3f} px")
-    for d in ("raw", "undistorted", "global", "incremental", "model"):
+    for d in ("raw", "undistorted", "global", "incremental", "model", "stills"):
         shutil.rmtree(work / d, ignore_errors=True)
     (work / "database.db").unlink(missing_ok=True)
     return Manifest(aabb=aabb, source="sfm", extra=extra, scene_from_xr=xr)
+
+
+def video_stills(clip: Path, folder: Path, opts: ReconstructOptions) -> list[Path]:
+    paths = write_stills(clip, folder, opts.stills, log)
+    if len(paths) < MIN_IMAGES:
+        raise ArtifactError(f"{clip}: {len(paths)} distinct still(s); structure from motion needs at least "
+                            f"{MIN_IMAGES} views from different places")
+    return paths
 
 
 def reconstruct(photos: Path, out: Path, opts: ReconstructOptions | None = None) -> Manifest:
     """Make (or refresh) the scene artifact OUT from the photo set PHOTOS."""
     opts = opts or ReconstructOptions()
     photos, out = Path(photos), Path(out)
-    given = [] if opts.force_sfm else given_pose_files(photos)
-    inputs = [p for p, _ in given] if given else list_photos(photos)
+    video = is_clip(photos)
+    given = [] if opts.force_sfm or video else given_pose_files(photos)
+    inputs = [photos] if video else [p for p, _ in given] if given else list_photos(photos)
     if given:  # hash the pose files and the photos they name
         inputs += sorted(q for q in photos.rglob("*") if q.suffix.lower() in IMAGE_SUFFIXES)
     digest = sha256_files(inputs, extra=json.dumps(opts.__dict__, sort_keys=True))
@@ -459,7 +515,12 @@ def reconstruct(photos: Path, out: Path, opts: ReconstructOptions | None = None)
     out.parent.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
-        manifest = import_poses(photos, work, opts) if given else run_sfm(inputs, work, opts)
+        if given:
+            manifest = import_poses(photos, work, opts)
+        elif video:
+            manifest = run_sfm(video_stills(photos, work / "stills", opts), work, opts, ordered=True)
+        else:
+            manifest = run_sfm(inputs, work, opts)
         manifest.inputs_sha256 = digest
         write_manifest(work, manifest)
         out.mkdir(exist_ok=True)

@@ -61,8 +61,7 @@ def render_sweep(trainer: Trainer, views, n_views: int) -> list[dict]:
             if not use_grid and n_steps > 512:
                 continue  # minutes per frame without empty-space skipping
             rcfg = RenderConfig(**{**trainer.cfg.render.__dict__, "n_steps": n_steps})
-            sub = type(views)(views.images[:n_views], views.c2w[:n_views], views.intrinsics, views.names[:n_views])
-            r = evaluate_views(trainer.field, trainer.grid if use_grid else None, rcfg, sub)
+            r = evaluate_views(trainer.field, trainer.grid if use_grid else None, rcfg, views.first(n_views))
             row = {"occupancy_grid": use_grid, "n_steps": n_steps, **r}
             print(f"  render grid={use_grid} steps={n_steps}: {r['samples_per_ray']:.1f} samples/ray, "
                   f"{r['ms_per_frame']:.0f} ms/frame, PSNR {r['psnr']:.2f}", flush=True)
@@ -79,7 +78,7 @@ def depth_error(t: Trainer, views, depth_dir: Path) -> float:
     errs = []
     for i, name in enumerate(views.names):
         gt = np.load(depth_dir / (Path(name).stem + ".npy"))
-        d = render_view(t.field, t.grid, t.cfg.render, views.intrinsics, views.c2w[i])["depth"].numpy()
+        d = render_view(t.field, t.grid, t.cfg.render, views.cameras[i], views.c2w[i])["depth"].numpy()
         errs.append(np.abs(d - gt) / gt)
     return float(np.median(np.concatenate([e.ravel() for e in errs])))
 
@@ -102,8 +101,8 @@ def run_one(name: str, scene: Path, minutes: list[float], n_views: int, cfg: Tra
 
     cfg.max_seconds = max(minutes) * 60
     res = trainer.run(on_progress=lambda s: None, milestones=[m * 60 for m in minutes], on_milestone=at)
-    k = views.intrinsics
-    return {"dataset": name, "width": k.w, "height": k.h, "test_views": views.images.shape[0],
+    k = views.cameras[0]
+    return {"dataset": name, "width": k.w, "height": k.h, "test_views": len(views),
             "steps": res.steps, "train_seconds": res.train_seconds, "steps_per_second": res.steps / res.train_seconds,
             "samples_per_ray_train": res.samples_per_ray, "evals": evals, "val_curve": res.curve,
             "render": render_sweep(trainer, views, min(n_views, 5)) if sweep else []}

@@ -5,8 +5,9 @@ and, given --before REV, once with that revision (a git worktree): photos regist
 set has known poses, camera-centre and rotation error after a similarity alignment (SfM has no scale).
 
 Sets: the built-in room (24 views, poses dropped), fox (its 50 photos without their transforms.json;
-../shared/datasets), sceaux_castle (11 photos, no known poses), and a mixed set made from both (some photos
-resized, some turned by EXIF orientation). Writes bench-out/sfm/results.json and sfm.png.
+../shared/datasets), sceaux_castle (11 photos, no known poses), and mixed sets made from each (photos resized,
+turned by EXIF orientation, turned for real, cropped: several cameras in one set).
+Writes bench-out/sfm/results.json and sfm.png.
 """
 
 from __future__ import annotations
@@ -49,11 +50,13 @@ def sceaux(folder: Path) -> dict:
     return {"photos": DATASETS / "sceaux_castle" / "images", "truth": None}
 
 
-def mixed(folder: Path) -> dict:
-    """Fox's first 20 photos, every third halved, every fourth stored landscape with EXIF saying turn it."""
+def mixed(folder: Path, src: Path, n: int) -> dict:
+    """The first n photos of a set made into several cameras: every 3rd halved, every 4th stored turned with
+    EXIF saying turn it back (one camera with the others), every 5th turned for real (a phone held the other
+    way: a camera of its own), every 7th cropped to 3:4 (another)."""
     out = folder / "photos"
     out.mkdir(parents=True)
-    for i, p in enumerate(sorted((DATASETS / "fox" / "images").iterdir())[:20]):
+    for i, p in enumerate(sorted(p for p in src.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)[:n]):
         im = Image.open(p)
         if i % 3 == 2:
             im = im.resize((im.width // 2, im.height // 2), Image.Resampling.LANCZOS)
@@ -61,11 +64,25 @@ def mixed(folder: Path) -> dict:
         if i % 4 == 3:  # stored turned; orientation 6 tells a viewer to turn it back
             im = im.transpose(Image.Transpose.ROTATE_90)
             exif[0x0112] = 6
+        elif i % 5 == 4:
+            im = im.transpose(Image.Transpose.ROTATE_270)
+        elif i % 7 == 6:
+            side = min(im.width, im.height)
+            w, h = (side * 3 // 4, side) if im.height >= im.width else (side, side * 3 // 4)
+            im = im.crop(((im.width - w) // 2, (im.height - h) // 2, (im.width + w) // 2, (im.height + h) // 2))
         im.save(out / p.name, quality=95, exif=exif)
     return {"photos": out, "truth": None}
 
 
-SETS = {"room": room, "fox": fox, "sceaux": sceaux, "mixed": mixed}
+def mixed_fox(folder: Path) -> dict:
+    return {**mixed(folder, DATASETS / "fox" / "images", 20), "truth": DATASETS / "fox" / "transforms.json"}
+
+
+def mixed_sceaux(folder: Path) -> dict:
+    return mixed(folder, DATASETS / "sceaux_castle" / "images", 11)
+
+
+SETS = {"room": room, "fox": fox, "sceaux": sceaux, "mixed-fox": mixed_fox, "mixed-sceaux": mixed_sceaux}
 
 
 def package_root(rev: str | None, tmp: Path) -> Path:
@@ -130,7 +147,7 @@ def plot(results: list[dict], path: Path) -> None:
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--out", default="bench-out/sfm")
-    p.add_argument("--sets", default="room,fox,sceaux,mixed")
+    p.add_argument("--sets", default=",".join(SETS))
     p.add_argument("--before", default=None, help="also run this git revision (e.g. HEAD~3) on each set")
     p.add_argument("--max-side", type=int, default=800)
     a = p.parse_args(argv)

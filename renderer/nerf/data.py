@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -11,15 +10,55 @@ from PIL import Image
 from torch import Tensor
 
 from ..artifact import ArtifactError, Frame, read_transforms, resolve_image
-from ..camera import Intrinsics
+from ..camera import Intrinsics, pixel_rays
 
 
-@dataclass
 class Views:
-    images: Tensor  # [n, h, w, c] uint8, c = 3 or 4 (RGBA: random background in training)
-    c2w: Tensor  # [n, 4, 4] float32
-    intrinsics: Intrinsics
-    names: list[str]
+    """The photos of one split, each with its own camera (sizes may differ: portrait beside landscape).
+
+    Their pixels are kept end to end, rows first, so a batch draws uniformly over every pixel of the set."""
+
+    def __init__(self, pixels: Tensor, c2w: Tensor, cameras: list[Intrinsics], names: list[str]):
+        self.pixels = pixels  # [P, c] uint8, c = 3 or 4 (RGBA: random background in training)
+        self.c2w = c2w  # [n, 4, 4] float32
+        self.cameras, self.names = cameras, names
+        dev = pixels.device
+        counts = torch.tensor([k.w * k.h for k in cameras], device=dev)
+        self.start = torch.cumsum(counts, 0) - counts  # [n] first pixel of each view
+        self.width = torch.tensor([k.w for k in cameras], device=dev)
+        self.lens = torch.tensor([[k.fl_x, k.fl_y, k.cx, k.cy] for k in cameras], device=dev, dtype=torch.float32)
+
+    def __len__(self) -> int:
+        return len(self.cameras)
+
+    def to(self, dev) -> Views:
+        return Views(self.pixels.to(dev), self.c2w.to(dev), self.cameras, self.names)
+
+    def first(self, n: int) -> Views:
+        end = int(self.start[n]) if n < len(self) else self.pixels.shape[0]
+        return Views(self.pixels[:end], self.c2w[:n], self.cameras[:n], self.names[:n])
+
+    def image(self, i: int) -> Tensor:
+        """[h, w, c] uint8 of view i."""
+        k, s = self.cameras[i], int(self.start[i])
+        return self.pixels[s : s + k.w * k.h].view(k.h, k.w, -1)
+
+    def sample(self, n: int, gen: torch.Generator) -> Tensor:
+        """n pixel indices drawn uniformly over every pixel of the set."""
+        return torch.randint(0, self.pixels.shape[0], (n,), device=self.pixels.device, generator=gen)
+
+    def rays(self, idx: Tensor):
+        """Rays of pixels by index (as `sample` gives them): origins, directions [n, 3], uint8 colours [n, c]."""
+        img = torch.searchsorted(self.start, idx, right=True) - 1
+        local = idx - self.start[img]
+        w = self.width[img]
+        fx, fy, cx, cy = self.lens[img].unbind(-1)
+        o, d, _ = pixel_rays(Intrinsics(fx, fy, cx, cy, 0, 0), self.c2w[img], (local % w).float(), (local // w).float())
+        return o, d, self.pixels[idx]
+
+    def size_text(self) -> str:
+        sizes = sorted({(k.w, k.h) for k in self.cameras})
+        return ", ".join(f"{w}x{h}" for w, h in sizes)
 
 
 def load_image(path: Path, size: tuple[int, int] | None = None) -> np.ndarray:
@@ -49,15 +88,22 @@ def load_views(scene: Path, split: str, max_side: int | None = None, limit: int 
     frames = split_frames(scene, split)[:limit]
     if not frames:
         raise ArtifactError(f"{scene}: no {split} views")
-    k = poses.intrinsics
-    if max_side and max(k.w, k.h) > max_side:
-        s = max_side / max(k.w, k.h)
-        k = k.scaled(round(k.w * s), round(k.h * s))
-    imgs = [load_image(resolve_image(scene, f.file_path), (k.w, k.h)) for f in frames]
-    if len({im.shape for im in imgs}) != 1:
-        raise ArtifactError(f"{scene}: {split} images differ in size or channels")
+    cameras = [fit(poses.camera(f), max_side) for f in frames]
+    imgs = [load_image(resolve_image(scene, f.file_path), (k.w, k.h)) for f, k in zip(frames, cameras, strict=True)]
+    channels = max(im.shape[-1] for im in imgs)
+    if channels == 4:  # RGBA beside RGB: the opaque photos get an opaque alpha
+        imgs = [im if im.shape[-1] == 4 else np.dstack([im, np.full(im.shape[:2], 255, np.uint8)]) for im in imgs]
+    pixels = torch.from_numpy(np.concatenate([im.reshape(-1, channels) for im in imgs]))
     c2w = torch.tensor(np.stack([f.c2w for f in frames]), dtype=torch.float32)
-    return Views(torch.from_numpy(np.stack(imgs)), c2w, k, [f.file_path for f in frames])
+    return Views(pixels, c2w, cameras, [f.file_path for f in frames])
+
+
+def fit(k: Intrinsics, max_side: int | None) -> Intrinsics:
+    """The camera scaled down so its longest side is at most max_side."""
+    if not max_side or max(k.w, k.h) <= max_side:
+        return k
+    s = max_side / max(k.w, k.h)
+    return k.scaled(round(k.w * s), round(k.h * s))
 
 
 def gt_on_white(img) -> torch.Tensor:

@@ -21,29 +21,28 @@ from .train import pick_device
 
 def evaluate_views(field, grid, rcfg, views, save: Path | None = None) -> dict:
     scores, times, samples = [], [], 0
-    for i in range(views.images.shape[0]):
+    for i, k in enumerate(views.cameras):
         t0 = time.perf_counter()
-        out = render_view(field, grid, rcfg, views.intrinsics, views.c2w[i], white_bg=True)
+        out = render_view(field, grid, rcfg, k, views.c2w[i], white_bg=True)
         times.append(time.perf_counter() - t0)
-        gt = gt_on_white(views.images[i])
+        gt = gt_on_white(views.image(i))
         scores.append((psnr(out["rgb"], gt), ssim(out["rgb"], gt)))
         samples += out["samples"]
         if save:
             save.mkdir(parents=True, exist_ok=True)
             Image.fromarray((out["rgb"].cpu().numpy() * 255 + 0.5).astype(np.uint8)).save(save / f"{i:03d}.png")
-    n = len(scores)
-    k = views.intrinsics
-    return {"views": n, "psnr": float(np.mean([s[0] for s in scores])), "ssim": float(np.mean([s[1] for s in scores])),
-            "ms_per_frame": 1000 * float(np.median(times)), "samples_per_ray": samples / (n * k.w * k.h),
-            "width": k.w, "height": k.h}
+    k = views.cameras[0]
+    return {"views": len(scores), "psnr": float(np.mean([s[0] for s in scores])),
+            "ssim": float(np.mean([s[1] for s in scores])), "ms_per_frame": 1000 * float(np.median(times)),
+            "samples_per_ray": samples / views.pixels.shape[0], "width": k.w, "height": k.h,
+            "sizes": views.size_text()}
 
 
 @torch.no_grad()
 def evaluate(scene: Path, split: str = "test", limit=None, max_side=None, device="auto", save=None) -> dict:
     dev = pick_device(device)
     field, grid, rcfg, _ = checkpoint.load(scene / "model.pt", dev)
-    views = load_views(scene, split, max_side, limit)
-    views.images, views.c2w = views.images.to(dev), views.c2w.to(dev)
+    views = load_views(scene, split, max_side, limit).to(dev)
     res = {"split": split, **evaluate_views(field, grid, rcfg, views, save), "device": str(dev)}
     atomic_write_text(scene / f"eval_{split}.json", json.dumps(res, indent=1))
     return res

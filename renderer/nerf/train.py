@@ -22,9 +22,8 @@ import torch
 import torch.nn.functional as F
 
 from ..artifact import read_manifest
-from ..camera import pixel_rays
 from . import checkpoint
-from .data import Views, gt_on_white, load_views
+from .data import gt_on_white, load_views
 from .field import FieldConfig, RadianceField
 from .metrics import psnr
 from .occupancy import OccupancyGrid
@@ -80,8 +79,8 @@ class Trainer:
         torch.manual_seed(cfg.seed)
         self.gen = torch.Generator(device=self.dev).manual_seed(cfg.seed)
         manifest = read_manifest(self.scene)
-        self.train_views = self._to_dev(load_views(self.scene, "train", cfg.max_side))
-        self.val_views = self._to_dev(load_views(self.scene, "val", cfg.max_side, cfg.val_views))
+        self.train_views = load_views(self.scene, "train", cfg.max_side).to(self.dev)
+        self.val_views = load_views(self.scene, "val", cfg.max_side, cfg.val_views).to(self.dev)
         self.val_rays = self._val_rays()
         aabb = torch.tensor(manifest.aabb, dtype=torch.float32)
         self.field = RadianceField(aabb, cfg.field).to(self.dev)
@@ -101,9 +100,6 @@ class Trainer:
             self._resume()
         self.inputs_sha256 = manifest.inputs_sha256
 
-    def _to_dev(self, v: Views) -> Views:
-        return Views(v.images.to(self.dev), v.c2w.to(self.dev), v.intrinsics, v.names)
-
     def _resume(self) -> None:
         field, grid, _, state = checkpoint.load(self.model_path, self.dev)
         self.field.load_state_dict(field.state_dict())
@@ -117,12 +113,8 @@ class Trainer:
     # -- one step ---------------------------------------------------------------
     def _batch(self):
         v, n = self.train_views, self.n_rays
-        k = v.intrinsics
-        img = torch.randint(0, v.images.shape[0], (n,), device=self.dev, generator=self.gen)
-        u = torch.randint(0, k.w, (n,), device=self.dev, generator=self.gen)
-        y = torch.randint(0, k.h, (n,), device=self.dev, generator=self.gen)
-        px = v.images[img, y, u].float() / 255.0
-        o, d, _ = pixel_rays(k, v.c2w[img], u.float(), y.float())
+        o, d, px = v.rays(v.sample(n, self.gen))
+        px = px.float() / 255.0
         if px.shape[-1] == 4:
             # RGBA: a random background makes the field explain empty space as empty.
             bg = torch.rand(n, 3, device=self.dev, generator=self.gen)
@@ -169,14 +161,10 @@ class Trainer:
 
     def _val_rays(self):
         """A fixed random subset of held-out pixels: rays and their colours on white."""
-        v, k = self.val_views, self.val_views.intrinsics
+        v = self.val_views
         g = torch.Generator(device=self.dev).manual_seed(self.cfg.seed + 1)
-        n = self.cfg.val_rays
-        img = torch.randint(0, v.images.shape[0], (n,), device=self.dev, generator=g)
-        u = torch.randint(0, k.w, (n,), device=self.dev, generator=g)
-        y = torch.randint(0, k.h, (n,), device=self.dev, generator=g)
-        o, d, _ = pixel_rays(k, v.c2w[img], u.float(), y.float())
-        return o, d, gt_on_white(v.images[img, y, u])
+        o, d, px = v.rays(v.sample(self.cfg.val_rays, g))
+        return o, d, gt_on_white(px)
 
     @torch.no_grad()
     def validate(self) -> float:

@@ -5,6 +5,7 @@ import shutil
 
 import numpy as np
 import pytest
+import torch
 from PIL import Image
 
 from instantxr.renderer.artifact import ArtifactError, read_manifest, read_transforms
@@ -158,10 +159,40 @@ def test_corrupt_jpeg(tmp_path):
     expect_error(tmp_path / "photos", tmp_path / "out", r"x\.jpg.*not a readable image")
 
 
-def test_mixed_image_sizes(tmp_path):
-    write_pngs(tmp_path / "photos", 3)
-    Image.new("RGB", (32, 32)).save(tmp_path / "photos" / "small.png")
-    expect_error(tmp_path / "photos", tmp_path / "out", "differ in size")
+@pytest.mark.slow
+def test_portrait_landscape_and_cropped_photos_each_get_their_camera(tmp_path, capsys):
+    """Before: "photos differ in size; one camera per photo set is supported". The room's 24 views with every
+    4th turned to portrait (its pixels, as a phone held upright stores them) and every 6th cropped square:
+    three cameras, every photo registered, each frame with the camera of its own size, poses within 1%."""
+    from instantxr.renderer.example import write_example
+    from instantxr.renderer.nerf.data import load_views
+
+    photos = tmp_path / "photos"
+    write_example(photos, n_views=24, width=320, height=240)
+    for i, p in enumerate(sorted((photos / "images").iterdir())):
+        im = Image.open(p)
+        if i % 4 == 3:
+            im.transpose(Image.Transpose.ROTATE_270).save(p)
+        elif i % 6 == 5:
+            im.crop((40, 0, 280, 240)).save(p)
+    m = reconstruct(photos, tmp_path / "out", ReconstructOptions(force_sfm=True))
+    assert "cameras: 3 (" in capsys.readouterr().out
+    assert m.extra["registered"] == 24
+    est = by_name(read_transforms(tmp_path / "out" / "transforms.json"))
+    poses = read_transforms(tmp_path / "out" / "transforms.json")
+    for name, f in est.items():
+        k, (w, h) = poses.camera(f), Image.open(photos / "images" / name).size
+        assert abs(k.w / k.h - w / h) < 0.02, f"{name}: camera {k.w}x{k.h} for a {w}x{h} photo"
+        with Image.open(tmp_path / "out" / f.file_path) as im:
+            assert im.size == (k.w, k.h)
+    gt = by_name(read_transforms(photos / "transforms.json"))
+    names = sorted(est)
+    err = camera_centre_errors(np.stack([est[n].c2w for n in names]), np.stack([gt[n].c2w for n in names]))
+    print("mixed cameras, camera-centre error:", json.dumps(err))
+    assert err["max_relative"] < 0.01
+    views = load_views(tmp_path / "out", "train")  # training reads each photo at its own size
+    assert len({(k.w, k.h) for k in views.cameras}) == 3
+    assert views.pixels.shape[0] == sum(k.w * k.h for k in views.cameras)
 
 
 def test_too_few_registered_says_which(tmp_path):
@@ -225,14 +256,14 @@ def test_a_given_pose_set_cannot_name_files_outside_itself(example_photos, tmp_p
 
 @pytest.mark.parametrize("bad", ["mixed", "one-byte", "bomb"])
 def test_given_pose_photos_that_cannot_be_used(example_photos, tmp_path, bad, monkeypatch):
-    """Before: mixed sizes were imported with wrong intrinsics; a 1-byte JPEG and a decompression bomb were
-    tracebacks."""
+    """Before: a photo of another shape than its camera was imported with wrong intrinsics; a 1-byte JPEG and a
+    decompression bomb were tracebacks."""
     photos = tmp_path / "photos"
     shutil.copytree(example_photos, photos)
     victim = sorted((photos / "images").iterdir())[4]
     if bad == "mixed":
         Image.open(victim).resize((100, 90)).save(victim)
-        expect_error(photos, tmp_path / "out", "differ in size")
+        expect_error(photos, tmp_path / "out", "the photo is 100x90 but its camera is 160x120")
     elif bad == "one-byte":
         victim.write_bytes(b"\xff")
         expect_error(photos, tmp_path / "out", "not a readable image")
@@ -307,3 +338,38 @@ def test_undistortion_maps_each_pinhole_pixel_to_where_the_lens_put_it():
                      128 + 60 * np.sin((xy[:, 0] + xy[:, 1]) / 31)], -1)
     got = out[v.astype(int), u.astype(int)]
     assert np.median(np.abs(got - want)) < 2, np.median(np.abs(got - want))
+
+
+def test_a_frame_with_its_own_camera_keeps_it(example_photos, tmp_path):
+    """nerfstudio writes a camera per frame where photos differ. One of the room's photos turned to portrait,
+    its frame given the turned camera: each of its pixels' rays is the ray of the same pixel of the original."""
+    from instantxr.renderer.nerf.data import load_views
+
+    photos = tmp_path / "photos"
+    shutil.copytree(example_photos, photos)
+    meta = json.loads((photos / "transforms.json").read_text())
+    i = [j for j, f in enumerate(meta["frames"]) if f.get("split", "train") == "train"][2]  # not the first
+    f = meta["frames"][i]
+    w, h = meta["w"], meta["h"]
+    src = photos / f["file_path"]
+    Image.open(src).transpose(Image.Transpose.ROTATE_270).save(src)  # a quarter turn clockwise
+    c2w = np.asarray(f["transform_matrix"])
+    f["transform_matrix"] = np.c_[c2w[:, 1], -c2w[:, 0], c2w[:, 2], c2w[:, 3]].tolist()  # x' = up, y' = left
+    f.update(fl_x=meta["fl_y"], fl_y=meta["fl_x"], cx=h - meta["cy"], cy=meta["cx"], w=h, h=w)
+    (photos / "transforms.json").write_text(json.dumps(meta))
+    reconstruct(photos, tmp_path / "out")
+    poses = read_transforms(tmp_path / "out" / "transforms.json")
+    turned = poses.frames[i]
+    assert turned.k is not None and (turned.k.w, turned.k.h) == (h, w)
+    assert all(g.k is None for g in poses.frames if g is not turned)
+    views = load_views(tmp_path / "out", "train")
+    j = views.names.index(turned.file_path)
+    orig = load_views(example_photos, "train")
+    start = int(views.start[j])
+    u, v = np.meshgrid(np.arange(h), np.arange(w))  # every pixel of the turned photo, rows first
+    idx = torch.from_numpy(start + (v * h + u).ravel())
+    o, d, px = views.rays(idx)
+    o2, d2, px2 = orig.rays(torch.from_numpy(int(orig.start[j]) + ((h - 1 - u) * w + v).ravel()))  # at (v, h-1-u)
+    torch.testing.assert_close(d, d2, atol=1e-5, rtol=0)
+    torch.testing.assert_close(o, o2)
+    assert torch.equal(px, px2)

@@ -35,7 +35,7 @@ def test_depth_matches_ground_truth(trained_scene, example_photos):
     scale = read_manifest(trained_scene).metres_to_scene
     errs = []
     for i, name in enumerate(views.names):
-        out = render_view(field, grid, rcfg, views.intrinsics, views.c2w[i])
+        out = render_view(field, grid, rcfg, views.cameras[i], views.c2w[i])
         gt = np.load(example_photos / "depth" / (name.rsplit("/", 1)[-1][:-4] + ".npy"))
         depth = out["depth"].numpy() / scale
         hit = out["opacity"].numpy() > 0.9
