@@ -63,10 +63,11 @@ def cmd_example(a) -> None:
 
 def cmd_reconstruct(a) -> None:
     from .artifact import ArtifactError
-    from .reconstruct import ReconstructOptions, given_pose_files, reconstruct
+    from .reconstruct import ReconstructOptions, pose_source, reconstruct
 
-    if a.require_poses and not given_pose_files(Path(a.photos)):
-        raise ArtifactError(f"{a.photos}: the photo set should carry its poses (transforms.json) and does not")
+    if a.require_poses and not pose_source(Path(a.photos)):
+        raise ArtifactError(f"{a.photos}: the photo set should carry its poses (transforms.json, a COLMAP "
+                            "sparse/0 or LLFF poses_bounds.npy) and does not")
     opts = ReconstructOptions(max_side=a.max_side, force_sfm=a.force_sfm, mapper=a.mapper,
                               camera_height=a.camera_height, stills=a.stills)
     m = reconstruct(Path(a.photos), Path(a.out), opts)

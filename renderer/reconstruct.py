@@ -31,6 +31,7 @@ from .artifact import (
     Manifest,
     MissingImage,
     Poses,
+    check_rigid,
     read_manifest,
     read_transforms,
     resolve_image,
@@ -125,19 +126,22 @@ def photo_size(path: Path) -> tuple[int, int]:
         raise ArtifactError(f"{path}: not a readable image ({e})") from None
 
 
-def resize_into(src: Path, dst: Path, max_side: int, lens: Undistorter | None = None) -> tuple[int, int]:
-    """Copy a photo, scaled down to max_side and, given a lens, undistorted (one decode, one encode);
+def resize_into(src: Path, dst: Path, max_side: int, lens: Undistorter | None = None,
+                upright: bool = True) -> tuple[int, int]:
+    """Copy a photo, scaled down to max_side, turned upright by its EXIF orientation (COLMAP models were made
+    from the photos as stored: `upright=False`) and, given a lens, undistorted (one decode, one encode);
     returns the copy's size."""
     try:
-        return _resize_into(src, dst, max_side, lens)
+        return _resize_into(src, dst, max_side, lens, upright)
     except UNREADABLE as e:
         raise ArtifactError(f"{src}: not a readable image ({e})") from None
 
 
-def _resize_into(src: Path, dst: Path, max_side: int, lens: Undistorter | None) -> tuple[int, int]:
+def _resize_into(src: Path, dst: Path, max_side: int, lens: Undistorter | None, upright: bool) -> tuple[int, int]:
     with Image.open(src) as im:
         im.load()
-        im = ImageOps.exif_transpose(im)  # upright as a viewer shows it (phones store portraits turned)
+        if upright:
+            im = ImageOps.exif_transpose(im)  # as a viewer shows it (phones store portraits turned)
         if fitted_size(im.size, max_side) != im.size:
             im = im.resize(fitted_size(im.size, max_side), Image.Resampling.LANCZOS)
         if lens is not None:
@@ -148,6 +152,28 @@ def _resize_into(src: Path, dst: Path, max_side: int, lens: Undistorter | None) 
         else:
             im.save(dst)
         return im.size
+
+
+def pose_source(folder: Path) -> tuple[str, list[Path]] | None:
+    """How a photo set gives its poses ("transforms", "colmap", "llff") and the files that say so, or None."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return None
+    if files := given_pose_files(folder):
+        return "transforms", [p for p, _ in files]
+    if model := colmap_model(folder):
+        return "colmap", sorted(p for p in model.iterdir() if p.is_file())
+    if (folder / "poses_bounds.npy").is_file():
+        return "llff", [folder / "poses_bounds.npy"]
+    return None
+
+
+def colmap_model(folder: Path) -> Path | None:
+    """A COLMAP project's model, sparse/0 or sparse/ (binary or text), if the folder has one."""
+    for d in (folder / "sparse" / "0", folder / "sparse"):
+        if any((d / f"images{e}").is_file() for e in (".bin", ".txt")):
+            return d
+    return None
 
 
 def given_pose_files(folder: Path) -> list[tuple[Path, str | None]]:
@@ -282,6 +308,108 @@ def shared_camera(frames: list[Frame]) -> Poses:
         counts[f.k] = counts.get(f.k, 0) + 1
     k = max(counts, key=counts.get)
     return Poses(k, [Frame(f.file_path, f.c2w, f.split, None if f.k == k else f.k) for f in frames])
+
+
+MAX_MODEL_BYTES = 1 << 30  # per file of a COLMAP model: checked before pycolmap reads (and allocates for) it
+
+
+def import_colmap(folder: Path, work: Path, opts: ReconstructOptions) -> Manifest:
+    """A COLMAP model beside its photos (images/): SfM already done; it goes through undistortion, the floor
+    and the metric scale as SfM's own models do. Photos it names that are missing are skipped and named."""
+    import pycolmap
+
+    pycolmap.logging.minloglevel = 2
+    model = colmap_model(folder)
+    for f in model.iterdir():
+        if f.is_file() and f.stat().st_size > MAX_MODEL_BYTES:
+            raise ArtifactError(f"{f}: {f.stat().st_size} bytes; a COLMAP model file this large is refused")
+    try:
+        rec = pycolmap.Reconstruction(model)
+    except Exception as e:  # noqa: BLE001 -- pybind11 maps COLMAP's C++ errors to RuntimeError, IndexError, ...
+        raise ArtifactError(f"{model}: not a readable COLMAP model ({str(e).splitlines()[0][:200]})") from None
+    raw, missing, n = work / "raw", [], 0
+    for img in sorted(rec.images.values(), key=lambda i: i.name):
+        if not img.has_pose:
+            continue
+        try:
+            src = resolve_image(folder / "images", img.name)
+        except MissingImage:
+            missing.append(img.name)
+            rec.deregister_frame(img.frame_id)
+            continue
+        cam = rec.cameras[img.camera_id]
+        with Image.open(src) as im:  # the model was made from the photos as stored, EXIF ignored
+            if im.size != (cam.width, cam.height):
+                raise ArtifactError(f"{src}: the photo is {im.size[0]}x{im.size[1]} but its camera in {model} "
+                                    f"is {cam.width}x{cam.height}")
+        resize_into(src, raw / img.name, opts.max_side, upright=False)
+        n += 1
+    if missing:
+        log(f"warning: {len(missing)} of {len(missing) + n} photos of the model are missing and skipped: "
+            f"{_names(missing)}")
+    if n < MIN_IMAGES:
+        raise ArtifactError(f"{model}: {n} posed photo(s) found in {folder / 'images'}; at least {MIN_IMAGES} "
+                            "are needed")
+    for cam_id, cam in rec.cameras.items():
+        cam.rescale(*fitted_size((cam.width, cam.height), opts.max_side))
+        rec.cameras[cam_id] = cam
+    (work / "model").mkdir()
+    rec.write(work / "model")
+    log(f"poses from the COLMAP model {model} ({n} photos): structure from motion skipped")
+    return posed_from_model(work / "model", raw, work, opts,
+                            {"photos": n + len(missing), "missing": missing, "mapper": "COLMAP model's"})
+
+
+LLFF_DOWN_RIGHT_BACK = np.array([[0.0, 1, 0], [-1, 0, 0], [0, 0, 1]])  # LLFF's camera axes -> OpenGL's
+
+
+def import_llff(folder: Path, work: Path, opts: ReconstructOptions) -> Manifest:
+    """LLFF's poses_bounds.npy: per photo (in name order) a 3x5 [rotation | centre | height width focal] in
+    LLFF's axes (down, right, back) and the near and far depth of what it sees. The box holds every camera's
+    view between its near and far bound; the scale is COLMAP's, kept (no points to find a floor in)."""
+    path = folder / "poses_bounds.npy"
+    try:
+        arr = np.load(path, allow_pickle=False, mmap_mode="r")
+    except (OSError, ValueError) as e:
+        raise ArtifactError(f"{path}: not a numpy array file ({e})") from None
+    if arr.ndim != 2 or arr.shape[1] != 17 or not 0 < arr.shape[0] <= 100_000 or arr.dtype.kind != "f":
+        raise ArtifactError(f"{path}: shape {arr.shape} ({arr.dtype}); LLFF's is [photos, 17] floats")
+    arr = np.asarray(arr, dtype=np.float64)
+    if not np.isfinite(arr).all():
+        raise ArtifactError(f"{path}: contains NaN or inf")
+    root = folder / "images"
+    photos = sorted(p for p in root.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES) if root.is_dir() else []
+    if len(photos) != len(arr):
+        raise ArtifactError(f"{path}: {len(arr)} poses for {len(photos)} photos in {root}")
+    frames, corners = [], []
+    for i, (row, src) in enumerate(zip(arr, photos, strict=True)):
+        m = row[:15].reshape(3, 5)
+        c2w = np.eye(4)
+        c2w[:3, :3], c2w[:3, 3] = m[:, :3] @ LLFF_DOWN_RIGHT_BACK, m[:, 3]
+        c2w = check_rigid(c2w, f"{path} row {i}")
+        h, w, f = m[:, 4]
+        k0 = Intrinsics(f, f, w / 2, h / 2, int(round(w)), int(round(h)))
+        k = photo_camera(k0, photo_size(src), opts.max_side, src)
+        resize_into(src, work / "images" / src.name, opts.max_side)
+        split = "test" if i % opts.test_every == opts.test_every - 1 else "train"
+        frames.append(Frame(f"images/{src.name}", c2w, split, k))
+        corners.append(frustum_corners(c2w, k, *row[15:17]))
+    pts = np.concatenate(corners)
+    lo, hi = pts.min(0), pts.max(0)
+    write_transforms(work / "transforms.json", shared_camera(frames))
+    log(f"poses from {path.name} for {len(frames)} photos: structure from motion skipped")
+    return Manifest(aabb=np.stack([lo - 0.05 * (hi - lo), hi + 0.05 * (hi - lo)]), source="given-poses",
+                    extra={"registered": len(frames), "photos": len(frames), "missing": []})
+
+
+def frustum_corners(c2w: np.ndarray, k: Intrinsics, near: float, far: float) -> np.ndarray:
+    """The 8 corners of what a camera sees between depths near and far.  [8, 3]"""
+    if not 0 < near < far:
+        raise ArtifactError(f"near and far bounds {near}, {far}: expected 0 < near < far")
+    xy = np.array([[0, 0], [k.w, 0], [0, k.h], [k.w, k.h]], dtype=np.float64)
+    d = np.c_[(xy[:, 0] - k.cx) / k.fl_x, -(xy[:, 1] - k.cy) / k.fl_y, -np.ones(4)]
+    cam = np.concatenate([d * near, d * far])
+    return cam @ c2w[:3, :3].T + c2w[:3, 3]
 
 
 def aabb_scale(meta: dict, where) -> float:
@@ -452,8 +580,18 @@ def run_sfm(photos: list[Path], work: Path, opts: ReconstructOptions, ordered: b
     check_focal(rec, photos, sizes)
     (work / "model").mkdir()
     rec.write(work / "model")
+    extra = {"photos": len(names), "not_registered": missing, "mapper": how}
+    return posed_from_model(work / "model", raw, work, opts, extra)
+
+
+def posed_from_model(model: Path, photos: Path, work: Path, opts: ReconstructOptions, extra: dict) -> Manifest:
+    """A COLMAP model (SfM units) -> the artifact: photos undistorted to pinhole, the scene normalised and put
+    on its floor in metres, every n-th photo held out, the undistorted model kept in sparse/."""
+    import pycolmap
+
+    pycolmap.logging.minloglevel = 2  # warnings and errors only: progress is ours to print
     undist = work / "undistorted"
-    pycolmap.undistort_images(undist, work / "model", raw)
+    pycolmap.undistort_images(undist, model, photos)
     rec = pycolmap.Reconstruction(undist / "sparse")
     imgs = sorted((img for img in rec.images.values() if img.has_pose), key=lambda i: i.name)
     c2ws = []
@@ -463,13 +601,15 @@ def run_sfm(photos: list[Path], work: Path, opts: ReconstructOptions, ordered: b
         c2w = np.linalg.inv(w2c)
         c2w[:3, 1:3] *= -1  # OpenCV camera axes (y down, z forward) -> OpenGL (y up, z back)
         c2ws.append(c2w)
-    points = np.array([p.xyz for p in rec.points3D.values()])
+    points = np.array([p.xyz for p in rec.points3D.values()]).reshape(-1, 3)
+    if len(points) < 10:
+        raise ArtifactError(f"{model}: {len(points)} 3D points; the model needs its points to box the scene")
     c2ws, aabb, world_from_sfm = normalise_sfm(np.stack(c2ws), points)
     scene_points = points @ world_from_sfm[:3, :3].T + world_from_sfm[:3, 3]
     xr = align(scene_points, c2ws, opts.camera_height, log)
     frames = []
-    (work / "images").mkdir()
     for i, (img, c2w) in enumerate(zip(imgs, c2ws, strict=True)):
+        (work / "images" / img.name).parent.mkdir(parents=True, exist_ok=True)
         shutil.move(undist / "images" / img.name, work / "images" / img.name)
         split = "test" if i % opts.test_every == opts.test_every - 1 else "train"
         frames.append(Frame(f"images/{img.name}", c2w, split, pinhole(rec.cameras[img.camera_id])))
@@ -477,14 +617,17 @@ def run_sfm(photos: list[Path], work: Path, opts: ReconstructOptions, ordered: b
     (work / "sparse").mkdir()
     rec.write(work / "sparse")  # the undistorted model in SfM units (world_from_sfm maps it): opens in COLMAP
     errors = rec.compute_mean_reprojection_error()
-    extra = {"registered": len(imgs), "photos": len(names), "not_registered": missing, "mapper": how,
-             "points3d": len(points), "mean_reprojection_error_px": errors, "world_from_sfm": world_from_sfm.tolist()}
-    log(f"registered {len(imgs)}/{len(names)} photos ({how} mapping), {len(points)} points, "
+    extra = {"registered": len(imgs), **extra, "points3d": len(points), "mean_reprojection_error_px": errors,
+             "world_from_sfm": world_from_sfm.tolist()}
+    log(f"registered {len(imgs)}/{extra['photos']} photos ({extra['mapper']} mapping), {len(points)} points, "
         f"mean reprojection error {errors:.3f} px")
     for d in ("raw", "undistorted", "global", "incremental", "model", "stills"):
         shutil.rmtree(work / d, ignore_errors=True)
     (work / "database.db").unlink(missing_ok=True)
     return Manifest(aabb=aabb, source="sfm", extra=extra, scene_from_xr=xr)
+
+
+IMPORTERS = {"transforms": import_poses, "colmap": import_colmap, "llff": import_llff}
 
 
 def video_stills(clip: Path, folder: Path, opts: ReconstructOptions) -> list[Path]:
@@ -500,10 +643,11 @@ def reconstruct(photos: Path, out: Path, opts: ReconstructOptions | None = None)
     opts = opts or ReconstructOptions()
     photos, out = Path(photos), Path(out)
     video = is_clip(photos)
-    given = [] if opts.force_sfm or video else given_pose_files(photos)
-    inputs = [photos] if video else [p for p, _ in given] if given else list_photos(photos)
-    if given:  # hash the pose files and the photos they name
+    kind, inputs = (None, []) if opts.force_sfm or video else pose_source(photos) or (None, [])
+    if kind:  # hash the pose files and the photos they name
         inputs += sorted(q for q in photos.rglob("*") if q.suffix.lower() in IMAGE_SUFFIXES)
+    else:
+        inputs = [photos] if video else list_photos(photos)
     digest = sha256_files(inputs, extra=json.dumps(opts.__dict__, sort_keys=True))
     if (out / "scene.json").is_file():
         try:
@@ -515,8 +659,8 @@ def reconstruct(photos: Path, out: Path, opts: ReconstructOptions | None = None)
     out.parent.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
-        if given:
-            manifest = import_poses(photos, work, opts)
+        if kind:
+            manifest = IMPORTERS[kind](photos, work, opts)
         elif video:
             manifest = run_sfm(video_stills(photos, work / "stills", opts), work, opts, ordered=True)
         else:

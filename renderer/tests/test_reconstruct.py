@@ -373,3 +373,114 @@ def test_a_frame_with_its_own_camera_keeps_it(example_photos, tmp_path):
     torch.testing.assert_close(d, d2, atol=1e-5, rtol=0)
     torch.testing.assert_close(o, o2)
     assert torch.equal(px, px2)
+
+
+# -- poses from other tools: a COLMAP model, LLFF's poses_bounds.npy -----------------------
+def room_points(photos, poses, step=8):
+    """World points of the room from its depth maps (every step-th pixel of every 4th view)."""
+    from instantxr.renderer.camera import camera_directions
+
+    k, pts = poses.intrinsics, []
+    for f in poses.frames[::4]:
+        d = np.load(photos / "depth" / (f.file_path.rsplit("/", 1)[-1][:-4] + ".npy"))[::step, ::step]
+        dirs = camera_directions(k)[::step, ::step]
+        cam = (dirs * d[..., None]).reshape(-1, 3)
+        pts.append(cam @ f.c2w[:3, :3].T + f.c2w[:3, 3])
+    return np.concatenate(pts)
+
+
+def write_colmap(photos, folder, text=False):
+    """The room as a COLMAP project: images/ and sparse/0 with its true poses and points from its depth."""
+    import pycolmap
+
+    poses = read_transforms(photos / "transforms.json")
+    k = poses.intrinsics
+    rec = pycolmap.Reconstruction()
+    rec.add_camera_with_trivial_rig(pycolmap.Camera(model="PINHOLE", width=k.w, height=k.h, camera_id=1,
+                                                    params=[k.fl_x, k.fl_y, k.cx, k.cy]))
+    for i, f in enumerate(poses.frames, 1):
+        c2w = f.c2w.copy()
+        c2w[:3, 1:3] *= -1  # OpenGL camera axes -> OpenCV's
+        img = pycolmap.Image(name=f.file_path.rsplit("/", 1)[-1], camera_id=1, image_id=i)
+        rec.add_image_with_trivial_frame(img, pycolmap.Rigid3d(np.linalg.inv(c2w)[:3, :4]))
+    for p in room_points(photos, poses):
+        rec.add_point3D(p, pycolmap.Track())
+    (folder / "sparse" / "0").mkdir(parents=True)
+    (rec.write_text if text else rec.write)(folder / "sparse" / "0")
+    shutil.copytree(photos / "images", folder / "images")
+
+
+@pytest.mark.parametrize("text", [False, True])
+def test_a_colmap_model_is_imported_and_put_on_its_floor(example_photos, tmp_path, text, capsys):
+    write_colmap(example_photos, tmp_path / "project", text)
+    m = reconstruct(tmp_path / "project", tmp_path / "out", ReconstructOptions(camera_height=1.5))
+    assert "COLMAP model" in capsys.readouterr().out and m.extra["registered"] == 24
+    gt, est = by_name(read_transforms(example_photos / "transforms.json")), by_name(
+        read_transforms(tmp_path / "out" / "transforms.json"))
+    names = sorted(gt)
+    err = camera_centre_errors(np.stack([est[n].c2w for n in names]), np.stack([gt[n].c2w for n in names]))
+    assert err["max_relative"] < 1e-4 and err["max_rotation_deg"] < 0.01
+    xr_from_scene = np.linalg.inv(m.scene_from_xr)
+    heights = np.array([(xr_from_scene[:3, :3] @ est[n].c2w[:3, 3] + xr_from_scene[:3, 3])[1] for n in names])
+    assert np.abs(heights - [gt[n].c2w[1, 3] for n in names]).max() < 0.03, "floor at y = 0, metres"
+    assert (tmp_path / "out" / "sparse" / "images.bin").is_file()
+
+
+def test_a_colmap_model_with_missing_photos_or_bad_files(example_photos, tmp_path, capsys):
+    write_colmap(example_photos, tmp_path / "project")
+    gone = sorted((tmp_path / "project" / "images").iterdir())[:2]
+    for p in gone:
+        p.unlink()
+    m = reconstruct(tmp_path / "project", tmp_path / "out")
+    assert m.extra["registered"] == 22 and "2 of 24 photos of the model are missing" in capsys.readouterr().out
+    (tmp_path / "project" / "sparse" / "0" / "images.bin").write_bytes(b"\x07" * 100)
+    expect_error(tmp_path / "project", tmp_path / "bad", "not a readable COLMAP model")
+
+
+def write_llff(photos, folder):
+    """The room as LLFF writes it: poses_bounds.npy ([R | centre | h w f] in its down-right-back axes, near,
+    far) beside images/."""
+    from instantxr.renderer.reconstruct import LLFF_DOWN_RIGHT_BACK
+
+    poses = read_transforms(photos / "transforms.json")
+    k, rows = poses.intrinsics, []
+    for f in poses.frames:
+        depth = np.load(photos / "depth" / (f.file_path.rsplit("/", 1)[-1][:-4] + ".npy"))
+        m = np.c_[f.c2w[:3, :3] @ LLFF_DOWN_RIGHT_BACK.T, f.c2w[:3, 3], [k.h, k.w, k.fl_x]]
+        rows.append(np.r_[m.ravel(), depth.min(), depth.max()])
+    folder.mkdir()
+    np.save(folder / "poses_bounds.npy", np.array(rows))
+    shutil.copytree(photos / "images", folder / "images")
+
+
+def test_llff_poses_bounds_are_imported(example_photos, tmp_path):
+    write_llff(example_photos, tmp_path / "llff")
+    m = reconstruct(tmp_path / "llff", tmp_path / "out")
+    gt = by_name(read_transforms(example_photos / "transforms.json"))
+    got = read_transforms(tmp_path / "out" / "transforms.json")
+    for f in got.frames:
+        np.testing.assert_allclose(f.c2w, gt[f.file_path.rsplit("/", 1)[-1]].c2w, atol=1e-9)
+    k = got.intrinsics
+    assert (k.w, k.h) == (160, 120) and sum(f.split == "test" for f in got.frames) == 3
+    room = np.array([[-3.0, 0.0, -2.5], [3.0, 2.8, 2.5]])  # the example room's walls, roughly
+    assert (m.aabb[0] < room[0] + 0.3).all() and (m.aabb[1] > room[1] - 0.3).all()
+
+
+@pytest.mark.parametrize("bad", ["shape", "nan", "count", "pickle"])
+def test_llff_files_that_cannot_be_used(example_photos, tmp_path, bad):
+    write_llff(example_photos, tmp_path / "llff")
+    arr = np.load(tmp_path / "llff" / "poses_bounds.npy")
+    if bad == "shape":
+        np.save(tmp_path / "llff" / "poses_bounds.npy", arr[:, :15])
+        match = "LLFF's is"
+    elif bad == "nan":
+        arr[3, 4] = np.nan
+        np.save(tmp_path / "llff" / "poses_bounds.npy", arr)
+        match = "NaN or inf"
+    elif bad == "count":
+        next((tmp_path / "llff" / "images").iterdir()).unlink()
+        match = "24 poses for 23 photos"
+    else:
+        np.save(tmp_path / "llff" / "poses_bounds.npy", np.array([{"x": 1}], dtype=object), allow_pickle=True)
+        match = "not a numpy array file"
+    expect_error(tmp_path / "llff", tmp_path / "out", match)
