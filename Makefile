@@ -143,7 +143,7 @@ demo: deps
 	$(IXR) reconstruct $(DEMO)/photos $(DEMO)/scene
 	$(IXR) train $(DEMO)/scene --seconds 120
 	$(IXR) eval $(DEMO)/scene --save $(DEMO)/eval
-	$(IXR) asset add $(DEMO)/scene $(DEMO)/photos/assets/cube.glb --translation 0.05 0.74 0.05 \
+	$(IXR) asset add $(DEMO)/scene $(DEMO)/photos/assets/cube.glb --translation 0.05 1.5 0.05 --drop \
 	  --rotation 0 0.2588 0 0.9659 --scale 0.5
 	$(IXR) render $(DEMO)/scene --view 7 --out $(DEMO)/render
 	$(IXR) render $(DEMO)/scene --view 7 --mode depth-test --out $(DEMO)/render-depth-test

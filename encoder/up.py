@@ -59,14 +59,16 @@ def stop_all(procs: list[subprocess.Popen], grace: float = 10.0) -> None:
 
 def up(scene: Path | None, renderers: int, host: str = "127.0.0.1", port: int = 8080, eye_width: int = 640,
        fps: float = 30.0, mode: str = "frames", synthetic_ms: float | None = None,
-       device: str = "cpu", ready_timeout: float = 120.0, on_ready=None, stop_after: float | None = None) -> int:
+       device: str = "cpu", ready_timeout: float = 120.0, on_ready=None, stop_after: float | None = None,
+       start: str | None = None) -> int:
     """Run until interrupted (or for stop_after seconds); returns the exit status: 1 when a process died.
     The session token is $INSTANTXR_TOKEN or a new random one; both tokens reach the children through
     their environment (argv is visible to every user of the machine)."""
     token = os.environ.get(TOKEN_ENV) or secrets.token_urlsafe(18)
     env = {**os.environ, TOKEN_ENV: token, RENDERER_TOKEN_ENV: secrets.token_urlsafe(18)}
     enc = subprocess.Popen(_encoder("--host", host, "--port", str(port), "--eye-width", str(eye_width),
-                                    "--fps", str(fps), "--mode", mode), env=env)
+                                    "--fps", str(fps), "--mode", mode, *(["--start", start] if start else [])),
+                           env=env)
     procs = [enc]
     stopping = []
 

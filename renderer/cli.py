@@ -235,8 +235,36 @@ def cmd_asset_add(a) -> None:
     except AssetError as e:
         raise ArtifactError(str(e)) from e
     placement = Placement(name, str(dst.relative_to(scene)), a.translation, a.rotation, a.scale)
+    if a.drop:
+        placement = dropped(scene, placement, load(dst, name))
     write_placements(scene, [p for p in read_placements(scene) if p.name != name] + [placement])
-    print(f"placed {name!r} ({dst.relative_to(scene)}) at {list(placement.translation)} m, scale {a.scale}")
+    print(f"placed {name!r} ({dst.relative_to(scene)}) at {[round(v, 4) for v in placement.translation]} m, "
+          f"scale {a.scale}")
+
+
+def dropped(scene: Path, placement, model):
+    """The placement moved down (or up) until the model's lowest point rests on the trained field's first
+    surface below its translation."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from .artifact import ArtifactError, read_manifest
+    from .nerf import checkpoint
+    from .surfaces import heights_below
+
+    if not (scene / "model.pt").is_file():
+        raise ArtifactError(f"{scene}: --drop stands the asset on the trained field's surfaces; train first")
+    field, *_ = checkpoint.load(scene / "model.pt")
+    lo, hi = model.bounds()
+    corners = np.array([[(lo, hi)[(c >> i) & 1][i] for i in range(3)] + [1.0] for c in range(8)])
+    bottom = float((corners @ placement.xr_from_model().T)[:, 1].min())  # its lowest point, XR metres
+    (surface,) = heights_below(field, read_manifest(scene), np.array([placement.translation]))
+    if not np.isfinite(surface):
+        raise ArtifactError(f"--drop: nothing below {list(placement.translation)} in the trained scene")
+    x, y, z = placement.translation
+    print(f"dropped onto the surface at {surface:.3f} m")
+    return replace(placement, translation=(x, y + surface - bottom, z))
 
 
 def cmd_asset_sync(a) -> None:
@@ -324,9 +352,19 @@ def cmd_up(a) -> None:
             t.save()
     try:
         sys.exit(up(scene, a.renderers, a.host, a.port, a.eye_width, a.fps, a.mode, a.synthetic, a.device,
-                    stop_after=a.stop_after))
+                    stop_after=a.stop_after, start=a.start))
     except (RuntimeError, TimeoutError) as e:  # a child that died at start (a port in use) said why already
         raise SystemExit(f"instantxr up: {e}") from None
+
+
+def start_spot(text: str) -> str:
+    from instantxr.encoder.protocol import ProtocolError, parse_start
+
+    try:
+        parse_start(text)
+    except ProtocolError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
 
 
 PRIVATE_HELP = "let URLs reach private addresses (10/8, 172.16/12, 192.168/16, fc00::/7: an in-cluster store)"
@@ -418,6 +456,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--rotation", type=bounded(float, -1e6, 1e6), nargs=4, default=(0.0, 0.0, 0.0, 1.0),
                    metavar=("X", "Y", "Z", "W"), help="unit quaternion")
     s.add_argument("--scale", type=bounded(float, 0, 1e6, lo_open=True), default=1.0)
+    s.add_argument("--drop", action="store_true",
+                   help="stand it on the first surface the trained field has below X Y Z (a table, the floor)")
     s.set_defaults(run=cmd_asset_add)
     s = asub.add_parser("sync", help="make SCENE's assets exactly a list (JSON: name, source, transform)")
     s.add_argument("scene")
@@ -458,6 +498,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--train-seconds", type=SECONDS, default=120.0,
                    help="training budget if the scene has no model")
     s.add_argument("--stop-after", type=SECONDS, help="stop after this many seconds (tests, demos)")
+    s.add_argument("--start", type=start_spot, metavar="X,Y,Z,YAW,PITCH",
+                   help="where viewers start (XR metres, radians); default: the scene's first clear training camera")
     s.set_defaults(run=cmd_up)
 
     s = sub.add_parser("export", help="export the trained field to ONNX (render with onnxruntime, no torch)")

@@ -52,14 +52,21 @@ def scene_pose(c2w_xr: np.ndarray, scene_from_xr: np.ndarray) -> np.ndarray:
     return out
 
 
-def start_view(scene: Path) -> dict:
-    """Where a desktop viewer starts: the first training camera, in XR metres, as the config message's
-    {"position", "yaw", "pitch"}, with the web client's desktop conventions (yaw about +y from -z, pitch up)."""
+def start_view(scene: Path, field=None) -> dict:
+    """Where a viewer starts, as the config message's {"position", "yaw", "pitch"} in XR metres (the web
+    client's conventions: yaw about +y from -z, pitch up): a training camera's pose on the desktop, and in VR
+    the floor under it, facing its way. With the trained field, the first training camera
+    under which a person fits (not one held over the table); without it, or where none is clear, the first."""
     from .artifact import read_manifest, read_transforms
+    from .surfaces import clear_to_stand
 
     m = read_manifest(scene)
-    c2w_scene = read_transforms(scene / "transforms.json").frames[0].c2w
-    c2w = scene_pose(c2w_scene, np.linalg.inv(m.scene_from_xr))
+    xr_from_scene = np.linalg.inv(m.scene_from_xr)
+    poses = read_transforms(scene / "transforms.json")
+    cams = [scene_pose(f.c2w, xr_from_scene) for f in poses.split("train") or poses.frames]
+    c2w = cams[0]
+    if field is not None:
+        c2w = next((c for c in cams if clear_to_stand(field, m, c[:3, 3])), cams[0])
     fwd = -c2w[:3, 2]
     return {"position": c2w[:3, 3].round(4).tolist(), "yaw": float(np.arctan2(-fwd[0], -fwd[2])),
             "pitch": float(np.arcsin(np.clip(fwd[1], -1, 1)))}
@@ -71,12 +78,14 @@ class SceneBackend:
     def __init__(self, scene: Path, device: str = "cpu"):
         self.scene, self.device = scene, device
         self.hybrid = None
-        self.start = start_view(scene)  # told to the encoder on joining (the encoder has no scene)
+        self.start = None  # told to the encoder on joining (the encoder has no scene); known once loaded
 
     def load(self) -> None:
         from .compose import HybridScene
 
         self.hybrid = HybridScene(self.scene, self.device)
+        h = self.hybrid
+        self.start = start_view(self.scene, h.field)
 
     def render(self, r: p.FrameRequest) -> tuple[bytes, bytes, float, float]:
         from .camera import Intrinsics, Tile

@@ -138,6 +138,27 @@ def test_vr_poses_for_both_eyes_every_10ms_none_lost_and_each_eye_sees_its_own_i
     assert r["summary"]["shown"] >= 8 and r["summary"]["m2pMs"] > 0
 
 
+def test_vr_stands_the_viewer_at_the_scene_start_facing_its_way():
+    """Before: VR began at the scene's origin (the demo room's is inside the table) whatever the start was.
+    local-floor's origin now sits at the start spot, turned by its yaw: the head IWER holds at (0.3, 1.6, -0.2)
+    arrives at the spot plus that offset turned by the yaw, at the user's own height (the spot's y is the
+    camera's, for the desktop)."""
+    x, z, yaw = 1.2, -0.7, 0.6
+    up = Up("--synthetic", "20", "--renderers", "1", "--eye-width", "160", "--fps", "30",
+            "--start", f"{x},1.45,{z},{yaw},-0.1")
+    try:
+        r = drive(up, "xr")
+        s = up.status()
+    finally:
+        up.stop()
+    assert r["config"]["start"]["yaw"] == yaw
+    mid = np.mean([np.array(p) for p in s["last_pose"]["eye_positions"]], axis=0)
+    c, sn = math.cos(yaw), math.sin(yaw)
+    hx, hy, hz = 0.3, 1.6, -0.2  # where the scenario puts IWER's head, in local-floor
+    want = [x + hx * c + hz * sn, hy, z - hx * sn + hz * c]
+    assert np.allclose(mid, want, atol=1e-3), f"the head is at {mid.round(3)}, not {np.round(want, 3)}"
+
+
 def edges(row: np.ndarray) -> np.ndarray:
     """Columns where the bars change (red channel crosses its midpoint)."""
     hi = row > 130
@@ -251,8 +272,10 @@ def test_end_to_end_the_built_in_scene_in_the_browser(trained_scene):
     cfg, last = r["config"], r["lastShown"]
     assert last is not None and last["eyes"], "a frame rendered for this page's own pose was shown"
     from instantxr.renderer.daemon import start_view
+    from instantxr.renderer.nerf import checkpoint
 
-    start = start_view(trained_scene)  # told to the encoder by the renderer, passed on to the page
+    start = start_view(trained_scene, checkpoint.load(trained_scene / "model.pt")[0])  # the renderer's
+    # start, told to the encoder on joining and passed on to the page
     assert cfg["start"] == start and np.allclose(np.asarray(r["camera"]).reshape(4, 4).T[:3, 3], start["position"])
     proj = np.asarray(cfg["projections"][0]).reshape(4, 4).T
     w, h = 96, cfg["height"]

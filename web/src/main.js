@@ -42,6 +42,7 @@ worker.onmessage = ({ data }) => {
     app.config = m;
     display.configure(m);
     if (m.start && !controls.touched) controls.place(m.start.position, m.start.yaw, m.start.pitch);
+    standAtStart();
     if (app.error) return; // a page that cannot show the stream keeps saying why
     message('');
     // Asked here as well as in the worker, so the page can say so before any frame is due.
@@ -124,6 +125,22 @@ display.renderer.setAnimationLoop((time, xrFrame) => {
   }
 });
 
+/** In VR the floor under the viewer's feet (local-floor's origin) is put at the scene's start spot, facing
+ * its way: the headset stands where a photo was taken, not at the scene's origin (the room's is inside the
+ * table). Every pose the page reads, and sends, is then the head's pose in the scene. */
+function standAtStart() {
+  const xr = display.renderer.xr;
+  const start = app.config?.start;
+  if (!xr.isPresenting || !start || !app.floorSpace || app.standing === start) return;
+  const [x, , z] = start.position;
+  const c = Math.cos(start.yaw), s = Math.sin(start.yaw);
+  // The offset space's origin in local-floor is the inverse of "stand at (x, 0, z) turned by yaw about +y".
+  const offset = new XRRigidTransform({ x: -(x * c - z * s), y: 0, z: -(x * s + z * c) },
+    { x: 0, y: -Math.sin(start.yaw / 2), z: 0, w: Math.cos(start.yaw / 2) });
+  xr.setReferenceSpace(app.floorSpace.getOffsetReferenceSpace(offset));
+  app.standing = start;
+}
+
 // -- page controls -----------------------------------------------------------------------------------
 window.addEventListener('resize', () => display.resize());
 window.addEventListener('keydown', (e) => {
@@ -151,6 +168,9 @@ async function setUpVR() {
       enter.textContent = 'Enter VR';
     });
     await display.renderer.xr.setSession(session);
+    app.floorSpace = display.renderer.xr.getReferenceSpace();
+    app.standing = null;
+    standAtStart();
     enter.textContent = 'Exit VR';
   };
 }

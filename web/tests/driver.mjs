@@ -228,6 +228,10 @@ try {
       device.ipd = ${IPD};
       device.stereoEnabled = true; // IWER draws one view by default; a headset has two
       device.installRuntime({ forceInstall: true }); // headless Chromium has a navigator.xr without VR
+      // IWER 2.5.0 copies getOffsetReferenceSpace's XRRigidTransform as if it were a matrix (its offset comes
+      // out NaN); the WebXR spec passes a transform, as the page does. Hand IWER the transform's matrix.
+      const offset = IWER.XRReferenceSpace.prototype.getOffsetReferenceSpace;
+      IWER.XRReferenceSpace.prototype.getOffsetReferenceSpace = function (t) { return offset.call(this, t.matrix); };
       window.__xrDevice = device;`);
   }
   await page.goto(args.url);
