@@ -87,13 +87,14 @@ def scene_from_xr(floor: Floor, first_camera: np.ndarray, metres_per_unit: float
     return m
 
 
-def align(points: np.ndarray, c2ws: np.ndarray, camera_height_m: float | None, log) -> np.ndarray:
-    """scene_from_xr for an SfM scene (identity, with a warning, when no floor is found)."""
+def align(points: np.ndarray, c2ws: np.ndarray, camera_height_m: float | None, log) -> tuple[np.ndarray, dict]:
+    """scene_from_xr for an SfM scene (identity, with a warning, when no floor is found), and what it was found
+    from (the manifest keeps it, so `instantxr align` can correct the scale later without SfM)."""
     cams = c2ws[:, :3, 3]
     floor = find_floor(points, cams)
     if floor is None:
         log("warning: no floor found under the cameras: the scene stays in SfM units (scene_from_xr = identity)")
-        return np.eye(4)
+        return np.eye(4), {}
     heights = height_above(floor, cams)
     told = camera_height_m is not None
     metres = camera_height_m if told else HANDHELD_HEIGHT_M
@@ -101,4 +102,32 @@ def align(points: np.ndarray, c2ws: np.ndarray, camera_height_m: float | None, l
     log(f"floor: {floor.inliers} points, {floor.tilt_deg:.1f} deg from the cameras' mean up; scale: cameras "
         f"{'given' if told else 'assumed (a handheld capture; --camera-height to say)'} {metres:.2f} m above it "
         f"-> 1 scene unit = {metres_per_unit:.3f} m")
-    return scene_from_xr(floor, c2ws[0], metres_per_unit)
+    return scene_from_xr(floor, c2ws[0], metres_per_unit), {"camera_height_units": float(np.median(heights))}
+
+
+# -- corrections (`instantxr align`, a Scene's spec.alignment) -----------------------------------------------
+@dataclass
+class Correction:
+    camera_height: float | None = None  # metres the cameras were held above the floor (needs a found floor)
+    metres_per_unit: float | None = None  # the scene's scale, from a known distance
+    translation: tuple = (0.0, 0.0, 0.0)  # where the XR origin moves to, in the found XR frame (metres)
+    yaw_deg: float = 0.0  # and how far it turns about +y
+
+
+def corrected(found: np.ndarray, basis: dict, c: Correction) -> np.ndarray:
+    """scene_from_xr as found by reconstruct, rescaled and moved as a correction says."""
+    m = np.array(found, dtype=np.float64)
+    units_per_metre = float(np.cbrt(np.linalg.det(m[:3, :3])))
+    if c.camera_height is not None:
+        if "camera_height_units" not in basis:
+            raise ValueError("no floor was found for this scene, so a camera height cannot set its scale; "
+                             "give metres per unit instead")
+        units_per_metre = basis["camera_height_units"] / c.camera_height
+    if c.metres_per_unit is not None:
+        units_per_metre = 1.0 / c.metres_per_unit
+    m[:3, :3] *= units_per_metre / float(np.cbrt(np.linalg.det(m[:3, :3])))
+    a = np.radians(c.yaw_deg)
+    move = np.eye(4)
+    move[:3, :3] = [[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]]
+    move[:3, 3] = c.translation
+    return m @ move

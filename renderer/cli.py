@@ -284,6 +284,29 @@ def cmd_asset_sync(a) -> None:
     report(a, {"assets": len(placed)})
 
 
+def cmd_align(a) -> None:
+    import numpy as np
+
+    from .alignment import Correction, corrected
+    from .artifact import ArtifactError, read_manifest, write_manifest
+
+    scene = Path(a.scene)
+    m = read_manifest(scene)
+    found = m.extra.get("alignment_found", {"scene_from_xr": m.scene_from_xr.tolist()})
+    if "alignment_found" not in m.extra:
+        m.extra["alignment_found"] = found  # the first correction keeps what reconstruct found, once
+    c = Correction(a.camera_height, a.metres_per_unit, tuple(a.translation), a.yaw)
+    try:
+        m.scene_from_xr = corrected(np.asarray(found["scene_from_xr"]), found, c)
+    except ValueError as e:
+        raise ArtifactError(f"{scene}: {e}") from None
+    m.extra["alignment"] = {k: v for k, v in vars(c).items() if v not in (None, 0.0, (0.0, 0.0, 0.0))}
+    write_manifest(scene, m)  # scene.json alone: the poses, the model and the assets (in metres) stay
+    print(f"{scene}: 1 m = {m.metres_to_scene:.4f} scene units; scene_from_xr rewritten "
+          f"({m.extra['alignment'] or 'as reconstruct found it'})")
+    report(a, {"alignment": m.extra["alignment"]})
+
+
 def cmd_export(a) -> None:
     from .nerf.onnx_export import export
 
@@ -501,6 +524,19 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--start", type=start_spot, metavar="X,Y,Z,YAW,PITCH",
                    help="where viewers start (XR metres, radians); default: the scene's first clear training camera")
     s.set_defaults(run=cmd_up)
+
+    s = sub.add_parser("align", help="correct where an SfM scene stands in the headset's world (no retraining)")
+    s.add_argument("scene")
+    s.add_argument("--camera-height", type=bounded(float, 0.05, 1000), metavar="M",
+                   help="metres the photos were taken from above the floor (the floor reconstruct found)")
+    s.add_argument("--metres-per-unit", type=bounded(float, 1e-6, 1e6), metavar="S",
+                   help="the scene's scale, from a distance you know")
+    s.add_argument("--translation", type=bounded(float, -1e4, 1e4), nargs=3, default=(0.0, 0.0, 0.0),
+                   metavar=("X", "Y", "Z"), help="move the XR origin here (metres, in the found frame)")
+    s.add_argument("--yaw", type=bounded(float, -360, 360), default=0.0, metavar="DEG",
+                   help="turn the XR frame about +y")
+    s.add_argument("--report", help=REPORT_HELP)
+    s.set_defaults(run=cmd_align)
 
     s = sub.add_parser("export", help="export the trained field to ONNX (render with onnxruntime, no torch)")
     s.add_argument("scene")

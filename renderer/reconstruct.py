@@ -606,7 +606,7 @@ def posed_from_model(model: Path, photos: Path, work: Path, opts: ReconstructOpt
         raise ArtifactError(f"{model}: {len(points)} 3D points; the model needs its points to box the scene")
     c2ws, aabb, world_from_sfm = normalise_sfm(np.stack(c2ws), points)
     scene_points = points @ world_from_sfm[:3, :3].T + world_from_sfm[:3, 3]
-    xr = align(scene_points, c2ws, opts.camera_height, log)
+    xr, basis = align(scene_points, c2ws, opts.camera_height, log)
     frames = []
     for i, (img, c2w) in enumerate(zip(imgs, c2ws, strict=True)):
         (work / "images" / img.name).parent.mkdir(parents=True, exist_ok=True)
@@ -618,7 +618,7 @@ def posed_from_model(model: Path, photos: Path, work: Path, opts: ReconstructOpt
     rec.write(work / "sparse")  # the undistorted model in SfM units (world_from_sfm maps it): opens in COLMAP
     errors = rec.compute_mean_reprojection_error()
     extra = {"registered": len(imgs), **extra, "points3d": len(points), "mean_reprojection_error_px": errors,
-             "world_from_sfm": world_from_sfm.tolist()}
+             "world_from_sfm": world_from_sfm.tolist(), "alignment_found": {"scene_from_xr": xr.tolist(), **basis}}
     log(f"registered {len(imgs)}/{extra['photos']} photos ({extra['mapper']} mapping), {len(points)} points, "
         f"mean reprojection error {errors:.3f} px")
     for d in ("raw", "undistorted", "global", "incremental", "model", "stills"):

@@ -72,6 +72,36 @@ type Transform struct {
 	Scale *float64 `json:"scale,omitempty"`
 }
 
+// Alignment corrects where the scene stands in the headset's world (XR "local-floor" metres, floor at y = 0).
+// It is applied to the trained artifact's scene.json: structure from motion and training do not rerun, and
+// assets, placed in metres, keep their real size. Without it the scene stands as reconstruct found it.
+// +kubebuilder:validation:XValidation:rule="!(has(self.cameraHeight) && has(self.metresPerUnit))",message="give cameraHeight or metresPerUnit, not both"
+type Alignment struct {
+	// CameraHeight is how high above the floor the photos were taken, in metres: the scale of a scene whose
+	// floor reconstruct found (it assumes 1.5, a handheld capture).
+	// +kubebuilder:validation:Minimum=0.05
+	// +kubebuilder:validation:Maximum=1000
+	// +optional
+	CameraHeight *float64 `json:"cameraHeight,omitempty"`
+	// MetresPerUnit sets the scene's scale directly, from a distance you know.
+	// +kubebuilder:validation:Minimum=0.000001
+	// +kubebuilder:validation:Maximum=1000000
+	// +optional
+	MetresPerUnit *float64 `json:"metresPerUnit,omitempty"`
+	// Translation moves the XR origin to this point, in metres, in the frame reconstruct found.
+	// +kubebuilder:validation:MinItems=3
+	// +kubebuilder:validation:MaxItems=3
+	// +kubebuilder:validation:items:Minimum=-10000
+	// +kubebuilder:validation:items:Maximum=10000
+	// +optional
+	Translation []float64 `json:"translation,omitempty"`
+	// Yaw turns the XR frame about the vertical, in degrees.
+	// +kubebuilder:validation:Minimum=-360
+	// +kubebuilder:validation:Maximum=360
+	// +optional
+	Yaw *float64 `json:"yaw,omitempty"`
+}
+
 // TrainingBudget bounds training; it stops at whichever limit comes first.
 // +kubebuilder:validation:XValidation:rule="has(self.steps) || has(self.duration) || has(self.targetPSNR)",message="give at least one of steps, duration or targetPSNR"
 type TrainingBudget struct {
@@ -112,6 +142,8 @@ type SceneSpec struct {
 	// +listMapKey=name
 	// +optional
 	Assets []Asset `json:"assets,omitempty"`
+	// +optional
+	Alignment *Alignment `json:"alignment,omitempty"`
 	// +kubebuilder:default={duration:"10m"}
 	// +optional
 	Training TrainingBudget `json:"training,omitempty"`

@@ -37,6 +37,12 @@ spec: {photos: {url: "https://x/y.tar", sha256: ` + testSHA + `}, training: {}}`
 spec: {photos: {pvc: {claimName: c, path: "a/../../etc"}}}`, "path must stay inside the volume"},
 		{"asset name", `kind: Scene
 spec: {photos: {url: "https://x/y.tar", sha256: ` + testSHA + `}, assets: [{name: "Big Cube", source: x.glb}]}`, "spec.assets[0].name"},
+		{"two scales", `kind: Scene
+spec: {photos: {url: "https://x/y.tar", sha256: ` + testSHA + `}, alignment: {cameraHeight: 1.6, metresPerUnit: 0.3}}`,
+			"give cameraHeight or metresPerUnit, not both"},
+		{"far translation", `kind: Scene
+spec: {photos: {url: "https://x/y.tar", sha256: ` + testSHA + `}, alignment: {translation: [0, 1e9, 0]}}`,
+			"spec.alignment.translation[1]"},
 		{"unknown field", `kind: Scene
 spec: {photos: {url: "https://x/y.tar", sha256: ` + testSHA + `}, trainnig: {steps: 5}}`, `unknown field "spec.trainnig"`},
 		{"too many renderers", `kind: XRSession

@@ -17,6 +17,7 @@ import (
 	"sigs.k8s.io/controller-runtime/pkg/metrics"
 
 	v1 "instantxr.dev/operator/api/v1alpha1"
+	"instantxr.dev/operator/internal/objects"
 )
 
 const testSHA = "0123456789abcdef0123456789abcdef0123456789abcdef0123456789abcdef"
@@ -251,6 +252,43 @@ func TestPosesGivenSkipReconstructionAndSpecChangesRerunOnlyWhatTheyReach(t *tes
 	}
 	if count["fetch"] != 1 || count["train"] != 2 || count["assets"] != 1 {
 		t.Errorf("jobs per stage %v", count)
+	}
+
+	// The alignment corrected (the capture was held higher than assumed): only placing reruns, its align step
+	// rewriting the artifact's scene.json before the assets are placed; then removed, it runs once more with
+	// no correction, so the artifact stands as reconstruct found it again.
+	height := 1.7
+	s.Spec.Alignment = &v1.Alignment{CameraHeight: &height, Translation: []float64{0, 0.05, 0}}
+	must(t, k8s.Update(context.Background(), s))
+	place := stageJob(t, ns, "posed", "assets")
+	inits := place.Spec.Template.Spec.InitContainers
+	want := "align " + objects.SceneDirOf(s.Status.Artifact) + " --camera-height 1.7 --translation 0 0.05 0"
+	if len(inits) != 1 || strings.Join(inits[0].Args, " ") != want {
+		t.Errorf("placing runs %+v first, want %q", inits, want)
+	}
+	finishJob(t, place, 0, `{}`)
+	s = waitScene(t, ns, "posed", "Ready aligned", func(s *v1.Scene) bool {
+		return s.Status.Phase == v1.PhaseReady && s.Status.ObservedGeneration == s.Generation
+	})
+	s.Spec.Alignment, s.Spec.Assets = nil, nil
+	must(t, k8s.Update(context.Background(), s))
+	place = stageJob(t, ns, "posed", "assets")
+	if a := strings.Join(place.Spec.Template.Spec.InitContainers[0].Args, " "); strings.Contains(a, "--") {
+		t.Errorf("removing the alignment runs %q: it should reset it", a)
+	}
+	if a := strings.Join(place.Spec.Template.Spec.Containers[0].Args, " "); !strings.Contains(a, "--spec []") {
+		t.Errorf("removing the assets runs %q: they should go from the artifact too", a)
+	}
+	finishJob(t, place, 0, `{}`)
+	waitScene(t, ns, "posed", "Ready as found", func(s *v1.Scene) bool {
+		return s.Status.Phase == v1.PhaseReady && s.Status.ObservedGeneration == s.Generation
+	})
+	count = map[string]int{}
+	for _, j := range jobsOf(t, ns, "posed") {
+		count[j.Labels["instantxr.dev/stage"]]++
+	}
+	if count["fetch"] != 1 || count["train"] != 2 || count["assets"] != 3 {
+		t.Errorf("jobs per stage %v: an alignment reruns placing only", count)
 	}
 }
 

@@ -51,13 +51,25 @@ func Plan(s *v1.Scene) []Stage {
 	fetch := digest("fetch/1", ph.URL, ph.SHA256, ph.PVC)
 	recon := digest("reconstruct/1", fetch, ph.HasPoses)
 	train := digest("train/1", recon, s.Spec.Training)
-	assets := digest("assets/1", train, s.Spec.Assets)
+	assets := digest("assets/1", train, s.Spec.Assets, s.Spec.Alignment)
 	return []Stage{
 		{Name: StageFetch, Hash: fetch},
 		{Name: StageReconstruct, Hash: recon, Skip: ph.HasPoses},
 		{Name: StageTrain, Hash: train},
-		{Name: StageAssets, Hash: assets, Skip: len(s.Spec.Assets) == 0},
+		// Placing (assets and alignment) is skipped while there is nothing to place and never was; once it
+		// ran, it runs again when they are removed, so the artifact loses them too.
+		{Name: StageAssets, Hash: assets, Skip: len(s.Spec.Assets) == 0 && s.Spec.Alignment == nil && !placed(s)},
 	}
+}
+
+// placed says whether the place stage (assets, alignment) has run on this Scene's artifact before.
+func placed(s *v1.Scene) bool {
+	for _, st := range s.Status.Stages {
+		if st.Name == StageAssets && !st.Skipped {
+			return true
+		}
+	}
+	return false
 }
 
 func short(hash string) string { return hash[:10] }
@@ -182,7 +194,13 @@ func StageJob(s *v1.Scene, plan []Stage, i int, cfg Config) *batchv1.Job {
 			deadline = ptr(int64(d.Seconds()) + 1800) // the budget, plus loading and saving
 		}
 	case StageAssets:
+		// The alignment first (scene.json: where the scene stands), then the assets (in metres) placed in it.
+		init = append(init, workload("align", cfg, append([]string{"align", SceneDir(plan)},
+			alignArgs(s.Spec.Alignment)...), mounts, corev1.ResourceRequirements{}))
 		spec, _ := json.Marshal(s.Spec.Assets)
+		if s.Spec.Assets == nil {
+			spec = []byte("[]")
+		}
 		args = []string{"asset", "sync", SceneDir(plan), "--photos", photosDir(plan), "--spec", string(spec)}
 		if cfg.FetchAllowPrivate {
 			args = append(args, "--allow-private-networks")
@@ -240,6 +258,28 @@ func trainArgs(b v1.TrainingBudget) []string {
 		a = append(a, "--target-psnr", strconv.FormatFloat(*b.TargetPSNR, 'f', -1, 64))
 	}
 	return a
+}
+
+// alignArgs are `instantxr align`'s flags for a spec.alignment; none resets it to what reconstruct found.
+func alignArgs(a *v1.Alignment) []string {
+	if a == nil {
+		return nil
+	}
+	f := func(v float64) string { return strconv.FormatFloat(v, 'g', -1, 64) }
+	var out []string
+	if a.CameraHeight != nil {
+		out = append(out, "--camera-height", f(*a.CameraHeight))
+	}
+	if a.MetresPerUnit != nil {
+		out = append(out, "--metres-per-unit", f(*a.MetresPerUnit))
+	}
+	if len(a.Translation) == 3 {
+		out = append(out, "--translation", f(a.Translation[0]), f(a.Translation[1]), f(a.Translation[2]))
+	}
+	if a.Yaw != nil {
+		out = append(out, "--yaw", f(*a.Yaw))
+	}
+	return out
 }
 
 // Report is what a stage's command wrote to its termination message.
