@@ -318,8 +318,10 @@ def cmd_eval(a) -> None:
     from .nerf.evaluate import evaluate
 
     res = evaluate(Path(a.scene), a.split, a.limit, a.max_side, a.device, Path(a.save) if a.save else None)
-    print(f"{res['views']} {a.split} views: PSNR {res['psnr']:.2f} dB, SSIM {res['ssim']:.4f}, "
-          f"{res['ms_per_frame']:.0f} ms/frame, {res['samples_per_ray']:.1f} samples/ray")
+    lpips = f"LPIPS {res['lpips']:.4f}" if res["lpips"] is not None else "no LPIPS (its weights: make deps)"
+    print(f"{res['views']} {a.split} views: PSNR {res['psnr']:.2f} dB, SSIM {res['ssim']:.4f}, {lpips}, "
+          f"{res['ms_per_frame']:.0f} ms/frame, {res['samples_per_ray']:.1f} samples/ray"
+          + (f"; truth | render | error images in {a.save}" if a.save else ""))
 
 
 def _run_until_signal(main_coro_factory) -> None:
@@ -542,13 +544,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("scene")
     s.set_defaults(run=cmd_export)
 
-    s = sub.add_parser("eval", help="PSNR and SSIM on held-out views")
+    s = sub.add_parser("eval", help="PSNR, SSIM and LPIPS on held-out views")
     s.add_argument("scene")
     s.add_argument("--split", default="test")
     s.add_argument("--limit", type=COUNT, default=None, help="only the first N views")
     s.add_argument("--max-side", type=bounded(int, 16, 8192), default=None)
     s.add_argument("--device", type=device, default="auto")
-    s.add_argument("--save", help="folder to save rendered views into")
+    s.add_argument("--save", help="folder for each view's render and its truth | render | error image")
     s.set_defaults(run=cmd_eval)
     return p
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import torch
 
 from ..nerf.data import load_views
-from ..nerf.evaluate import evaluate_views
+from ..nerf.evaluate import evaluate_views, lpips_or_none
 from ..nerf.render import RenderConfig
 from ..nerf.train import TrainConfig, Trainer
 from ..reconstruct import ReconstructOptions, reconstruct
@@ -87,16 +87,18 @@ def run_one(name: str, scene: Path, minutes: list[float], n_views: int, cfg: Tra
             depth_dir: Path | None = None, sweep: bool = True) -> dict:
     views = load_views(scene, "test", cfg.max_side, n_views)
     trainer = Trainer(scene, cfg)
+    lpips = lpips_or_none(trainer.dev)
     evals = []
 
     def at(seconds, t: Trainer):
         t0 = time.perf_counter()
-        r = evaluate_views(t.field, t.grid, t.cfg.render, views)
+        r = evaluate_views(t.field, t.grid, t.cfg.render, views, lpips=lpips)
         if depth_dir is not None:
             r["depth_median_relative_error"] = depth_error(t, views, depth_dir)
         t.field.train()
         evals.append({"train_seconds": seconds, "step": t.step, **r})
         print(f"  {name} after {seconds / 60:g} min ({t.step} steps): PSNR {r['psnr']:.2f} dB, SSIM {r['ssim']:.4f}, "
+              f"LPIPS {r['lpips'] if r['lpips'] is None else round(r['lpips'], 4)}, "
               f"{r['ms_per_frame']:.0f} ms/frame ({time.perf_counter() - t0:.0f}s to evaluate)", flush=True)
 
     cfg.max_seconds = max(minutes) * 60

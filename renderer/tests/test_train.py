@@ -7,6 +7,7 @@ import sys
 import numpy as np
 import pytest
 import torch
+from PIL import Image
 
 from instantxr.renderer.artifact import read_manifest
 from instantxr.renderer.nerf import checkpoint
@@ -17,6 +18,47 @@ from instantxr.renderer.nerf.train import TrainConfig, Trainer
 
 pytestmark = pytest.mark.slow
 SMALL = dict(grid_warmup=8, val_every=1e9)
+
+
+def test_eval_saves_truth_render_and_error_and_scores_lpips(trained_scene, tmp_path):
+    """Before: eval saved the renders alone and had no LPIPS."""
+    from instantxr.renderer.nerf import lpips
+    from instantxr.renderer.nerf.data import gt_on_white
+
+    res = evaluate(trained_scene, "test", limit=2, save=tmp_path / "eval")
+    views = load_views(trained_scene, "test", None, 2)
+    k = views.cameras[0]
+    row = np.asarray(Image.open(tmp_path / "eval" / "000_truth_render_error.png"), dtype=np.float32) / 255
+    render = np.asarray(Image.open(tmp_path / "eval" / "000.png"), dtype=np.float32) / 255
+    assert row.shape == (k.h, 3 * k.w, 3)
+    np.testing.assert_allclose(row[:, : k.w], gt_on_white(views.image(0)).numpy(), atol=1 / 255)
+    np.testing.assert_allclose(row[:, k.w : 2 * k.w], render, atol=1 / 255)
+    np.testing.assert_allclose(row[:, 2 * k.w :], np.clip(4 * np.abs(render - row[:, : k.w]), 0, 1), atol=5 / 255)
+    if lpips.available():  # make deps installs its weights
+        assert 0.0 < res["lpips"] < 0.8, res
+    else:
+        assert res["lpips"] is None
+
+
+def test_lpips_is_zero_for_the_same_image_and_grows_with_the_error():
+    from instantxr.renderer.nerf import lpips
+
+    if not lpips.available():
+        pytest.skip(f"LPIPS weights not installed at {lpips.WEIGHTS} (make deps)")
+    m = lpips.LPIPS()
+    g = torch.Generator().manual_seed(0)
+    a = torch.rand(96, 128, 3, generator=g)
+    noisy = [m(a, (a + s * torch.randn(a.shape, generator=g)).clamp(0, 1)) for s in (0.02, 0.1, 0.3)]
+    assert m(a, a) == 0.0 and noisy == sorted(noisy) and noisy[0] > 0
+
+
+def test_lpips_refuses_weights_that_are_not_the_pinned_ones(tmp_path):
+    from instantxr.renderer.nerf import lpips
+
+    bad = tmp_path / "alexnet.ckpt"
+    bad.write_bytes(b"\x80\x03cos\nsystem\nq\x00.")  # a pickle that would call os.system
+    with pytest.raises(ValueError, match="sha256 differs"):
+        lpips.LPIPS(bad)
 
 
 def test_room_is_learned(trained_scene):
