@@ -78,13 +78,36 @@ def list_photos(folder: Path) -> list[Path]:
         raise ArtifactError(f"{root}: no photos (.png, .jpg){hint}")
     if len(photos) < MIN_IMAGES:
         raise ArtifactError(f"{root}: {len(photos)} photo(s); structure from motion needs at least {MIN_IMAGES}")
+    looks = []
     for p in photos:
         try:
             with Image.open(p) as im:
                 im.load()  # decodes the whole file: a truncated JPEG fails here, not in SfM
+                looks.append(np.asarray(ImageOps.exif_transpose(im).convert("L").resize((64, 64)), np.float32))
         except UNREADABLE as e:
             raise ArtifactError(f"{p}: not a readable image ({e})") from None
-    return photos
+    return distinct(photos, looks, root)
+
+
+SAME_PICTURE = 2.0  # mean absolute difference (of 255) of 64x64 thumbnails below which photos are one picture
+
+
+def distinct(photos: list[Path], looks: list[np.ndarray], root: Path) -> list[Path]:
+    """The photos less copies of one picture (a copy adds no view and no baseline to triangulate from)."""
+    kept, copies = [], []  # kept: (photo, thumbnail)
+    for p, a in zip(photos, looks, strict=True):
+        diff = np.abs(np.stack([b for _, b in kept]) - a).mean((1, 2)) if kept else np.zeros(0)
+        if diff.size and diff.min() < SAME_PICTURE:
+            copies.append((p, kept[int(diff.argmin())][0]))
+        else:
+            kept.append((p, a))
+    if copies:
+        pairs = [f"{p.name} = {q.name}" for p, q in copies]
+        if len(kept) < MIN_IMAGES:
+            raise ArtifactError(f"{root}: {len(photos)} photos but {len(kept)} distinct picture(s) ({_names(pairs)});"
+                                f" structure from motion needs at least {MIN_IMAGES} views from different places")
+        log(f"warning: {len(copies)} photo(s) are copies of another and are left out: {_names(pairs)}")
+    return [p for p, _ in kept]
 
 
 def upright_size(im: Image.Image) -> tuple[int, int]:

@@ -484,3 +484,32 @@ def test_llff_files_that_cannot_be_used(example_photos, tmp_path, bad):
         np.save(tmp_path / "llff" / "poses_bounds.npy", np.array([{"x": 1}], dtype=object), allow_pickle=True)
         match = "not a numpy array file"
     expect_error(tmp_path / "llff", tmp_path / "out", match)
+
+
+def test_copies_of_one_photo_are_named_and_left_out(example_photos, tmp_path, capsys):
+    """Before: a set of copies went to SfM, which cannot place views without a baseline ("0 of 6 registered")."""
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    first = sorted((example_photos / "images").iterdir())[0]
+    for i in range(6):
+        Image.open(first).save(photos / f"copy_{i}.jpg", quality=90 - 5 * i)  # re-encoded: not byte-identical
+    expect_error(photos, tmp_path / "out", r"6 photos but 1 distinct picture\(s\) \(copy_1.jpg = copy_0.jpg")
+    from instantxr.renderer.reconstruct import list_photos
+
+    for p in sorted((example_photos / "images").iterdir())[1:4]:
+        shutil.copy(p, photos / p.name)
+    kept = list_photos(photos)
+    assert [p.name for p in kept] == ["copy_0.jpg", "view_001.png", "view_002.png", "view_003.png"]
+    assert "5 photo(s) are copies of another and are left out" in capsys.readouterr().out
+
+
+def test_photos_of_a_blank_wall_fail_naming_them(tmp_path):
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    rng = np.random.default_rng(0)
+    for i in range(5):  # a plain wall, a little lighter each time, with sensor noise: distinct, but no texture
+        wall = np.full((240, 320, 3), 150 + 8 * i, np.float32) + rng.normal(0, 1.0, (240, 320, 3))
+        Image.fromarray(wall.clip(0, 255).astype(np.uint8)).save(photos / f"wall_{i}.png")
+    with pytest.raises(ArtifactError, match=r"only 0 of 5 photos registered; not registered: wall_0.png \(\d+ "
+                                            r"features, matched with 0 photos\).*\(photos need overlap and texture\)"):
+        reconstruct(photos, tmp_path / "out")
