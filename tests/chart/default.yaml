@@ -68,6 +68,44 @@ spec:
           spec:
             description: SceneSpec is what to build.
             properties:
+              alignment:
+                description: |-
+                  Alignment corrects where the scene stands in the headset's world (XR "local-floor" metres, floor at y = 0).
+                  It is applied to the trained artifact's scene.json: structure from motion and training do not rerun, and
+                  assets, placed in metres, keep their real size. Without it the scene stands as reconstruct found it.
+                properties:
+                  cameraHeight:
+                    description: |-
+                      CameraHeight is how high above the floor the photos were taken, in metres: the scale of a scene whose
+                      floor reconstruct found (it assumes 1.5, a handheld capture).
+                    maximum: 1000
+                    minimum: 0.05
+                    type: number
+                  metresPerUnit:
+                    description: MetresPerUnit sets the scene's scale directly, from
+                      a distance you know.
+                    maximum: 1000000
+                    minimum: 1e-06
+                    type: number
+                  translation:
+                    description: Translation moves the XR origin to this point, in
+                      metres, in the frame reconstruct found.
+                    items:
+                      maximum: 10000
+                      minimum: -10000
+                      type: number
+                    maxItems: 3
+                    minItems: 3
+                    type: array
+                  yaw:
+                    description: Yaw turns the XR frame about the vertical, in degrees.
+                    maximum: 360
+                    minimum: -360
+                    type: number
+                type: object
+                x-kubernetes-validations:
+                - message: give cameraHeight or metresPerUnit, not both
+                  rule: '!(has(self.cameraHeight) && has(self.metresPerUnit))'
               assets:
                 items:
                   description: Asset is a glTF model placed in the scene.
