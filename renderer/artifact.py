@@ -130,6 +130,8 @@ CAMERA_KEYS = ("fl_x", "fl_y", "cx", "cy", "w", "h", "camera_angle_x")
 def _intrinsics(meta: dict, where, image_size) -> Intrinsics:
     try:
         return _checked_intrinsics(meta, where, image_size)
+    except ArtifactError:
+        raise
     except (TypeError, ValueError, OverflowError):
         raise ArtifactError(f"{where}: intrinsics are not numbers") from None
 
@@ -143,15 +145,29 @@ def _checked_intrinsics(meta: dict, where, image_size) -> Intrinsics:
         fx = float(meta["fl_x"])
         fy = float(meta.get("fl_y", fx))
     elif "camera_angle_x" in meta:
-        fx = 0.5 * w / math.tan(0.5 * float(meta["camera_angle_x"]))
-        fy = fx
+        angle = float(meta["camera_angle_x"])
+        if not 0 < angle < math.pi:
+            raise ArtifactError(f"{where}: camera_angle_x {angle} is not between 0 and pi")
+        fx = fy = 0.5 * w / math.tan(0.5 * angle)
     else:
         raise ArtifactError(f"{where}: no focal length (fl_x or camera_angle_x)")
     k = Intrinsics(fx, fy, float(meta.get("cx", w / 2)), float(meta.get("cy", h / 2)), w, h)
     finite = all(math.isfinite(v) for v in (k.fl_x, k.fl_y, k.cx, k.cy))
-    if not finite or min(k.fl_x, k.fl_y) <= 0 or not (0 < k.w <= MAX_SIDE and 0 < k.h <= MAX_SIDE):
+    if not finite or min(k.fl_x, k.fl_y) <= 0 or not (0 < k.w <= MAX_SIDE and 0 < k.h <= MAX_SIDE) \
+            or not (-k.w <= k.cx <= 2 * k.w and -k.h <= k.cy <= 2 * k.h):
         raise ArtifactError(f"{where}: invalid intrinsics {k}")
     return k
+
+
+def frame_camera(shared: dict, frame: dict) -> dict:
+    """A frame's camera keys over the file's: a frame of its own size centres its principal point unless it
+    gives one, and a frame's own field of view stands over the file's focal length."""
+    out = dict(shared)
+    if "w" in frame or "h" in frame:
+        out.pop("cx", None), out.pop("cy", None)
+    if "camera_angle_x" in frame:
+        out.pop("fl_x", None), out.pop("fl_y", None)
+    return {**out, **{c: frame[c] for c in CAMERA_KEYS if c in frame}}
 
 
 def read_transforms(path: Path, split: str | None = None) -> Poses:
@@ -174,7 +190,7 @@ def read_transforms(path: Path, split: str | None = None) -> Poses:
                     return im.size
             except MissingImage:
                 continue
-            except OSError as e:
+            except (OSError, ValueError, Image.DecompressionBombError) as e:
                 raise ArtifactError(f"{path}: {f.get('file_path')}: not a readable image ({e})") from None
         raise ArtifactError(f"{path}: no w and h given, and no photo to read them from")
 
@@ -189,7 +205,7 @@ def read_transforms(path: Path, split: str | None = None) -> Poses:
             raise ArtifactError(f"{where}: needs file_path and transform_matrix")
         own = None
         if any(c in f for c in CAMERA_KEYS):  # nerfstudio: a frame may carry its own camera
-            own = _intrinsics({**shared_keys, **f}, where, lambda f=f: image_size(f))
+            own = _intrinsics(frame_camera(shared_keys, f), where, lambda f=f: image_size(f))
         elif shared is None:
             raise ArtifactError(f"{where}: no focal length (fl_x or camera_angle_x), in the frame or the file")
         frames.append(Frame(str(f["file_path"]), check_rigid(f["transform_matrix"], where),

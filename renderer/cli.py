@@ -84,7 +84,7 @@ def train_config(a):
     field = FieldConfig(log2_table=a.log2_table) if a.log2_table else FieldConfig()
     return TrainConfig(max_steps=a.steps, max_seconds=a.seconds, target_psnr=a.target_psnr, seed=a.seed,
                        max_side=a.max_side, device=a.device, grid_res=a.grid_res, field=field,
-                       render=RenderConfig(n_steps=a.march_steps))
+                       render=RenderConfig(n_steps=a.march_steps), appearance=a.appearance)
 
 
 def cmd_train(a) -> None:
@@ -297,8 +297,11 @@ def cmd_align(a) -> None:
         m.extra["alignment_found"] = found  # the first correction keeps what reconstruct found, once
     c = Correction(a.camera_height, a.metres_per_unit, tuple(a.translation), a.yaw)
     try:
-        m.scene_from_xr = corrected(np.asarray(found["scene_from_xr"]), found, c)
-    except ValueError as e:
+        base = np.asarray(found["scene_from_xr"], dtype=np.float64)
+        if base.shape != (4, 4) or not np.isfinite(base).all() or abs(np.linalg.det(base[:3, :3])) < 1e-12:
+            raise ValueError("its alignment_found is not an invertible 4x4 transform")
+        m.scene_from_xr = corrected(base, found, c)
+    except (ValueError, TypeError, KeyError) as e:
         raise ArtifactError(f"{scene}: {e}") from None
     m.extra["alignment"] = {k: v for k, v in vars(c).items() if v not in (None, 0.0, (0.0, 0.0, 0.0))}
     write_manifest(scene, m)  # scene.json alone: the poses, the model and the assets (in metres) stay
@@ -450,6 +453,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="save the model this often, and on SIGTERM/SIGINT (default 60; --resume continues)")
     s.add_argument("--resume", action="store_true", help="continue from SCENE/model.pt")
     s.add_argument("--force", action="store_true", help="retrain even if inputs and config are unchanged")
+    s.add_argument("--appearance", type=bounded(int, 0, 64), default=0, metavar="N",
+                   help="learn an N-number appearance per photo (exposure, white balance); 0: off (default)")
     s.add_argument("--report", help=REPORT_HELP)
     s.set_defaults(run=cmd_train)
 

@@ -26,6 +26,7 @@ from PIL import ExifTags, Image, ImageOps, UnidentifiedImageError
 from .alignment import align
 from .artifact import (
     IMAGE_SUFFIXES,
+    MAX_SIDE,
     ArtifactError,
     Frame,
     Manifest,
@@ -94,20 +95,22 @@ SAME_PICTURE = 2.0  # mean absolute difference (of 255) of 64x64 thumbnails belo
 
 def distinct(photos: list[Path], looks: list[np.ndarray], root: Path) -> list[Path]:
     """The photos less copies of one picture (a copy adds no view and no baseline to triangulate from)."""
-    kept, copies = [], []  # kept: (photo, thumbnail)
+    kept, copies = [], []  # kept: photos whose thumbnails fill thumbs[:len(kept)]
+    thumbs = np.empty((len(photos), *looks[0].shape), np.float32)
     for p, a in zip(photos, looks, strict=True):
-        diff = np.abs(np.stack([b for _, b in kept]) - a).mean((1, 2)) if kept else np.zeros(0)
+        diff = np.abs(thumbs[: len(kept)] - a).mean((1, 2))
         if diff.size and diff.min() < SAME_PICTURE:
-            copies.append((p, kept[int(diff.argmin())][0]))
+            copies.append((p, kept[int(diff.argmin())]))
         else:
-            kept.append((p, a))
+            thumbs[len(kept)] = a
+            kept.append(p)
     if copies:
         pairs = [f"{p.name} = {q.name}" for p, q in copies]
         if len(kept) < MIN_IMAGES:
             raise ArtifactError(f"{root}: {len(photos)} photos but {len(kept)} distinct picture(s) ({_names(pairs)});"
                                 f" structure from motion needs at least {MIN_IMAGES} views from different places")
         log(f"warning: {len(copies)} photo(s) are copies of another and are left out: {_names(pairs)}")
-    return [p for p, _ in kept]
+    return kept
 
 
 def upright_size(im: Image.Image) -> tuple[int, int]:
@@ -346,6 +349,7 @@ def import_colmap(folder: Path, work: Path, opts: ReconstructOptions) -> Manifes
     for f in model.iterdir():
         if f.is_file() and f.stat().st_size > MAX_MODEL_BYTES:
             raise ArtifactError(f"{f}: {f.stat().st_size} bytes; a COLMAP model file this large is refused")
+    check_colmap_counts(model)
     try:
         rec = pycolmap.Reconstruction(model)
     except Exception as e:  # noqa: BLE001 -- pybind11 maps COLMAP's C++ errors to RuntimeError, IndexError, ...
@@ -354,6 +358,8 @@ def import_colmap(folder: Path, work: Path, opts: ReconstructOptions) -> Manifes
     for img in sorted(rec.images.values(), key=lambda i: i.name):
         if not img.has_pose:
             continue
+        if Path(img.name).is_absolute() or ".." in Path(img.name).parts:
+            raise ArtifactError(f"{model}: image name {img.name!r} points outside {folder / 'images'}")
         try:
             src = resolve_image(folder / "images", img.name)
         except MissingImage:
@@ -383,7 +389,42 @@ def import_colmap(folder: Path, work: Path, opts: ReconstructOptions) -> Manifes
                             {"photos": n + len(missing), "missing": missing, "mapper": "COLMAP model's"})
 
 
-LLFF_DOWN_RIGHT_BACK = np.array([[0.0, 1, 0], [-1, 0, 0], [0, 0, 1]])  # LLFF's camera axes -> OpenGL's
+# LLFF's rotation columns are the camera's down, right and back; OpenGL's are right, up (-down), back.
+def check_colmap_counts(model: Path) -> None:
+    """Every count in a binary model's images.bin and points3D.bin fits in the bytes left after it, checked
+    before pycolmap reads (and allocates for) them: an 86-byte file claiming 1e8 points made it allocate until
+    memory ran out. (rigs.bin and frames.bin, small, are left to pycolmap.)"""
+    import struct
+
+    def walk(path: Path, item) -> None:
+        if not path.is_file():
+            return
+        data = path.read_bytes()
+        at, end = 8, len(data)
+        if end < 8:
+            raise ArtifactError(f"{path}: truncated")
+        (n,) = struct.unpack_from("<Q", data, 0)
+        for _ in range(n):
+            at = item(data, at)
+            if at > end:
+                raise ArtifactError(f"{path}: its counts claim more than the file holds ({end} bytes)")
+
+    def image(data: bytes, at: int) -> int:
+        at = data.find(b"\0", at + 64) + 1  # id, rotation, translation, camera id: 64 bytes; then the name
+        if at == 0 or at + 8 > len(data):
+            return len(data) + 1
+        return at + 8 + 24 * struct.unpack_from("<Q", data, at)[0]  # x, y, point id per 2D point
+
+    def point(data: bytes, at: int) -> int:
+        if at + 51 > len(data):  # id, xyz, rgb, error, then the track length
+            return len(data) + 1
+        return at + 51 + 8 * struct.unpack_from("<Q", data, at + 43)[0]  # image id, point index per element
+
+    walk(model / "images.bin", image)
+    walk(model / "points3D.bin", point)
+
+
+LLFF_DOWN_RIGHT_BACK = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])  # R_gl = R_llff @ this
 
 
 def import_llff(folder: Path, work: Path, opts: ReconstructOptions) -> Manifest:
@@ -411,12 +452,16 @@ def import_llff(folder: Path, work: Path, opts: ReconstructOptions) -> Manifest:
         c2w[:3, :3], c2w[:3, 3] = m[:, :3] @ LLFF_DOWN_RIGHT_BACK, m[:, 3]
         c2w = check_rigid(c2w, f"{path} row {i}")
         h, w, f = m[:, 4]
+        near, far = row[15:17]
+        if not (f > 0 and 0 < w <= MAX_SIDE and 0 < h <= MAX_SIDE and 0 < near < far < 1e6):
+            raise ArtifactError(f"{path} row {i}: height {h:g}, width {w:g}, focal {f:g}, near {near:g}, far "
+                                f"{far:g}: expected positive sizes up to {MAX_SIDE}, focal > 0, 0 < near < far < 1e6")
         k0 = Intrinsics(f, f, w / 2, h / 2, int(round(w)), int(round(h)))
         k = photo_camera(k0, photo_size(src), opts.max_side, src)
         resize_into(src, work / "images" / src.name, opts.max_side)
         split = "test" if i % opts.test_every == opts.test_every - 1 else "train"
         frames.append(Frame(f"images/{src.name}", c2w, split, k))
-        corners.append(frustum_corners(c2w, k, *row[15:17]))
+        corners.append(frustum_corners(c2w, k, near, far))
     pts = np.concatenate(corners)
     lo, hi = pts.min(0), pts.max(0)
     write_transforms(work / "transforms.json", shared_camera(frames))
@@ -654,7 +699,7 @@ IMPORTERS = {"transforms": import_poses, "colmap": import_colmap, "llff": import
 
 
 def video_stills(clip: Path, folder: Path, opts: ReconstructOptions) -> list[Path]:
-    paths = write_stills(clip, folder, opts.stills, log)
+    paths = write_stills(clip, folder, opts.stills, log, opts.max_side)
     if len(paths) < MIN_IMAGES:
         raise ArtifactError(f"{clip}: {len(paths)} distinct still(s); structure from motion needs at least "
                             f"{MIN_IMAGES} views from different places")

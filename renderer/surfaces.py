@@ -15,6 +15,7 @@ from .camera import ray_aabb
 HIT = 0.5  # opacity at which a ray has met a surface
 STAND_CLEAR = 0.25  # metres: anything higher under a spot (a crate, a sofa seat, a table) is not floor
 BODY = 0.2  # metres from the centre of a standing spot to the rays that check it is clear
+MAX_STEPS = 4096  # samples per ray at most
 
 
 def heights_below(field, manifest: Manifest, points_xr: np.ndarray, step_m: float = 0.005) -> np.ndarray:
@@ -26,18 +27,22 @@ def heights_below(field, manifest: Manifest, points_xr: np.ndarray, step_m: floa
     o = pts @ m[:3, :3].T + m[:3, 3]
     down = m[:3, :3] @ np.array([0.0, -1.0, 0.0])
     down /= np.linalg.norm(down)
-    aabb = field.aabb.cpu().numpy()
-    _, far = ray_aabb(o, np.broadcast_to(down, o.shape), aabb)
-    dt = step_m * scale
-    t = np.arange(0.0, float(far.max()) + dt, dt)  # [s] distances along every ray (scene units)
-    x = o[:, None, :] + t[None, :, None] * down  # [n, s, 3]
+    aabb = field.aabb.cpu().numpy().astype(np.float64)
+    near, far = ray_aabb(o, np.broadcast_to(down, o.shape), aabb)
+    inside = far > near  # a ray that misses the box meets nothing
+    if not inside.any():
+        return np.full(len(pts), np.nan)
+    length = float((far - near)[inside].max())
+    dt = max(step_m * scale, length / MAX_STEPS)  # a huge box costs resolution, never memory
+    t = near[:, None] + np.arange(int(np.ceil(length / dt)) + 1)[None, :] * dt  # [n, s] scene units
+    x = o[:, None, :] + t[..., None] * down  # [n, s, 3]
     with torch.no_grad():
         sigma = field.density(torch.tensor(x.reshape(-1, 3), dtype=torch.float32, device=field.aabb.device))
-    sigma = sigma.reshape(len(o), len(t)).cpu().numpy() * (t[None, :] <= far[:, None])
+    sigma = sigma.reshape(t.shape).cpu().numpy() * (t <= far[:, None]) * inside[:, None]
     blocked = 1.0 - np.exp(-np.cumsum(sigma * dt, axis=1))
     hit = blocked >= HIT
     first = hit.argmax(axis=1)
-    return np.where(hit.any(axis=1), pts[:, 1] - t[first] / scale, np.nan)
+    return np.where(hit.any(axis=1), pts[:, 1] - t[np.arange(len(t)), first] / scale, np.nan)
 
 
 def clear_to_stand(field, manifest: Manifest, spot_xr: np.ndarray) -> bool:

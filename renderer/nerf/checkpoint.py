@@ -2,7 +2,7 @@
 
 {"format": "instantxr.nerf", "version": 1, "field_config", "render_config",
  "aabb", "field" (state_dict), "grid" (occupancy state), "step", "train_seconds",
- "optimizer", "inputs_sha256"}
+ "optimizer", "inputs_sha256", optionally "appearance" (per-photo codes: the most typical is added on load)}
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from pathlib import Path
 import torch
 
 from ..artifact import ArtifactError
-from .field import FieldConfig, RadianceField
+from .field import FieldConfig, RadianceField, typical
 from .occupancy import OccupancyGrid
 from .render import RenderConfig
 
@@ -38,8 +38,9 @@ def save(path: Path, field: RadianceField, grid: OccupancyGrid, render_cfg: Rend
     os.replace(tmp, path)
 
 
-def load(path: Path, device="cpu"):
-    """-> (field, grid, render_cfg, state)"""
+def load(path: Path, device="cpu", bake: bool = True):
+    """-> (field, grid, render_cfg, state). A model trained with per-photo appearance has the most typical
+    photo's added to its first colour layer's bias (bake; the trainer resumes without it)."""
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except FileNotFoundError as e:
@@ -51,6 +52,10 @@ def load(path: Path, device="cpu"):
                             f"is not supported (this build reads {FORMAT} version {VERSION})")
     field = RadianceField(state["aabb"], FieldConfig(**state["field_config"]))
     field.load_state_dict(state["field"])
+    if bake and "appearance" in state:
+        a = state["appearance"]
+        with torch.no_grad():
+            field.colour_mlp[0].bias += a["proj.weight"].float() @ typical(a["codes"].float())
     grid = OccupancyGrid.from_state(state["grid"])
     known = {f.name for f in dataclasses.fields(RenderConfig)}  # a model saved with a since-removed option loads
     rcfg = RenderConfig(**{k: v for k, v in state["render_config"].items() if k in known})

@@ -12,6 +12,8 @@ from torch import Tensor
 from ..artifact import ArtifactError, Frame, read_transforms, resolve_image
 from ..camera import Intrinsics, pixel_rays
 
+MAX_PIXELS = 1 << 29  # of one split's photos, held in memory (uint8): 1.5 GiB of RGB
+
 
 class Views:
     """The photos of one split, each with its own camera (sizes may differ: portrait beside landscape).
@@ -47,9 +49,13 @@ class Views:
         """n pixel indices drawn uniformly over every pixel of the set."""
         return torch.randint(0, self.pixels.shape[0], (n,), device=self.pixels.device, generator=gen)
 
+    def view_of(self, idx: Tensor) -> Tensor:
+        """The view each pixel index belongs to."""
+        return torch.searchsorted(self.start, idx, right=True) - 1
+
     def rays(self, idx: Tensor):
         """Rays of pixels by index (as `sample` gives them): origins, directions [n, 3], uint8 colours [n, c]."""
-        img = torch.searchsorted(self.start, idx, right=True) - 1
+        img = self.view_of(idx)
         local = idx - self.start[img]
         w = self.width[img]
         fx, fy, cx, cy = self.lens[img].unbind(-1)
@@ -62,16 +68,21 @@ class Views:
 
 
 def load_image(path: Path, size: tuple[int, int] | None = None) -> np.ndarray:
+    """A photo as uint8 RGB(A), scaled down to size (its camera's): a photo of another shape than its camera,
+    or smaller, is refused (its pixels would be placed wrongly)."""
     try:
         with Image.open(path) as im:
+            w, h = im.size
+            if size is not None and (abs(w * size[1] - h * size[0]) > 0.01 * w * h or w < size[0] or h < size[1]):
+                raise ArtifactError(f"{path}: the photo is {w}x{h} but its camera is {size[0]}x{size[1]}")
             im.load()
             alpha = "A" in im.getbands() or (im.mode == "P" and "transparency" in im.info)
             im = im.convert("RGBA" if alpha else "RGB")
             if size is not None and im.size != size:
                 im = im.resize(size, Image.Resampling.BOX)
             return np.asarray(im)
-    except OSError as e:
-        raise ArtifactError(f"{path}: cannot decode image ({e})") from e
+    except (OSError, ValueError, Image.DecompressionBombError) as e:
+        raise ArtifactError(f"{path}: cannot decode image ({e})") from None
 
 
 def split_frames(scene: Path, split: str) -> list[Frame]:
@@ -89,6 +100,9 @@ def load_views(scene: Path, split: str, max_side: int | None = None, limit: int 
     if not frames:
         raise ArtifactError(f"{scene}: no {split} views")
     cameras = [fit(poses.camera(f), max_side) for f in frames]
+    if sum(k.w * k.h for k in cameras) > MAX_PIXELS:
+        raise ArtifactError(f"{scene}: {split} views hold {sum(k.w * k.h for k in cameras)} pixels, more than "
+                            f"{MAX_PIXELS} in memory; train them smaller (--max-side)")
     imgs = [load_image(resolve_image(scene, f.file_path), (k.w, k.h)) for f, k in zip(frames, cameras, strict=True)]
     channels = max(im.shape[-1] for im in imgs)
     if channels == 4:  # RGBA beside RGB: the opaque photos get an opaque alpha

@@ -150,9 +150,12 @@ class RadianceField(nn.Module):
         self._heads_impl = torch.compile(self._heads, dynamic=True)
         return self
 
-    def _heads(self, feats: Tensor, d: Tensor):
+    def _heads(self, feats: Tensor, d: Tensor, look: Tensor | None = None):
         h = self.density_mlp(feats)
-        rgb = torch.sigmoid(self.colour_mlp(torch.cat([h[:, 1:], sh_encoding(d).to(h.dtype)], -1)).float())
+        c = self.colour_mlp[0](torch.cat([h[:, 1:], sh_encoding(d).to(h.dtype)], -1))
+        if look is not None:  # a photo's appearance (exposure, white balance), added to the first colour layer
+            c = c + look.to(c.dtype)
+        rgb = torch.sigmoid(self.colour_mlp[1:](c).float())
         return h[:, 0], rgb
 
     def _sigma(self, x: Tensor, log_density: Tensor) -> Tensor:
@@ -163,8 +166,33 @@ class RadianceField(nn.Module):
         """x [n, 3] world -> sigma [n] (per scene unit)"""
         return self._sigma(x, self.density_mlp(self.grid(self.normalise(x)))[:, 0])
 
-    def forward(self, x: Tensor, d: Tensor):
-        """x [n, 3], unit d [n, 3] -> sigma [n], rgb [n, 3] in [0, 1]"""
+    def forward(self, x: Tensor, d: Tensor, look: Tensor | None = None):
+        """x [n, 3], unit d [n, 3] -> sigma [n], rgb [n, 3] in [0, 1]; look [n, hidden]: training only, the
+        appearance of each sample's photo (a trained model has its most typical photo's look in its bias)."""
         heads = self.__dict__.get("_heads_impl", self._heads)
-        log_density, rgb = heads(self.grid(self.normalise(x)), d)
+        log_density, rgb = heads(self.grid(self.normalise(x)), d, look)
         return self._sigma(x, log_density), rgb
+
+
+class Appearance(nn.Module):
+    """A learned code per training photo (its exposure and white balance; real photos vary in both), mapped to
+    an addition to the colour MLP's first layer, so the field itself stays one for every photo (NeRF-W's
+    appearance embedding, as nerfstudio's nerfacto uses it)."""
+
+    def __init__(self, n_views: int, dim: int, hidden: int):
+        super().__init__()
+        self.codes = nn.Parameter(torch.randn(n_views, dim) * 0.01)
+        self.proj = nn.Linear(dim, hidden, bias=False)
+        nn.init.zeros_(self.proj.weight)  # no look at first: the field learns what the photos share
+
+    def forward(self, view: Tensor) -> Tensor:
+        return self.proj(self.codes[view])
+
+    def typical_look(self) -> Tensor:
+        """The look a new view is rendered with: the most typical photo's (a mean would mix dark and bright)."""
+        return self.proj(typical(self.codes))
+
+
+def typical(codes: Tensor) -> Tensor:
+    """The code nearest the element-wise median of all codes (the medoid's stand-in)."""
+    return codes[(codes - codes.median(0).values).norm(dim=1).argmin()]

@@ -38,9 +38,10 @@ def step_size(aabb: Tensor, cfg: RenderConfig) -> float:
 
 
 def render_train(field: RadianceField, grid: OccupancyGrid, rays_o: Tensor, rays_d: Tensor,
-                 cfg: RenderConfig, bg: Tensor, jitter: Tensor, distortion: bool = False) -> RayBundle:
+                 cfg: RenderConfig, bg: Tensor, jitter: Tensor, distortion: bool = False,
+                 look: Tensor | None = None) -> RayBundle:
     """Differentiable render of a ray batch; samples jittered along each ray (and, if asked,
-    the distortion of each ray's weights)."""
+    the distortion of each ray's weights). look [n, hidden]: each ray's photo's appearance."""
     n = rays_o.shape[0]
     step = step_size(field.aabb, cfg)
     near, far = ray_aabb(rays_o, rays_d, field.aabb, cfg.near)
@@ -48,7 +49,7 @@ def render_train(field: RadianceField, grid: OccupancyGrid, rays_o: Tensor, rays
     ray_idx, t0, t1, _ = march(rays_o, rays_d, near, far, step, grid.occupied, field.aabb, jitter, k0, cfg.n_steps)
     t_mid = 0.5 * (t0 + t1)
     x = rays_o[ray_idx] + rays_d[ray_idx] * t_mid[:, None]
-    sigma, rgb = field(x, rays_d[ray_idx])
+    sigma, rgb = field(x, rays_d[ray_idx], None if look is None else look[ray_idx])
     w, _ = render_weight_from_density(t0, t1, sigma, ray_idx)
     opacity = accumulate(w, None, ray_idx, n)
     colour = accumulate(w, rgb, ray_idx, n) + (1 - opacity[:, None]) * bg

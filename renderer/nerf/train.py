@@ -9,6 +9,7 @@ target validation PSNR.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -24,7 +25,7 @@ import torch.nn.functional as F
 from ..artifact import read_manifest
 from . import checkpoint
 from .data import gt_on_white, load_views
-from .field import FieldConfig, RadianceField
+from .field import Appearance, FieldConfig, RadianceField
 from .metrics import psnr
 from .occupancy import OccupancyGrid
 from .render import RenderConfig, render_infer, render_train, step_size
@@ -45,6 +46,7 @@ class TrainConfig:
     grid_every: int = 16  # steps between occupancy updates
     grid_warmup: int = 256  # steps during which every cell is refreshed
     distortion_weight: float = 0.0  # weight of mip-NeRF 360's distortion loss (against fog and floaters)
+    appearance: int = 0  # dimensions of each photo's learned appearance (exposure, white balance); 0: none
     val_every: float = 20.0  # seconds of training between validations
     val_views: int = 4  # held-out views validation draws its pixels from
     val_rays: int = 4096  # fixed random pixels of those views: PSNR estimate at a fraction of a full render
@@ -87,8 +89,11 @@ class Trainer:
         if cfg.compile:
             self.field.compile()
         self.grid = OccupancyGrid(aabb, cfg.grid_res).to(self.dev)
+        self.look = Appearance(len(self.train_views), cfg.appearance, cfg.field.hidden).to(self.dev) \
+            if cfg.appearance else None
         grid_params = [self.field.grid.table]
         mlp_params = [p for n, p in self.field.named_parameters() if not n.startswith("grid.")]
+        mlp_params += list(self.look.parameters()) if self.look else []
         self.opt = torch.optim.Adam(
             [{"params": grid_params, "weight_decay": 0.0}, {"params": mlp_params, "weight_decay": 1e-6}],
             lr=cfg.lr, betas=(0.9, 0.99), eps=1e-15,
@@ -101,8 +106,10 @@ class Trainer:
         self.inputs_sha256 = manifest.inputs_sha256
 
     def _resume(self) -> None:
-        field, grid, _, state = checkpoint.load(self.model_path, self.dev)
+        field, grid, _, state = checkpoint.load(self.model_path, self.dev, bake=False)
         self.field.load_state_dict(field.state_dict())
+        if self.look is not None and "appearance" in state:
+            self.look.load_state_dict(state["appearance"])
         self.grid = grid
         self.opt.load_state_dict(state["optimizer"])
         self.step, self.train_seconds = state["step"], state["train_seconds"]
@@ -113,8 +120,10 @@ class Trainer:
     # -- one step ---------------------------------------------------------------
     def _batch(self):
         v, n = self.train_views, self.n_rays
-        o, d, px = v.rays(v.sample(n, self.gen))
+        idx = v.sample(n, self.gen)
+        o, d, px = v.rays(idx)
         px = px.float() / 255.0
+        look = self.look(v.view_of(idx)) if self.look is not None else None
         if px.shape[-1] == 4:
             # RGBA: a random background makes the field explain empty space as empty.
             bg = torch.rand(n, 3, device=self.dev, generator=self.gen)
@@ -124,7 +133,7 @@ class Trainer:
             # drove the field to fog just past the near plane (lego composited to RGB: 9.3 dB
             # against 24.7 dB with white after 30 s; the room's depth error 0.78 against 0.43).
             bg, target = torch.ones(n, 3, device=self.dev), px
-        return o, d, bg, target
+        return o, d, bg, target, look
 
     def _lr(self) -> float:
         cfg = self.cfg
@@ -139,10 +148,10 @@ class Trainer:
         if self.step % cfg.grid_every == 0:
             frac = 1.0 if self.step < cfg.grid_warmup else 0.25
             self.grid.update(self.field.density, step_size(self.field.aabb, cfg.render), frac, self.gen)
-        o, d, bg, target = self._batch()
+        o, d, bg, target, look = self._batch()
         jitter = torch.rand(o.shape[0], device=self.dev, generator=self.gen)
         with torch.autocast(self.dev.type, dtype=torch.bfloat16, enabled=self.dev.type == "cuda"):
-            out = render_train(self.field, self.grid, o, d, cfg.render, bg, jitter, cfg.distortion_weight > 0)
+            out = render_train(self.field, self.grid, o, d, cfg.render, bg, jitter, cfg.distortion_weight > 0, look)
         loss = F.smooth_l1_loss(out.rgb, target)
         if out.distortion is not None:
             loss = loss + cfg.distortion_weight * out.distortion.mean()
@@ -171,8 +180,26 @@ class Trainer:
         """PSNR on the fixed held-out pixels (white background)."""
         o, d, target = self.val_rays
         self.field.eval()
-        out = render_infer(self.field, self.grid, o, d, self.cfg.render, torch.ones(1, 3, device=self.dev))
+        with self.baked():
+            out = render_infer(self.field, self.grid, o, d, self.cfg.render, torch.ones(1, 3, device=self.dev))
         return psnr(out.rgb.clamp(0, 1), target)
+
+    @contextlib.contextmanager
+    def baked(self):
+        """The field as it is saved: the most typical photo's look in the first colour layer's bias (a new view
+        has no photo of its own)."""
+        if self.look is None:
+            yield
+            return
+        bias = self.field.colour_mlp[0].bias
+        look = self.look.typical_look().detach()
+        with torch.no_grad():
+            bias += look
+        try:
+            yield
+        finally:
+            with torch.no_grad():
+                bias -= look
 
     # -- the loop ---------------------------------------------------------------
     stop_requested = False  # set (from a signal handler) to end the run at the next step, saved
@@ -239,7 +266,8 @@ class Trainer:
                 f"  {self.train_seconds:6.1f}s  left {max(min(left), 0):6.1f}s")
 
     def save(self) -> None:
-        checkpoint.save(self.model_path, self.field, self.grid, self.cfg.render,
+        look = {"appearance": {k: v.cpu() for k, v in self.look.state_dict().items()}} if self.look else {}
+        checkpoint.save(self.model_path, self.field, self.grid, self.cfg.render, **look,
                         step=self.step, train_seconds=self.train_seconds, optimizer=self.opt.state_dict(),
                         rng=self.gen.get_state(), n_rays=self.n_rays, curve=self.curve,
                         inputs_sha256=self.inputs_sha256, train_config=json.loads(config_json(self.cfg)))

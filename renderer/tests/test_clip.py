@@ -43,7 +43,7 @@ def blur_sharp_blur(views):
 def test_each_stretch_gives_its_sharp_frame(example_photos, tmp_path):
     views = room_views(example_photos)[:8]
     write_clip(tmp_path / "clip.mp4", blur_sharp_blur(views))
-    got = stills(tmp_path / "clip.mp4", 8, print)
+    got = list(stills(tmp_path / "clip.mp4", 8, print))
     assert len(got) == 8
     for s, v in zip(got, views, strict=True):
         im = np.asarray(s.image, dtype=np.float32)
@@ -55,7 +55,7 @@ def test_a_portrait_clip_comes_out_upright(example_photos, tmp_path):
     """A phone stores portrait video landscape with a display rotation; the stills are what a player shows."""
     view = room_views(example_photos)[0]
     write_clip(tmp_path / "clip.mp4", [view] * 3, rotation=90)
-    (s,) = stills(tmp_path / "clip.mp4", 1, print)
+    (s,) = list(stills(tmp_path / "clip.mp4", 1, print))
     shown = np.rot90(view, 1)  # 90 degrees counter-clockwise
     assert s.image.size == (view.shape[0], view.shape[1])
     assert np.abs(np.asarray(s.image, dtype=np.float32) - shown).mean() < 3
@@ -66,7 +66,7 @@ def test_a_camera_standing_still_gives_one_still(example_photos, tmp_path):
     frames = [views[0]] * 9 + [f for v in views[1:] for f in (v, v, v)]  # 3 s without moving, then 3 views
     write_clip(tmp_path / "clip.mp4", frames)
     lines = []
-    got = stills(tmp_path / "clip.mp4", 6, lines.append)
+    got = list(stills(tmp_path / "clip.mp4", 6, lines.append))
     assert len(got) == 4 and any("stood still" in line for line in lines)
 
 
@@ -113,3 +113,11 @@ def test_the_room_filmed_reconstructs(tmp_path, capsys):
                                np.stack([truth[int(n[6:11])].c2w for n in names]))  # frame_00007.jpg: view 7
     print("video -> SfM camera-centre error:", json.dumps(err))
     assert err["max_relative"] < 0.01 and err["max_rotation_deg"] < 1.0
+
+
+def test_stills_are_no_larger_than_the_artifact_and_no_more_than_asked(example_photos, tmp_path):
+    """One still is held at a time, at the artifact's size (a 4K clip's frames never pile up in memory)."""
+    views = room_views(example_photos)[:8]
+    write_clip(tmp_path / "clip.mp4", blur_sharp_blur(views))
+    got = list(stills(tmp_path / "clip.mp4", 3, print, max_side=80))
+    assert len(got) <= 3 and all(max(s.image.size) <= 80 for s in got)

@@ -434,19 +434,38 @@ def test_a_colmap_model_with_missing_photos_or_bad_files(example_photos, tmp_pat
     m = reconstruct(tmp_path / "project", tmp_path / "out")
     assert m.extra["registered"] == 22 and "2 of 24 photos of the model are missing" in capsys.readouterr().out
     (tmp_path / "project" / "sparse" / "0" / "images.bin").write_bytes(b"\x07" * 100)
-    expect_error(tmp_path / "project", tmp_path / "bad", "not a readable COLMAP model")
+    expect_error(tmp_path / "project", tmp_path / "bad", "claim more than the file holds")
+    import struct  # one image whose 2D points number 1e8, in 86 bytes: pycolmap allocated until memory ran out
+
+    one = struct.pack("<QI7dI", 1, 1, 1, 0, 0, 0, 0, 0, 0, 1) + b"a.png\0" + struct.pack("<Q", 10**8)
+    (tmp_path / "project" / "sparse" / "0" / "images.bin").write_bytes(one)
+    expect_error(tmp_path / "project", tmp_path / "bad", "claim more than the file holds")
+
+
+def test_a_colmap_image_name_cannot_reach_outside_the_photos(example_photos, tmp_path):
+    """Before: an absolute name inside images/ made the photo its own copy's destination (overwritten)."""
+    import pycolmap
+
+    write_colmap(example_photos, tmp_path / "project")
+    model = tmp_path / "project" / "sparse" / "0"
+    rec = pycolmap.Reconstruction(model)
+    victim = tmp_path / "project" / "images" / "view_000.png"
+    before = victim.read_bytes()
+    rec.images[1].name = str(victim)
+    rec.write(model)
+    expect_error(tmp_path / "project", tmp_path / "out", "points outside")
+    assert victim.read_bytes() == before
 
 
 def write_llff(photos, folder):
     """The room as LLFF writes it: poses_bounds.npy ([R | centre | h w f] in its down-right-back axes, near,
     far) beside images/."""
-    from instantxr.renderer.reconstruct import LLFF_DOWN_RIGHT_BACK
-
     poses = read_transforms(photos / "transforms.json")
     k, rows = poses.intrinsics, []
     for f in poses.frames:
         depth = np.load(photos / "depth" / (f.file_path.rsplit("/", 1)[-1][:-4] + ".npy"))
-        m = np.c_[f.c2w[:3, :3] @ LLFF_DOWN_RIGHT_BACK.T, f.c2w[:3, 3], [k.h, k.w, k.fl_x]]
+        right, up, back = f.c2w[:3, 0], f.c2w[:3, 1], f.c2w[:3, 2]
+        m = np.c_[-up, right, back, f.c2w[:3, 3], [k.h, k.w, k.fl_x]]  # LLFF's columns: down, right, back
         rows.append(np.r_[m.ravel(), depth.min(), depth.max()])
     folder.mkdir()
     np.save(folder / "poses_bounds.npy", np.array(rows))
@@ -466,7 +485,7 @@ def test_llff_poses_bounds_are_imported(example_photos, tmp_path):
     assert (m.aabb[0] < room[0] + 0.3).all() and (m.aabb[1] > room[1] - 0.3).all()
 
 
-@pytest.mark.parametrize("bad", ["shape", "nan", "count", "pickle"])
+@pytest.mark.parametrize("bad", ["shape", "nan", "count", "pickle", "focal", "bounds"])
 def test_llff_files_that_cannot_be_used(example_photos, tmp_path, bad):
     write_llff(example_photos, tmp_path / "llff")
     arr = np.load(tmp_path / "llff" / "poses_bounds.npy")
@@ -480,9 +499,13 @@ def test_llff_files_that_cannot_be_used(example_photos, tmp_path, bad):
     elif bad == "count":
         next((tmp_path / "llff" / "images").iterdir()).unlink()
         match = "24 poses for 23 photos"
-    else:
+    elif bad == "pickle":
         np.save(tmp_path / "llff" / "poses_bounds.npy", np.array([{"x": 1}], dtype=object), allow_pickle=True)
         match = "not a numpy array file"
+    else:
+        arr[5, 14 if bad == "focal" else 16] = 0.0 if bad == "focal" else 1e300
+        np.save(tmp_path / "llff" / "poses_bounds.npy", arr)
+        match = "row 5: height"
     expect_error(tmp_path / "llff", tmp_path / "out", match)
 
 

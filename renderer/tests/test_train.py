@@ -9,7 +9,7 @@ import pytest
 import torch
 from PIL import Image
 
-from instantxr.renderer.artifact import read_manifest
+from instantxr.renderer.artifact import ArtifactError, read_manifest
 from instantxr.renderer.nerf import checkpoint
 from instantxr.renderer.nerf.data import load_views
 from instantxr.renderer.nerf.evaluate import evaluate
@@ -57,7 +57,7 @@ def test_lpips_refuses_weights_that_are_not_the_pinned_ones(tmp_path):
 
     bad = tmp_path / "alexnet.ckpt"
     bad.write_bytes(b"\x80\x03cos\nsystem\nq\x00.")  # a pickle that would call os.system
-    with pytest.raises(ValueError, match="sha256 differs"):
+    with pytest.raises(ArtifactError, match="sha256 differs"):
         lpips.LPIPS(bad)
 
 
@@ -138,6 +138,39 @@ def test_resume_continues_exactly(example_scene, tmp_path):
     res = resumed.run(on_progress=lambda s: None)
     assert res.steps == 20
     torch.testing.assert_close(weights(resumed), weights(straight), atol=1e-6, rtol=0)
+
+
+def test_appearance_codes_resume_exactly_and_the_saved_model_renders_the_typical_look(example_scene, tmp_path):
+    """Per-photo appearance: training and resuming carry the codes; the model file renders with the most typical
+    photo's look in the first colour layer's bias, as the trainer's validation does."""
+    import shutil
+
+    from instantxr.renderer.nerf.render import render_view
+
+    scene = tmp_path / "scene"
+    shutil.copytree(example_scene, scene, ignore=shutil.ignore_patterns("model.pt", "metrics.json"))
+    cfg = lambda: TrainConfig(max_steps=20, appearance=4, **SMALL)  # noqa: E731
+    straight = Trainer(scene, cfg())
+    for _ in range(20):
+        straight.train_step()
+    first = Trainer(scene, cfg())
+    for _ in range(10):
+        first.train_step()
+    first.save()
+    resumed = Trainer(scene, cfg(), resume=True)
+    resumed.run(on_progress=lambda s: None)
+    torch.testing.assert_close(weights(resumed), weights(straight), atol=1e-6, rtol=0)
+    torch.testing.assert_close(resumed.look.codes, straight.look.codes, atol=1e-6, rtol=0)
+    assert resumed.look.codes.std(0).min() > 0  # the photos' codes differ
+    resumed.save()
+    views = load_views(scene, "test", None, 1)
+    field, grid, rcfg, _ = checkpoint.load(scene / "model.pt")
+    with resumed.baked():
+        want = render_view(resumed.field, resumed.grid, rcfg, views.cameras[0], views.c2w[0])["rgb"]
+    plain = render_view(resumed.field, resumed.grid, rcfg, views.cameras[0], views.c2w[0])["rgb"]
+    got = render_view(field, grid, rcfg, views.cameras[0], views.c2w[0])["rgb"]
+    torch.testing.assert_close(got, want, atol=2e-6, rtol=0)
+    assert (plain - want).abs().max() > 2e-5, "the look changes the render (its projection starts at zero)"
 
 
 def test_stops_on_target_psnr_and_time(example_scene):
