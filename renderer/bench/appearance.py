@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import shutil
 import tempfile
 from pathlib import Path
 
@@ -61,7 +60,6 @@ def main(argv=None) -> None:
             scene = SETS[name](Path(tmp))
             views = load_views(scene, "test", None, a.views)
             for dim in (0, 8):
-                shutil.rmtree(scene / "model.pt", ignore_errors=True)
                 t = Trainer(scene, TrainConfig(max_seconds=a.seconds, max_steps=a.steps, val_every=1e9, appearance=dim))
                 t.run(on_progress=lambda s: None)
                 with t.baked():
