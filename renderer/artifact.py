@@ -279,5 +279,6 @@ def sha256_files(paths, extra: str = "") -> str:
     h = hashlib.sha256(extra.encode())
     for p in sorted(Path(p) for p in paths):
         h.update(p.name.encode())
-        h.update(hashlib.sha256(p.read_bytes()).digest())
+        with open(p, "rb") as f:  # in pieces: a video may be gigabytes
+            h.update(hashlib.file_digest(f, "sha256").digest())
     return h.hexdigest()

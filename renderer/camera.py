@@ -13,6 +13,12 @@ from dataclasses import dataclass
 import numpy as np
 
 
+def fitted_size(size: tuple[int, int], max_side: int) -> tuple[int, int]:
+    """A w x h image's size once scaled down to max_side (never up)."""
+    s = min(1.0, max_side / max(size))
+    return (round(size[0] * s), round(size[1] * s)) if s < 1.0 else size
+
+
 @dataclass(frozen=True)
 class Intrinsics:
     fl_x: float
@@ -26,6 +32,11 @@ class Intrinsics:
         """The same camera resampled to w x h pixels."""
         sx, sy = w / self.w, h / self.h
         return Intrinsics(self.fl_x * sx, self.fl_y * sy, self.cx * sx, self.cy * sy, w, h)
+
+    def fitted(self, max_side: int | None) -> Intrinsics:
+        """The camera scaled down so its longest side is at most max_side (never up; None: as it is)."""
+        size = fitted_size((self.w, self.h), max_side) if max_side else (self.w, self.h)
+        return self if size == (self.w, self.h) else self.scaled(*size)
 
     def as_dict(self) -> dict:
         return {"fl_x": self.fl_x, "fl_y": self.fl_y, "cx": self.cx, "cy": self.cy, "w": self.w, "h": self.h}

@@ -250,15 +250,15 @@ def dropped(scene: Path, placement, model):
     import numpy as np
 
     from .artifact import ArtifactError, read_manifest
+    from .assets.gltf import box_corners
     from .nerf import checkpoint
     from .surfaces import heights_below
 
     if not (scene / "model.pt").is_file():
         raise ArtifactError(f"{scene}: --drop stands the asset on the trained field's surfaces; train first")
     field, *_ = checkpoint.load(scene / "model.pt")
-    lo, hi = model.bounds()
-    corners = np.array([[(lo, hi)[(c >> i) & 1][i] for i in range(3)] + [1.0] for c in range(8)])
-    bottom = float((corners @ placement.xr_from_model().T)[:, 1].min())  # its lowest point, XR metres
+    m = placement.xr_from_model()
+    bottom = float((box_corners(model.bounds()) @ m[:3, :3].T + m[:3, 3])[:, 1].min())  # its lowest point, metres
     (surface,) = heights_below(field, read_manifest(scene), np.array([placement.translation]))
     if not np.isfinite(surface):
         raise ArtifactError(f"--drop: nothing below {list(placement.translation)} in the trained scene")

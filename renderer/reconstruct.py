@@ -40,7 +40,7 @@ from .artifact import (
     write_manifest,
     write_transforms,
 )
-from .camera import Intrinsics
+from .camera import Intrinsics, fitted_size
 from .clip import VIDEO_SUFFIXES, is_clip, write_stills
 from .lens import Undistorter, distortion
 
@@ -135,12 +135,6 @@ def exif_focal_px(path: Path, w: int, h: int) -> float | None:
     if f35:
         return float(f35) / 36.0 * max(w, h)
     return None
-
-
-def fitted_size(size: tuple[int, int], max_side: int) -> tuple[int, int]:
-    """A photo's size once scaled down to max_side (never up)."""
-    s = min(1.0, max_side / max(size))
-    return (round(size[0] * s), round(size[1] * s)) if s < 1.0 else size
 
 
 def photo_size(path: Path) -> tuple[int, int]:
@@ -389,7 +383,6 @@ def import_colmap(folder: Path, work: Path, opts: ReconstructOptions) -> Manifes
                             {"photos": n + len(missing), "missing": missing, "mapper": "COLMAP model's"})
 
 
-# LLFF's rotation columns are the camera's down, right and back; OpenGL's are right, up (-down), back.
 def check_colmap_counts(model: Path) -> None:
     """Every count in a binary model's images.bin and points3D.bin fits in the bytes left after it, checked
     before pycolmap reads (and allocates for) them: an 86-byte file claiming 1e8 points made it allocate until
@@ -424,6 +417,7 @@ def check_colmap_counts(model: Path) -> None:
     walk(model / "points3D.bin", point)
 
 
+# LLFF's rotation columns are the camera's down, right and back; OpenGL's are right, up (-down), back.
 LLFF_DOWN_RIGHT_BACK = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])  # R_gl = R_llff @ this
 
 
@@ -472,8 +466,6 @@ def import_llff(folder: Path, work: Path, opts: ReconstructOptions) -> Manifest:
 
 def frustum_corners(c2w: np.ndarray, k: Intrinsics, near: float, far: float) -> np.ndarray:
     """The 8 corners of what a camera sees between depths near and far.  [8, 3]"""
-    if not 0 < near < far:
-        raise ArtifactError(f"near and far bounds {near}, {far}: expected 0 < near < far")
     xy = np.array([[0, 0], [k.w, 0], [0, k.h], [k.w, k.h]], dtype=np.float64)
     d = np.c_[(xy[:, 0] - k.cx) / k.fl_x, -(xy[:, 1] - k.cy) / k.fl_y, -np.ones(4)]
     cam = np.concatenate([d * near, d * far])

@@ -103,11 +103,15 @@ class Model:
         mats = self.node_matrices(time)
         pts = []
         for p in self.primitives:
-            lo, hi = p.positions.min(0), p.positions.max(0)
-            corners = np.array([[(lo, hi)[(c >> a) & 1][a] for a in range(3)] for c in range(8)])
+            corners = box_corners(np.stack([p.positions.min(0), p.positions.max(0)]))
             pts.append(corners @ mats[p.node][:3, :3].T + mats[p.node][:3, 3])
         pts = np.vstack(pts)
         return np.stack([pts.min(0), pts.max(0)])
+
+
+def box_corners(box: np.ndarray) -> np.ndarray:
+    """The 8 corners of a box [2, 3] (min, max).  [8, 3]"""
+    return np.array([[box[(c >> a) & 1][a] for a in range(3)] for c in range(8)])
 
 
 def quat_matrix(q) -> np.ndarray:

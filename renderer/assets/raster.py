@@ -17,7 +17,7 @@ import numpy as np
 
 from ..camera import Intrinsics, Tile, gl_projection
 from ..gl import create_context
-from .gltf import Model
+from .gltf import Model, box_corners
 
 VERT = """
 #version 330
@@ -78,14 +78,10 @@ def tile_intrinsics(k: Intrinsics, tile: Tile | None) -> Intrinsics:
     return Intrinsics(k.fl_x, k.fl_y, k.cx - t.x, k.cy - t.y, t.w, t.h)
 
 
-def _corners(box: np.ndarray) -> np.ndarray:
-    return np.array([[box[(c >> a) & 1][a] for a in range(3)] for c in range(8)])
-
-
 def view_depth_range(draw: Draw, k: Intrinsics, w2c: np.ndarray) -> tuple[float, float] | None:
     """(nearest, farthest) axis depth of a model's box, or None when it is outside the view frustum."""
     m = w2c @ draw.scene_from_model
-    cam = _corners(draw.model.bounds(draw.time)) @ m[:3, :3].T + m[:3, 3]
+    cam = box_corners(draw.model.bounds(draw.time)) @ m[:3, :3].T + m[:3, 3]
     x, y, z = cam[:, 0], cam[:, 1], -cam[:, 2]  # z: depth along the axis
     # The frustum's side planes pass through the camera centre, so each is a linear test that
     # holds for corners behind the camera too: the box is out when all corners fail one test.

@@ -14,7 +14,7 @@ from pathlib import Path
 import torch
 
 from ..artifact import ArtifactError
-from .field import FieldConfig, RadianceField, typical
+from .field import Appearance, FieldConfig, RadianceField
 from .occupancy import OccupancyGrid
 from .render import RenderConfig
 
@@ -53,9 +53,11 @@ def load(path: Path, device="cpu", bake: bool = True):
     field = RadianceField(state["aabb"], FieldConfig(**state["field_config"]))
     field.load_state_dict(state["field"])
     if bake and "appearance" in state:
-        a = state["appearance"]
+        codes, proj = state["appearance"]["codes"], state["appearance"]["proj.weight"]
+        look = Appearance(codes.shape[0], codes.shape[1], proj.shape[0])
+        look.load_state_dict(state["appearance"])
         with torch.no_grad():
-            field.colour_mlp[0].bias += a["proj.weight"].float() @ typical(a["codes"].float())
+            field.colour_mlp[0].bias += look.typical_look()
     grid = OccupancyGrid.from_state(state["grid"])
     known = {f.name for f in dataclasses.fields(RenderConfig)}  # a model saved with a since-removed option loads
     rcfg = RenderConfig(**{k: v for k, v in state["render_config"].items() if k in known})

@@ -99,7 +99,7 @@ def load_views(scene: Path, split: str, max_side: int | None = None, limit: int 
     frames = split_frames(scene, split)[:limit]
     if not frames:
         raise ArtifactError(f"{scene}: no {split} views")
-    cameras = [fit(poses.camera(f), max_side) for f in frames]
+    cameras = [poses.camera(f).fitted(max_side) for f in frames]
     if sum(k.w * k.h for k in cameras) > MAX_PIXELS:
         raise ArtifactError(f"{scene}: {split} views hold {sum(k.w * k.h for k in cameras)} pixels, more than "
                             f"{MAX_PIXELS} in memory; train them smaller (--max-side)")
@@ -111,13 +111,6 @@ def load_views(scene: Path, split: str, max_side: int | None = None, limit: int 
     c2w = torch.tensor(np.stack([f.c2w for f in frames]), dtype=torch.float32)
     return Views(pixels, c2w, cameras, [f.file_path for f in frames])
 
-
-def fit(k: Intrinsics, max_side: int | None) -> Intrinsics:
-    """The camera scaled down so its longest side is at most max_side."""
-    if not max_side or max(k.w, k.h) <= max_side:
-        return k
-    s = max_side / max(k.w, k.h)
-    return k.scaled(round(k.w * s), round(k.h * s))
 
 
 def gt_on_white(img) -> torch.Tensor:

@@ -192,14 +192,14 @@ class Trainer:
             yield
             return
         bias = self.field.colour_mlp[0].bias
-        look = self.look.typical_look().detach()
+        trained = bias.detach().clone()
         with torch.no_grad():
-            bias += look
+            bias += self.look.typical_look()
         try:
             yield
         finally:
             with torch.no_grad():
-                bias -= look
+                bias.copy_(trained)  # exactly as it was: adding and subtracting would drift a little each time
 
     # -- the loop ---------------------------------------------------------------
     stop_requested = False  # set (from a signal handler) to end the run at the next step, saved
