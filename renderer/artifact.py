@@ -8,7 +8,9 @@ Contract (format version 1), shared by reconstruct, train, render and the operat
                         "scene_from_xr": 4x4 row-major, XR "local-floor" metres -> scene units,
                         "up": [x,y,z] scene up direction,
                         "inputs_sha256": hash of the photos and options that made it,
-                        "source": "sfm" | "given-poses", "registered": n, ...}
+                        "source": "sfm" | "given-poses",
+                        "unbounded": whether the photos see past the box (space beyond it is
+                        contracted, nerf/space.py), "registered": n, ...}
       transforms.json  poses, instant-ngp convention: fl_x fl_y cx cy w h, frames[] of
                         {file_path (relative to SCENE), transform_matrix (camera-to-world,
                         OpenGL axes), split: "train" | "val" | "test"}; a frame whose camera
@@ -74,6 +76,7 @@ class Manifest:
     up: tuple = (0.0, 1.0, 0.0)
     inputs_sha256: str = ""
     source: str = "given-poses"
+    unbounded: bool = False  # the photos see past the box (a real place): the field contracts space beyond it
     extra: dict = field(default_factory=dict)
 
     @property
@@ -241,13 +244,16 @@ def read_manifest(scene: Path) -> Manifest:
     aabb = np.asarray(meta["aabb"], dtype=np.float64)
     if aabb.shape != (2, 3) or not np.all(np.isfinite(aabb)) or np.any(aabb[1] <= aabb[0]):
         raise ArtifactError(f"{path}: invalid aabb {meta['aabb']}")
-    known = {"format", "version", "aabb", "scene_from_xr", "up", "inputs_sha256", "source"}
+    known = {"format", "version", "aabb", "scene_from_xr", "up", "inputs_sha256", "source", "unbounded"}
+    if not isinstance(meta.get("unbounded", False), bool):
+        raise ArtifactError(f"{path}: unbounded must be true or false, not {meta['unbounded']!r}")
     return Manifest(
         aabb=aabb,
         scene_from_xr=np.asarray(meta.get("scene_from_xr", np.eye(4).tolist()), dtype=np.float64),
         up=tuple(meta.get("up", (0, 1, 0))),
         inputs_sha256=meta.get("inputs_sha256", ""),
         source=meta.get("source", "given-poses"),
+        unbounded=meta.get("unbounded", False),
         extra={k: v for k, v in meta.items() if k not in known},
     )
 
@@ -261,6 +267,7 @@ def write_manifest(scene: Path, m: Manifest) -> None:
         "up": list(m.up),
         "inputs_sha256": m.inputs_sha256,
         "source": m.source,
+        "unbounded": m.unbounded,
         **m.extra,
     }
     atomic_write_text(Path(scene) / "scene.json", json.dumps(meta, indent=1))

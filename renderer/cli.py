@@ -69,7 +69,7 @@ def cmd_reconstruct(a) -> None:
         raise ArtifactError(f"{a.photos}: the photo set should carry its poses (transforms.json, a COLMAP "
                             "sparse/0 or LLFF poses_bounds.npy) and does not")
     opts = ReconstructOptions(max_side=a.max_side, force_sfm=a.force_sfm, mapper=a.mapper,
-                              camera_height=a.camera_height, stills=a.stills)
+                              camera_height=a.camera_height, stills=a.stills, unbounded=a.unbounded)
     m = reconstruct(Path(a.photos), Path(a.out), opts)
     print(f"scene artifact {a.out}: {m.extra.get('registered')} posed photos ({m.source}), "
           f"box {[[round(v, 3) for v in row] for row in m.aabb.tolist()]}")
@@ -432,6 +432,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--stills", type=bounded(int, 3, 1000), default=100, metavar="N",
                    help="from a video: the sharpest frame of each of N equal stretches (default 100)")
     s.add_argument("--require-poses", action="store_true", help="fail unless the photo set carries its poses")
+    extent = s.add_mutually_exclusive_group()
+    extent.add_argument("--unbounded", dest="unbounded", action="store_const", const=True, default=None,
+                        help="the photos see past the scene box (a room, a street): space past it is contracted "
+                        "(default: decided from the photos)")
+    extent.add_argument("--bounded", dest="unbounded", action="store_const", const=False,
+                        help="the scene is its box (an object, a closed room)")
     s.add_argument("--report", help=REPORT_HELP)
     s.set_defaults(run=cmd_reconstruct)
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import torch
 from torch import Tensor, nn
 
-from . import kernels
+from . import kernels, space
 
 
 def seed_compile_cache() -> None:
@@ -39,6 +39,7 @@ class FieldConfig:
     max_res: int = 1024  # finest grid resolution over the bounding box
     hidden: int = 64  # width of both MLPs
     geo_features: int = 15  # geometry features passed from density to colour MLP
+    contract: bool = False  # unbounded scene: all space beyond the box squeezed around it (space.py)
 
 
 class TruncExp(torch.autograd.Function):
@@ -139,7 +140,7 @@ class RadianceField(nn.Module):
         )
 
     def normalise(self, x: Tensor) -> Tensor:
-        return (x - self.aabb[0]) / (self.aabb[1] - self.aabb[0])
+        return space.to_unit(x, self.aabb, self.cfg.contract)
 
     def compile(self) -> RadianceField:
         """Run the MLP heads through torch.compile (measured on the 2-core CPU, interleaved A/B:
@@ -159,7 +160,7 @@ class RadianceField(nn.Module):
         return h[:, 0], rgb
 
     def _sigma(self, x: Tensor, log_density: Tensor) -> Tensor:
-        inside = ((x >= self.aabb[0]) & (x <= self.aabb[1])).all(-1)
+        inside = space.inside(x, self.aabb, self.cfg.contract)
         return TruncExp.apply(log_density.float() - 1.0) * inside  # -1: start nearly transparent
 
     def density(self, x: Tensor) -> Tensor:

@@ -1,4 +1,5 @@
-"""Occupancy grid over the scene box: where the field is known to be empty, no sample is taken.
+"""Occupancy grid over the scene box (or, unbounded, the contracted cube around it: space.py): where the
+field is known to be empty, no sample is taken.
 
 A density estimate per cell is kept as a decaying maximum of the field's density
 at a random point of the cell; a cell is occupied when one step through it would
@@ -10,11 +11,16 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from . import space
+
 
 class OccupancyGrid:
-    def __init__(self, aabb: Tensor, res: int = 64, threshold: float = 0.01, decay: float = 0.95):
+    def __init__(self, aabb: Tensor, res: int = 64, threshold: float = 0.01, decay: float = 0.95,
+                 contract: bool = False):
+        if contract and res % 4:
+            raise ValueError(f"a contracted occupancy grid needs a multiple of 4 cells per side, not {res}")
         self.aabb = torch.as_tensor(aabb, dtype=torch.float32).reshape(2, 3)
-        self.res, self.threshold, self.decay = res, threshold, decay
+        self.res, self.threshold, self.decay, self.contract = res, threshold, decay, contract
         self.density = torch.zeros(res**3)
         self.occupied = torch.ones(res**3, dtype=torch.bool)  # nothing is known empty before training
 
@@ -23,14 +29,13 @@ class OccupancyGrid:
         return self
 
     def cell_index(self, x: Tensor) -> Tensor:
-        u = (x - self.aabb[0]) / (self.aabb[1] - self.aabb[0])
+        u = space.to_unit(x, self.aabb, self.contract)
         c = (u * self.res).long().clamp(0, self.res - 1)
         return (c[:, 0] * self.res + c[:, 1]) * self.res + c[:, 2]
 
     def query(self, x: Tensor) -> Tensor:
-        """x [n, 3] -> occupied [n] (bool); outside the box counts as empty."""
-        inside = ((x >= self.aabb[0]) & (x <= self.aabb[1])).all(-1)
-        return self.occupied[self.cell_index(x)] & inside
+        """x [n, 3] -> occupied [n] (bool); outside the box counts as empty (nothing is, contracted)."""
+        return self.occupied[self.cell_index(x)] & space.inside(x, self.aabb, self.contract)
 
     @torch.no_grad()
     def update(self, density_fn, step_size: float, fraction: float = 1.0, generator=None,
@@ -45,19 +50,19 @@ class OccupancyGrid:
             cells = torch.unique(torch.cat([pick, self.occupied.nonzero()[:, 0]]))
         ijk = torch.stack([cells // (self.res * self.res), (cells // self.res) % self.res, cells % self.res], -1)
         u = (ijk + torch.rand(ijk.shape, device=dev, generator=generator)) / self.res
-        x = self.aabb[0] + u * (self.aabb[1] - self.aabb[0])
+        x = space.from_unit(u, self.aabb, self.contract)
         sigma = torch.cat([density_fn(x[i : i + chunk]).float() for i in range(0, len(x), chunk)])
         self.density[cells] = torch.maximum(self.density[cells] * self.decay, sigma)
         thr = min(self.threshold / step_size, self.density.mean().item())
         self.occupied = self.density > thr
 
     def state_dict(self) -> dict:
-        return {"res": self.res, "threshold": self.threshold, "decay": self.decay,
+        return {"res": self.res, "threshold": self.threshold, "decay": self.decay, "contract": self.contract,
                 "aabb": self.aabb.cpu(), "density": self.density.cpu(), "occupied": self.occupied.cpu()}
 
     @classmethod
     def from_state(cls, s: dict) -> OccupancyGrid:
-        g = cls(s["aabb"], s["res"], s["threshold"], s["decay"])
+        g = cls(s["aabb"], s["res"], s["threshold"], s["decay"], bool(s.get("contract", False)))
         g.density = s["density"].float()
         g.occupied = s["occupied"].bool()
         return g

@@ -4,7 +4,8 @@ SCENE/field.onnx  (x [n, 3] world, d [n, 3] unit) -> (sigma [n], rgb [n, 3]); th
                   hash encoding is exported from the plain-torch reference (Gather,
                   BitwiseXor, opset 18), so it needs no custom operator.
 SCENE/field.npz   what the numpy renderer needs besides the field: aabb, the
-                  occupancy grid, the render config.
+                  occupancy grid (and whether space past the box is contracted), the
+                  render config.
 """
 
 from __future__ import annotations
@@ -48,6 +49,6 @@ def export(scene: Path) -> Path:
         torch.onnx.export(graph, (x, d), str(out), input_names=["x", "d"], output_names=["sigma", "rgb"],
                           dynamic_axes={"x": {0: "n"}, "d": {0: "n"}, "sigma": {0: "n"}, "rgb": {0: "n"}},
                           opset_version=OPSET, dynamo=False)
-    np.savez(scene / "field.npz", aabb=field.aabb.numpy(), occupied=grid.occupied.numpy(),
+    np.savez(scene / "field.npz", aabb=field.aabb.numpy(), occupied=grid.occupied.numpy(), contract=grid.contract,
              render_config=json.dumps(dataclasses.asdict(rcfg)))
     return out

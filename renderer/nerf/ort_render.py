@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..camera import Intrinsics, Tile, ray_aabb, tile_rays
+from . import space
 
 
 class OrtField:
@@ -29,6 +30,8 @@ class OrtField:
         self.occupied = meta["occupied"]
         self.res = round(self.occupied.size ** (1 / 3))
         self.cfg = json.loads(str(meta["render_config"]))
+        self.contract = bool(meta["contract"]) if "contract" in meta else False  # exported before contraction
+        self.grow = space.grows(self.contract)
 
     def __call__(self, x: np.ndarray, d: np.ndarray):
         sigma, rgb = self.session.run(None, {"x": x.astype(np.float32), "d": d.astype(np.float32)})
@@ -36,12 +39,13 @@ class OrtField:
 
 
 def _march(f: OrtField, o, d, near, far, step, k0, quota):
-    """First `quota` occupied steps from k0 per ray -> ray index, t, next step (numpy)."""
-    n_steps = int(np.ceil(((far - near) / step).max())) + 1
+    """First `quota` occupied steps from k0 per ray -> ray index, step k, next step (numpy)."""
+    k_past = np.ceil(space.s_at((far - near).astype(np.float64), step, f.grow) - 0.5).astype(np.int64)
+    n_steps = int(max((k_past - k0).max(), 0)) + 1
     k = k0[:, None] + np.arange(n_steps)[None, :]
-    t = near[:, None] + (k + 0.5) * step
+    t = near[:, None] + space.tau_at(k + 0.5, step, f.grow).astype(np.float32)
     x = o[:, None, :] + d[:, None, :] * t[..., None]
-    u = (x - f.aabb[0]) / (f.aabb[1] - f.aabb[0])
+    u = space.to_unit(x, f.aabb, f.contract)
     c = np.clip((u * f.res).astype(np.int64), 0, f.res - 1)
     keep = (t < far[:, None]) & ((u >= 0) & (u <= 1)).all(-1)
     keep &= f.occupied[(c[..., 0] * f.res + c[..., 1]) * f.res + c[..., 2]]
@@ -50,7 +54,15 @@ def _march(f: OrtField, o, d, near, far, step, k0, quota):
     full = keep.sum(1) >= quota
     last = np.where(keep, np.arange(n_steps)[None, :], -1).max(1)
     k_next = np.where(full, k0 + last + 1, k0 + n_steps)
-    return ray, t[ray, col], k_next
+    return ray, k[ray, col], k_next
+
+
+def ray_bounds(f: OrtField, o, d):
+    """render.ray_bounds in numpy: through the box, or from the near plane to the far plane (contracted)."""
+    if not f.contract:
+        return ray_aabb(o, d, f.aabb, f.cfg["near"])
+    near = np.full(len(o), f.cfg["near"], np.float32)
+    return near, np.full_like(near, space.far_plane(f.aabb))
 
 
 def render_rays(f: OrtField, o, d, bg, chunk: int = 1 << 13):
@@ -60,18 +72,19 @@ def render_rays(f: OrtField, o, d, bg, chunk: int = 1 << 13):
     for s in range(0, len(o), chunk):
         oc, dc = o[s : s + chunk], d[s : s + chunk]
         n = len(oc)
-        near, far = ray_aabb(oc, dc, f.aabb, cfg["near"])
+        near, far = ray_bounds(f, oc, dc)
         trans, col, t_sum = np.ones(n, np.float32), np.zeros((n, 3), np.float32), np.zeros(n, np.float32)
         k0 = np.zeros(n, np.int64)
         alive = np.nonzero(far > near)[0]
         while alive.size:
-            ray, t, k_next = _march(f, oc[alive], dc[alive], near[alive], far[alive], step, k0[alive],
+            ray, k, k_next = _march(f, oc[alive], dc[alive], near[alive], far[alive], step, k0[alive],
                                     cfg["round_samples"])
             if ray.size:
                 ga = alive[ray]
+                t0 = np.maximum(near[ga] + space.tau_at(k.astype(np.float64), step, f.grow), near[ga])
+                t1 = np.minimum(near[ga] + space.tau_at(k + 1.0, step, f.grow), far[ga])
+                t = (near[ga] + space.tau_at(k + 0.5, step, f.grow)).astype(np.float32)
                 sigma, c = f(oc[ga] + dc[ga] * t[:, None], dc[ga])
-                t0 = np.maximum(t - step / 2, near[ga])
-                t1 = np.minimum(t + step / 2, far[ga])
                 tau = np.clip(sigma * (t1 - t0), 0, 30).astype(np.float64)
                 # exclusive cumsum of tau within each ray of this round
                 cs = np.cumsum(tau)
@@ -84,7 +97,7 @@ def render_rays(f: OrtField, o, d, bg, chunk: int = 1 << 13):
                 t_sum += np.bincount(ga, w * t, n)
                 trans *= np.exp(-np.bincount(ga, tau, n)).astype(np.float32)
             k0[alive] = k_next
-            t_next = near[alive] + (k_next + 0.5) * step
+            t_next = near[alive] + space.tau_at(k_next + 0.5, step, f.grow)
             alive = alive[(t_next < far[alive]) & (trans[alive] > cfg["min_transmittance"])]
         a = 1 - trans
         rgb.append(col + trans[:, None] * bg)

@@ -3,13 +3,14 @@ inference (marching in rounds so rays that are already opaque stop early)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
 from torch import Tensor
 
 from ..camera import Tile, ray_aabb, tile_rays
-from . import kernels
+from . import kernels, space
 from .field import RadianceField
 from .occupancy import OccupancyGrid
 from .volume import accumulate, distortion_loss, march, render_weight_from_density
@@ -22,6 +23,8 @@ class RenderConfig:
     min_transmittance: float = 1e-4  # inference: a ray this opaque is finished (early termination)
     near: float = 0.05  # no sample closer than this to the camera (scene units)
     chunk: int = 1 << 14  # inference: rays per batch (bounds memory)
+    train_early_stop: bool | None = None  # training: render only what light reaches (visible_samples); None:
+    # when space is contracted (an unbounded scene's rays are long and mostly behind some surface)
 
 
 @dataclass
@@ -31,10 +34,28 @@ class RayBundle:
     depth: Tensor  # [n] expected distance along the ray given a hit
     n_samples: int  # field evaluations spent
     distortion: Tensor | None = None  # [n] training only: mip-NeRF 360 distortion of the weights
+    marched: int = 0  # training: samples marched, of which n_samples were visible and rendered
 
 
 def step_size(aabb: Tensor, cfg: RenderConfig) -> float:
+    """The uniform step: the box diagonal over n_steps (an unbounded scene's steps grow from it)."""
     return float((aabb[1] - aabb[0]).norm()) / cfg.n_steps
+
+
+def ray_bounds(field: RadianceField, rays_o: Tensor, rays_d: Tensor, cfg: RenderConfig):
+    """near, far [n] of each ray: through the box, or (contracted) from the near plane to the far plane."""
+    if not field.cfg.contract:
+        return ray_aabb(rays_o, rays_d, field.aabb, cfg.near)
+    near = torch.full(rays_o.shape[:1], cfg.near, device=rays_o.device)
+    return near, torch.full_like(near, space.far_plane(field.aabb))
+
+
+def max_steps(field: RadianceField, cfg: RenderConfig) -> int:
+    """Steps from the near plane to the farthest a ray goes: the most samples one ray can take."""
+    if not field.cfg.contract:
+        return cfg.n_steps
+    far = space.far_plane(field.aabb)
+    return int(math.ceil(space.s_at(far, step_size(field.aabb, cfg), space.grows(True)))) + 1
 
 
 def render_train(field: RadianceField, grid: OccupancyGrid, rays_o: Tensor, rays_d: Tensor,
@@ -44,18 +65,33 @@ def render_train(field: RadianceField, grid: OccupancyGrid, rays_o: Tensor, rays
     the distortion of each ray's weights). look [n, hidden]: each ray's photo's appearance."""
     n = rays_o.shape[0]
     step = step_size(field.aabb, cfg)
-    near, far = ray_aabb(rays_o, rays_d, field.aabb, cfg.near)
+    near, far = ray_bounds(field, rays_o, rays_d, cfg)
     k0 = torch.zeros(n, dtype=torch.long, device=rays_o.device)
-    ray_idx, t0, t1, _ = march(rays_o, rays_d, near, far, step, grid.occupied, field.aabb, jitter, k0, cfg.n_steps)
+    ray_idx, t0, t1, _ = march(rays_o, rays_d, near, far, step, grid.occupied, field.aabb, jitter, k0,
+                               max_steps(field, cfg), field.cfg.contract)
+    marched = int(ray_idx.numel())
     t_mid = 0.5 * (t0 + t1)
     x = rays_o[ray_idx] + rays_d[ray_idx] * t_mid[:, None]
+    if field.cfg.contract if cfg.train_early_stop is None else cfg.train_early_stop:
+        ray_idx, t0, t1, t_mid, x = visible_samples(field, ray_idx, t0, t1, t_mid, x, cfg.min_transmittance)
     sigma, rgb = field(x, rays_d[ray_idx], None if look is None else look[ray_idx])
     w, _ = render_weight_from_density(t0, t1, sigma, ray_idx)
     opacity = accumulate(w, None, ray_idx, n)
     colour = accumulate(w, rgb, ray_idx, n) + (1 - opacity[:, None]) * bg
     depth = accumulate(w, t_mid[:, None], ray_idx, n)[:, 0] / opacity.clamp(min=1e-6)
     dist = distortion_loss(w, t_mid, t1 - t0, ray_idx, n) if distortion else None
-    return RayBundle(colour, opacity, depth, int(ray_idx.numel()), dist)
+    return RayBundle(colour, opacity, depth, int(ray_idx.numel()), dist, marched)
+
+
+@torch.no_grad()
+def visible_samples(field: RadianceField, ray_idx, t0, t1, t_mid, x, min_transmittance: float):
+    """The samples a ray's light reaches (transmittance above min_transmittance by the field as it is now),
+    found by a density-only pass without gradients (nerfacc's early stop in training): what lies behind a
+    surface costs a quarter of a full sample instead of one, and it gets no gradient either way."""
+    sigma = field.density(x)
+    _, trans = render_weight_from_density(t0, t1, sigma, ray_idx)
+    keep = (trans > min_transmittance).nonzero()[:, 0]
+    return ray_idx[keep], t0[keep], t1[keep], t_mid[keep], x[keep]
 
 
 @torch.no_grad()
@@ -67,7 +103,7 @@ def render_infer(field: RadianceField, grid: OccupancyGrid | None, rays_o: Tenso
     bg is one colour [1, 3] or one per ray [n, 3]. t_max [n] ends each ray there (an asset's
     surface): nothing behind it is sampled, and the ray's remaining transmittance shows bg.
     """
-    near, far = ray_aabb(rays_o, rays_d, field.aabb, cfg.near)
+    near, far = ray_bounds(field, rays_o, rays_d, cfg)
     if t_max is not None:
         far = torch.minimum(far, t_max)
     bg = bg.float().expand(rays_o.shape[0], 3)
@@ -80,23 +116,30 @@ def render_infer(field: RadianceField, grid: OccupancyGrid | None, rays_o: Tenso
                      torch.cat([o.depth for o in outs]), sum(o.n_samples for o in outs))
 
 
+def occupied_cells(grid: OccupancyGrid | None, field: RadianceField, dev) -> Tensor:
+    """The grid's cells, or without one a grid with every cell occupied (4^3: a contracted one needs 4 a side)."""
+    if grid is not None:
+        return grid.occupied
+    return torch.ones(4**3 if field.cfg.contract else 1, dtype=torch.bool, device=dev)
+
+
 def _render_fused(field, grid, rays_o, rays_d, near, far, cfg: RenderConfig, bg) -> RayBundle:
     step = step_size(field.aabb, cfg)
-    occupied = grid.occupied if grid is not None else torch.ones(1, dtype=torch.bool)
+    occupied = occupied_cells(grid, field, rays_o.device)
     layers = [m for m in (*field.density_mlp, *field.colour_mlp) if isinstance(m, torch.nn.Linear)]
     mlp = [t for m in layers for t in (m.weight.detach().t().contiguous(), m.bias.detach().contiguous())]
     g = field.grid
     rgb, opacity, depth, samples = kernels.cpu_ext().render_rays(
         rays_o.contiguous(), rays_d.contiguous(), near.contiguous(), far.contiguous(), occupied.contiguous(),
-        field.aabb, step, g.table.detach().contiguous(), g.res, g.dense, 2**g.cfg.log2_table, mlp,
-        torch.zeros(3), cfg.min_transmittance)
+        field.aabb, field.cfg.contract, step, space.grows(field.cfg.contract), g.table.detach().contiguous(),
+        g.res, g.dense, 2**g.cfg.log2_table, mlp, torch.zeros(3), cfg.min_transmittance)
     return RayBundle(rgb + (1 - opacity[:, None]) * bg, opacity, depth, int(samples.sum()))
 
 
 def _render_chunk(field, grid, rays_o, rays_d, near, far, cfg: RenderConfig, bg) -> RayBundle:
     n, dev = rays_o.shape[0], rays_o.device
     step = step_size(field.aabb, cfg)
-    occupied = grid.occupied if grid is not None else torch.ones(1, dtype=torch.bool, device=dev)
+    occupied = occupied_cells(grid, field, dev)
     offset = torch.full((n,), 0.5, device=dev)
     trans = torch.ones(n, device=dev)
     colour = torch.zeros(n, 3, device=dev)
@@ -107,7 +150,7 @@ def _render_chunk(field, grid, rays_o, rays_d, near, far, cfg: RenderConfig, bg)
     while alive.numel():
         o, d = rays_o[alive], rays_d[alive]
         ray_idx, t0, t1, k_next = march(o, d, near[alive], far[alive], step, occupied, field.aabb, offset[alive],
-                                        k0[alive], cfg.round_samples)
+                                        k0[alive], cfg.round_samples, field.cfg.contract)
         if ray_idx.numel():
             t_mid = 0.5 * (t0 + t1)
             sigma, rgb = field(o[ray_idx] + d[ray_idx] * t_mid[:, None], d[ray_idx])
@@ -120,7 +163,7 @@ def _render_chunk(field, grid, rays_o, rays_d, near, far, cfg: RenderConfig, bg)
             trans[alive] = t_in * (1 - accumulate(w, None, ray_idx, m)).clamp(min=0)
             n_samples += int(ray_idx.numel())
         k0[alive] = k_next
-        t_next = near[alive] + (k_next + 0.5) * step
+        t_next = near[alive] + space.tau_at(k_next + 0.5, step, space.grows(field.cfg.contract))
         alive = alive[(t_next < far[alive]) & (trans[alive] > cfg.min_transmittance)]
     opacity = 1 - trans
     depth = (t_sum / opacity.clamp(min=1e-6)).clamp(min=0)

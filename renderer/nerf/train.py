@@ -85,10 +85,11 @@ class Trainer:
         self.val_views = load_views(self.scene, "val", cfg.max_side, cfg.val_views).to(self.dev)
         self.val_rays = self._val_rays()
         aabb = torch.tensor(manifest.aabb, dtype=torch.float32)
-        self.field = RadianceField(aabb, cfg.field).to(self.dev)
+        field_cfg = dataclasses.replace(cfg.field, contract=manifest.unbounded)  # the scene says, not the trainer
+        self.field = RadianceField(aabb, field_cfg).to(self.dev)
         if cfg.compile:
             self.field.compile()
-        self.grid = OccupancyGrid(aabb, cfg.grid_res).to(self.dev)
+        self.grid = OccupancyGrid(aabb, cfg.grid_res, contract=manifest.unbounded).to(self.dev)
         self.look = Appearance(len(self.train_views), cfg.appearance, cfg.field.hidden).to(self.dev) \
             if cfg.appearance else None
         grid_params = [self.field.grid.table]
@@ -161,8 +162,9 @@ class Trainer:
         if out.n_samples:
             loss.backward()
             self.opt.step()
-        # Keep the samples per step near the target: more rays as empty space is skipped.
-        spr = max(out.n_samples / o.shape[0], 1.0)
+        # Keep the samples per step near the target: more rays as empty space is skipped. A sample found
+        # invisible by the density-only pass costs about a quarter of a rendered one.
+        spr = max((out.n_samples + 0.25 * max(out.marched - out.n_samples, 0)) / o.shape[0], 1.0)
         self.n_rays = int(min(max(cfg.target_samples / spr, 64), cfg.max_rays))
         self.step += 1
         mse = F.mse_loss(out.rgb.detach(), target).item()

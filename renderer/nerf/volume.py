@@ -10,7 +10,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from . import kernels
+from . import kernels, space
 
 TAU_MAX = 30.0  # optical depth of one sample beyond which alpha == 1 in fp32 anyway
 
@@ -48,37 +48,43 @@ def accumulate(weights: Tensor, values: Tensor | None, ray_idx: Tensor, n_rays: 
 
 
 def march(rays_o: Tensor, rays_d: Tensor, near: Tensor, far: Tensor, step: float, occupied: Tensor,
-          aabb: Tensor, offset: Tensor, k_start: Tensor, max_samples: int):
+          aabb: Tensor, offset: Tensor, k_start: Tensor, max_samples: int, contract: bool = False):
     """The first `max_samples` occupied steps of each ray from step k_start on.
 
-    Steps sit at t_k = near + (k + offset) * step; `occupied` is a bool grid [res^3]
-    over aabb (x-major). offset [n] in [0, 1): jitter in training, 0.5 otherwise.
-    Returns ray_idx [m], t_starts [m], t_ends [m] (sorted by ray) and k_next [n], the
-    step each ray resumes from (past `far` once it has left the box).
+    Steps sit at t_k = near + tau(k + offset), space.py's step rule (uniform steps of `step`, growing with
+    distance once space is contracted); `occupied` is a bool grid [res^3] over space.to_unit (x-major).
+    offset [n] in [0, 1): jitter in training, 0.5 otherwise. Returns ray_idx [m], t_starts [m], t_ends [m]
+    (sorted by ray; each sample stands for the interval half a step either side) and k_next [n], the step
+    each ray resumes from (past `far` once it has left the box).
     """
+    grow = space.grows(contract)
     if kernels.fused_available(rays_o):
-        ray_idx, t_mid, k_next = kernels.cpu_ext().march(
+        ray_idx, k, k_next = kernels.cpu_ext().march(
             rays_o.contiguous(), rays_d.contiguous(), near.contiguous(), far.contiguous(), occupied.contiguous(),
-            aabb, step, offset.float().contiguous(), k_start.contiguous(), max_samples)
+            aabb, contract, step, grow, offset.float().contiguous(), k_start.contiguous(), max_samples)
     else:
-        ray_idx, t_mid, k_next = march_reference(rays_o, rays_d, near, far, step, occupied, aabb, offset, k_start,
-                                                 max_samples)
-    t_starts = torch.maximum(t_mid - 0.5 * step, near[ray_idx])
-    t_ends = torch.minimum(t_mid + 0.5 * step, far[ray_idx])
+        ray_idx, k, k_next = march_reference(rays_o, rays_d, near, far, step, occupied, aabb, offset, k_start,
+                                             max_samples, contract)
+    s, n0, n1 = k + offset[ray_idx].double(), near[ray_idx], far[ray_idx]
+    t_starts = torch.maximum(n0 + space.tau_at(s - 0.5, step, grow).float(), n0)
+    t_ends = torch.minimum(n0 + space.tau_at(s + 0.5, step, grow).float(), n1)
     return ray_idx, t_starts, t_ends, k_next
 
 
-def march_reference(rays_o, rays_d, near, far, step, occupied, aabb, offset, k_start, max_samples):
+def march_reference(rays_o, rays_d, near, far, step, occupied, aabb, offset, k_start, max_samples,
+                    contract: bool = False):
     """Plain torch march (GPU path, and the kernel's specification): every step is a
     candidate, the occupied ones are kept, the first max_samples of each ray taken."""
     n, dev = rays_o.shape[0], rays_o.device
     res = round(occupied.numel() ** (1 / 3))
-    n_steps = int(((far - near) / step).max().ceil().item()) + 1 if n else 0
+    grow = space.grows(contract)
+    k_past = (space.s_at((far - near).double(), step, grow) - offset).ceil().long()  # first step at or past far
+    n_steps = int((k_past - k_start).max().clamp(min=0).item()) + 1 if n else 0
     k = k_start[:, None] + torch.arange(n_steps, device=dev)[None, :]  # [n, s]
-    t = near[:, None] + (k + offset[:, None]) * step
+    t = near[:, None] + space.tau_at(k + offset[:, None].double(), step, grow).float()
     valid = t < far[:, None]
     x = rays_o[:, None, :] + rays_d[:, None, :] * t[..., None]
-    u = (x - aabb[0]) / (aabb[1] - aabb[0])
+    u = space.to_unit(x, aabb, contract)
     c = (u * res).long().clamp(0, res - 1)
     inside = ((u >= 0) & (u <= 1)).all(-1)
     keep = valid & inside & occupied[(c[..., 0] * res + c[..., 1]) * res + c[..., 2]]
@@ -87,9 +93,8 @@ def march_reference(rays_o, rays_d, near, far, step, occupied, aabb, offset, k_s
     # Resume after the last sample taken when the ray hit its quota, else past the box.
     full = keep.sum(1) >= max_samples
     last = torch.where(keep, torch.arange(n_steps, device=dev)[None, :], -1).amax(1) if n_steps else k_start
-    k_past = ((far - near) / step - offset).ceil().long()  # first step at or beyond far
     k_next = torch.where(full, k_start + last + 1, torch.maximum(k_past, k_start))
-    return ray_idx, t[ray_idx, col].float(), k_next
+    return ray_idx, k[ray_idx, col], k_next
 
 
 def distortion_loss(weights: Tensor, t_mid: Tensor, dt: Tensor, ray_idx: Tensor, n_rays: int) -> Tensor:

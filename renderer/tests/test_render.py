@@ -14,13 +14,14 @@ AABB = torch.tensor([[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]])
 @pytest.mark.skipif(kernels.cpu_ext() is None, reason="fused CPU kernel did not build")
 @pytest.mark.parametrize("min_transmittance", [0.0, 1e-2])
 @pytest.mark.parametrize("with_grid", [True, False])
-def test_fused_render_equals_torch_render(monkeypatch, min_transmittance, with_grid):
+@pytest.mark.parametrize("contract", [False, True])
+def test_fused_render_equals_torch_render(monkeypatch, min_transmittance, with_grid, contract):
     torch.manual_seed(0)
-    field = RadianceField(AABB, FieldConfig(log2_table=12, levels=6, max_res=64))
+    field = RadianceField(AABB, FieldConfig(log2_table=12, levels=6, max_res=64, contract=contract))
     with torch.no_grad():
         field.grid.table.uniform_(-2, 2)
         field.density_mlp[-1].bias[0] = 2.0  # dense enough that rays terminate early
-    grid = OccupancyGrid(AABB, 16)
+    grid = OccupancyGrid(AABB, 16, contract=contract)
     grid.occupied = torch.rand(16**3) < 0.6
     o = torch.randn(300, 3) * 0.3 + torch.tensor([0.0, 0.0, -2.5])
     o[:20] = torch.tensor([0.1, 0.2, 0.3])  # inside the box
@@ -36,7 +37,10 @@ def test_fused_render_equals_torch_render(monkeypatch, min_transmittance, with_g
     torch.testing.assert_close(fused.rgb, ref.rgb, atol=tol, rtol=0)
     torch.testing.assert_close(fused.opacity, ref.opacity, atol=tol, rtol=0)
     hit = ref.opacity > 0.5
-    torch.testing.assert_close(fused.depth[hit], ref.depth[hit], atol=2e-2, rtol=0)
+    # Contracted, steps grow with distance: stopping a sample earlier moves depth in proportion to it.
+    torch.testing.assert_close(fused.depth[hit], ref.depth[hit], atol=2e-2, rtol=3e-2 if contract else 0)
+    if contract and min_transmittance == 0:
+        return  # an opaque ray goes on to the far plane until float32 says it is done: each rounds differently
     assert fused.n_samples <= ref.n_samples
     if min_transmittance == 0:
         assert fused.n_samples == ref.n_samples

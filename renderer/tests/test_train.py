@@ -12,7 +12,7 @@ from PIL import Image
 from instantxr.renderer.artifact import ArtifactError, read_manifest
 from instantxr.renderer.nerf import checkpoint
 from instantxr.renderer.nerf.data import load_views
-from instantxr.renderer.nerf.evaluate import evaluate
+from instantxr.renderer.nerf.evaluate import evaluate, evaluate_views
 from instantxr.renderer.nerf.render import render_view
 from instantxr.renderer.nerf.train import TrainConfig, Trainer
 
@@ -263,3 +263,23 @@ def test_training_saves_on_sigterm_and_the_same_command_resumes(example_scene, t
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0 and f"resuming an interrupted run at step {stopped}" in r.stderr, r.stderr
     assert json.loads((scene / "metrics.json").read_text())["steps"] == 400
+
+
+def test_an_unbounded_scene_learns_what_lies_past_its_box(example_scene, tmp_path):
+    """The room with its box shrunk to the middle third: its walls, floor and furniture stand past the box, as a
+    real capture's room or street does. Bounded, nothing past the box exists; contracted, it is learned. Same
+    box, same steps, same seed."""
+    import shutil
+
+    scores = {}
+    for unbounded in (False, True):
+        scene = tmp_path / f"room-{unbounded}"
+        shutil.copytree(example_scene, scene, ignore=shutil.ignore_patterns("model.pt", "metrics.json"))
+        meta = json.loads((scene / "scene.json").read_text())
+        meta.update(aabb=[[-1.0, 0.5, -0.8], [1.0, 2.5, 0.8]], unbounded=unbounded)
+        (scene / "scene.json").write_text(json.dumps(meta))
+        t = Trainer(scene, TrainConfig(max_steps=150, target_samples=1 << 13, val_every=1e9, seed=0))
+        t.run(on_progress=lambda s: None)
+        scores[unbounded] = evaluate_views(t.field, t.grid, t.cfg.render, load_views(scene, "test"))["psnr"]
+    print(f"room past a small box, 150 steps: bounded {scores[False]:.2f} dB, contracted {scores[True]:.2f} dB")
+    assert scores[True] > scores[False] + 2.0

@@ -7,13 +7,12 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from instantxr.renderer.camera import ray_aabb
-from instantxr.renderer.nerf import kernels
+from instantxr.renderer.nerf import kernels, space
 from instantxr.renderer.nerf.occupancy import OccupancyGrid
 from instantxr.renderer.nerf.render import RenderConfig, render_infer, render_train
 from instantxr.renderer.nerf.volume import (
     exclusive_cumsum_packed,
     march,
-    march_reference,
     render_weight_from_density,
 )
 
@@ -146,8 +145,9 @@ def test_inference_matches_training_render_without_termination():
 
 
 @pytest.mark.skipif(kernels.cpu_ext() is None, reason="fused CPU kernel did not build")
-@given(seed=st.integers(0, 10_000), res=st.sampled_from([1, 4, 16]), quota=st.sampled_from([1, 7, 1000]))
-def test_fused_march_equals_reference(seed, res, quota):
+@given(seed=st.integers(0, 10_000), res=st.sampled_from([4, 8, 16]), quota=st.sampled_from([1, 7, 1000]),
+       contract=st.booleans())
+def test_fused_march_equals_reference(seed, res, quota, contract):
     g = torch.Generator().manual_seed(seed)
     n = 64
     o = torch.rand(n, 3, generator=g) * 4 - 2
@@ -155,19 +155,30 @@ def test_fused_march_equals_reference(seed, res, quota):
     d = torch.nn.functional.normalize(torch.randn(n, 3, generator=g), dim=-1)
     d[:4] = torch.tensor([1.0, 0.0, 0.0])  # parallel to four faces
     near, far = ray_aabb(o, d, AABB)
+    if contract:  # all of space, out to 10 box diagonals
+        near, far = torch.full((n,), 0.05), torch.full((n,), 10 * float((AABB[1] - AABB[0]).norm()))
     occ = torch.rand(res**3, generator=g) < 0.4
     off = torch.rand(n, generator=g)
     k0 = torch.randint(0, 5, (n,), generator=g)
     step = 0.013
-    a = march(o, d, near, far, step, occ, AABB, off, k0, quota)
-    b = march_reference(o, d, near, far, step, occ, AABB, off, k0, quota)
-    torch.testing.assert_close(a[0], b[0])
-    torch.testing.assert_close(a[1], torch.maximum(b[1] - step / 2, near[b[0]]), atol=1e-5, rtol=0)
+    a = march(o, d, near, far, step, occ, AABB, off, k0, quota, contract)
+    with kernels.disabled():
+        b = march(o, d, near, far, step, occ, AABB, off, k0, quota, contract)
+    # Contracted, a step that lands within float32 rounding of a cell face or the far plane may go either way
+    # (the kernel computes its steps in float32, torch in float64): one ray in ten may differ by a sample.
+    na, nb = (torch.bincount(r[0], minlength=n) for r in (a, b))
+    same = na == nb
+    assert (~same).sum() <= (n // 10 if contract else 0) and ((na - nb).abs() <= 1).all()
+    in_a, in_b = same[a[0]], same[b[0]]
+    torch.testing.assert_close(a[0][in_a], b[0][in_b])
+    torch.testing.assert_close(a[1][in_a], b[1][in_b], atol=1e-4, rtol=1e-5)
+    torch.testing.assert_close(a[2][in_a], b[2][in_b], atol=1e-4, rtol=1e-5)
     # k_next agrees where a ray has more to march; past the box both are past `far`.
-    t_a, t_b = near + (a[3] + off) * step, near + (b[2] + off) * step
-    more = t_b < far
-    torch.testing.assert_close(a[3][more], b[2][more])
-    assert (t_a[~more] >= far[~more] - 1e-6).all()
+    grow = space.grows(contract)
+    t_a, t_b = (near + space.tau_at(k + off, step, grow) for k in (a[3], b[3]))
+    more = (t_b < far) & same
+    torch.testing.assert_close(a[3][more], b[3][more])
+    assert (t_a[~more] >= far[~more] * (1 - 1e-5)).all()
 
 
 @given(counts=st.lists(st.integers(1, 12), min_size=1, max_size=5), seed=st.integers(0, 1000))

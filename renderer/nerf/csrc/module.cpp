@@ -8,11 +8,12 @@ torch::Tensor hash_encode_forward(torch::Tensor x, torch::Tensor table, torch::T
 torch::Tensor hash_encode_backward(torch::Tensor grad_out, torch::Tensor x, torch::Tensor table,
                                    torch::Tensor res, torch::Tensor dense, int64_t table_size);
 std::vector<torch::Tensor> march(torch::Tensor rays_o, torch::Tensor rays_d, torch::Tensor near,
-                                 torch::Tensor far, torch::Tensor occupied, torch::Tensor aabb, double dt,
-                                 torch::Tensor offset, torch::Tensor k_start, int64_t max_samples);
+                                 torch::Tensor far, torch::Tensor occupied, torch::Tensor aabb, bool contract,
+                                 double dt, double grow_after, torch::Tensor offset, torch::Tensor k_start,
+                                 int64_t max_samples);
 std::vector<torch::Tensor> render_rays(torch::Tensor rays_o, torch::Tensor rays_d, torch::Tensor near,
-                                       torch::Tensor far, torch::Tensor occupied, torch::Tensor aabb, double dt,
-                                       torch::Tensor table, torch::Tensor res, torch::Tensor dense_levels,
+                                       torch::Tensor far, torch::Tensor occupied, torch::Tensor aabb,
+                                       bool contract, double dt, double grow_after, torch::Tensor table, torch::Tensor res, torch::Tensor dense_levels,
                                        int64_t table_size, std::vector<torch::Tensor> mlp, torch::Tensor bg,
                                        double min_transmittance);
 

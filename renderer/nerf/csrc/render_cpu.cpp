@@ -57,18 +57,16 @@ struct Field {
   const int64_t* res;
   const bool* dense;
   int64_t levels, features, table_size;
-  float lo[3], size[3];
+  ixr::Space space;
   Layer d0, d1, c0, c1, c2;  // density: d0 ReLU d1; colour: c0 ReLU c1 ReLU c2
 };
 
 // sigma and rgb at world point p seen along unit direction d.
 inline void eval_field(const Field& f, const float* p, const float* d, float& sigma, float* rgb) {
   float u[3];
-  bool inside = true;
-  for (int a = 0; a < 3; ++a) {
-    u[a] = (p[a] - f.lo[a]) / f.size[a];
-    inside &= (u[a] >= 0.0f && u[a] <= 1.0f);
-  }
+  f.space.unit(p, u);
+  bool inside = true;  // a contracted field has density everywhere, a bounded one in its box
+  for (int a = 0; a < 3; ++a) inside &= f.space.contract || (u[a] >= 0.0f && u[a] <= 1.0f);
   float enc[kMaxWidth], h[kMaxWidth], geo[kMaxWidth], h2[kMaxWidth];
   ixr::Corner cs[8];
   for (int64_t l = 0; l < f.levels; ++l) {
@@ -102,8 +100,8 @@ Layer layer(const torch::Tensor& wt, const torch::Tensor& b) {
 
 // -> (rgb [n, 3] over bg, opacity [n], depth [n] along the ray given a hit, samples [n])
 std::vector<torch::Tensor> render_rays(torch::Tensor rays_o, torch::Tensor rays_d, torch::Tensor near,
-                                       torch::Tensor far, torch::Tensor occupied, torch::Tensor aabb, double dt,
-                                       torch::Tensor table, torch::Tensor res, torch::Tensor dense_levels,
+                                       torch::Tensor far, torch::Tensor occupied, torch::Tensor aabb,
+                                       bool contract, double dt, double grow_after, torch::Tensor table, torch::Tensor res, torch::Tensor dense_levels,
                                        int64_t table_size, std::vector<torch::Tensor> mlp, torch::Tensor bg,
                                        double min_transmittance) {
   TORCH_CHECK(mlp.size() == 10, "mlp: weight^T and bias of 5 layers");
@@ -114,11 +112,12 @@ std::vector<torch::Tensor> render_rays(torch::Tensor rays_o, torch::Tensor rays_
   const int64_t gres = static_cast<int64_t>(std::llround(std::cbrt(static_cast<double>(occupied.numel()))));
   auto box = aabb.to(torch::kFloat32).contiguous();
   const float* b = box.data_ptr<float>();
-  const float lo[3] = {b[0], b[1], b[2]}, size[3] = {b[3] - b[0], b[4] - b[1], b[5] - b[2]};
+  const ixr::Space space{{b[0], b[1], b[2]}, {b[3] - b[0], b[4] - b[1], b[5] - b[2]}, contract};
   auto occ = occupied.contiguous();
-  ixr::Grid g{occ.data_ptr<bool>(), gres, {lo[0], lo[1], lo[2]}, {size[0], size[1], size[2]}};
+  TORCH_CHECK(!contract || gres % 4 == 0, "a contracted grid needs a multiple of 4 cells per side");
+  ixr::Grid g{occ.data_ptr<bool>(), gres, space, static_cast<float>(grow_after)};
   Field f{table.data_ptr<float>(), res.data_ptr<int64_t>(), dense_levels.data_ptr<bool>(), res.numel(),
-          table.size(1), table_size, {lo[0], lo[1], lo[2]}, {size[0], size[1], size[2]},
+          table.size(1), table_size, space,
           layer(mlp[0], mlp[1]), layer(mlp[2], mlp[3]), layer(mlp[4], mlp[5]), layer(mlp[6], mlp[7]),
           layer(mlp[8], mlp[9])};
   TORCH_CHECK(f.levels * f.features == f.d0.n_in && f.c0.n_in == f.d1.n_out - 1 + 16 && f.c2.n_out == 3,
@@ -139,6 +138,7 @@ std::vector<torch::Tensor> render_rays(torch::Tensor rays_o, torch::Tensor rays_
   float* dp = depth.data_ptr<float>();
   int64_t* sp = samples.data_ptr<int64_t>();
   const float step = static_cast<float>(dt), t_min = static_cast<float>(min_transmittance);
+  const float grow = static_cast<float>(grow_after);
 #pragma omp parallel for schedule(dynamic, 64)
   for (int64_t i = 0; i < n; ++i) {
     const float* oi = o + 3 * i;
@@ -146,8 +146,11 @@ std::vector<torch::Tensor> render_rays(torch::Tensor rays_o, torch::Tensor rays_
     const float ni = np_[i], fi = std::max(fp[i], ni);
     float trans = 1.0f, col[3] = {0, 0, 0}, t_sum = 0.0f;
     int64_t count = 0;
-    ixr::march_ray(g, oi, di, ni, fi, step, 0.5f, 0, INT64_MAX, [&](int64_t, float t) {
-      const float t0 = std::max(t - 0.5f * step, ni), t1 = std::min(t + 0.5f * step, fi);
+    ixr::march_ray(g, oi, di, ni, fi, step, 0.5f, 0, INT64_MAX, [&](int64_t k, float t) {
+      // Sample k + 1/2 stands for the interval between steps k and k + 1.
+      const float kf = static_cast<float>(k);
+      const float t0 = std::max(ni + ixr::tau_at(kf, step, grow), ni);
+      const float t1 = std::min(ni + ixr::tau_at(kf + 1.0f, step, grow), fi);
       float p[3] = {oi[0] + di[0] * t, oi[1] + di[1] * t, oi[2] + di[2] * t};
       float sigma, c[3];
       eval_field(f, p, di, sigma, c);
