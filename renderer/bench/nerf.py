@@ -26,21 +26,27 @@ from . import machine
 DATASETS = Path(__file__).resolve().parents[2].parent / "shared" / "datasets"
 
 
-def prepare(name: str, scenes: Path) -> Path | None:
-    """The scene artifact of a benchmark data set, or None when its data is absent."""
+REAL = {"fox": "fox", "sceaux": "sceaux_castle"}  # real photo sets: fox posed, sceaux through SfM
+
+
+def prepare(name: str, scenes: Path, max_side: int = 800) -> Path | None:
+    """The scene artifact of a benchmark data set, or None when its data is absent. A real set's name with
+    `-contracted` or `-bounded` after it forces its extent (reconstruct --unbounded / --bounded)."""
     out = scenes / name
-    if name.startswith("lego"):
+    base, _, extent = name.partition("-")
+    if base in REAL:
+        src = DATASETS / REAL[base]
+        if not src.exists():
+            print(f"{name}: skipped, {src} is absent", file=sys.stderr)
+            return None
+        unbounded = {"": None, "contracted": True, "bounded": False}[extent]
+        reconstruct(src, out, ReconstructOptions(max_side=max_side, unbounded=unbounded))
+    elif name.startswith("lego"):
         src = DATASETS / "lego_400"
         if not src.exists():
             print(f"{name}: skipped, {src} is absent", file=sys.stderr)
             return None
         reconstruct(src, out, ReconstructOptions(max_side=int(name[4:])))
-    elif name == "fox":  # a real phone capture with its own poses (instant-ngp's transforms.json)
-        src = DATASETS / "fox"
-        if not src.exists():
-            print(f"{name}: skipped, {src} is absent", file=sys.stderr)
-            return None
-        reconstruct(src, out)
     elif name == "example":
         from ..example import write_example
 
@@ -146,13 +152,14 @@ def main(argv=None) -> None:
     p.add_argument("--views", type=int, default=25, help="first N test views")
     p.add_argument("--march-steps", type=int, default=512)
     p.add_argument("--no-sweep", action="store_true", help="skip the render-time sweep (slow on large scenes)")
+    p.add_argument("--max-side", type=int, default=800, help="real sets: longest photo side in the artifact")
     a = p.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     minutes = [float(m) for m in a.minutes.split(",")]
     results = {"machine": machine.describe(), "minutes": minutes, "runs": []}
     for name in a.datasets.split(","):
-        scene = prepare(name, out / "scenes")
+        scene = prepare(name, out / "scenes", a.max_side)
         if scene is None:
             continue
         print(f"{name}: training {max(minutes):g} min", flush=True)
