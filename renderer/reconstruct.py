@@ -741,6 +741,15 @@ def video_stills(clip: Path, folder: Path, opts: ReconstructOptions) -> list[Pat
     return paths
 
 
+def options_json(opts: ReconstructOptions) -> str:
+    """The options as hashed with the inputs; `unbounded` left out when not given, as it was before it existed
+    (an artifact made then is not remade)."""
+    d = dict(opts.__dict__)
+    if d.get("unbounded") is None:
+        d.pop("unbounded", None)
+    return json.dumps(d, sort_keys=True)
+
+
 def reconstruct(photos: Path, out: Path, opts: ReconstructOptions | None = None) -> Manifest:
     """Make (or refresh) the scene artifact OUT from the photo set PHOTOS."""
     opts = opts or ReconstructOptions()
@@ -751,7 +760,7 @@ def reconstruct(photos: Path, out: Path, opts: ReconstructOptions | None = None)
         inputs += sorted(q for q in photos.rglob("*") if q.suffix.lower() in IMAGE_SUFFIXES)
     else:
         inputs = [photos] if video else list_photos(photos)
-    digest = sha256_files(inputs, extra=json.dumps(opts.__dict__, sort_keys=True))
+    digest = sha256_files(inputs, extra=options_json(opts))
     if (out / "scene.json").is_file():
         try:
             if read_manifest(out).inputs_sha256 == digest:

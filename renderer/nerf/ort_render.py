@@ -15,6 +15,8 @@ import numpy as np
 from ..camera import Intrinsics, Tile, ray_aabb, tile_rays
 from . import space
 
+WINDOW = 256  # steps marched per ray per round at most
+
 
 class OrtField:
     def __init__(self, scene: Path, providers: list[str] | None = None):
@@ -41,7 +43,9 @@ class OrtField:
 def _march(f: OrtField, o, d, near, far, step, k0, quota):
     """First `quota` occupied steps from k0 per ray -> ray index, step k, next step (numpy)."""
     k_past = np.ceil(space.s_at((far - near).astype(np.float64), step, f.grow) - 0.5).astype(np.int64)
-    n_steps = int(max((k_past - k0).max(), 0)) + 1
+    # A window of steps per round: a contracted ray has ~1300, and [rays, steps, 3] arrays of them all would
+    # take gigabytes per chunk. Rays that take no quota resume at the window's end.
+    n_steps = min(int(max((k_past - k0).max(), 0)) + 1, WINDOW)
     k = k0[:, None] + np.arange(n_steps)[None, :]
     t = near[:, None] + space.tau_at(k + 0.5, step, f.grow).astype(np.float32)
     x = o[:, None, :] + d[:, None, :] * t[..., None]

@@ -162,9 +162,10 @@ def _render_chunk(field, grid, rays_o, rays_d, near, far, cfg: RenderConfig, bg)
             # Transmittance after the round: what this round's samples let through.
             trans[alive] = t_in * (1 - accumulate(w, None, ray_idx, m)).clamp(min=0)
             n_samples += int(ray_idx.numel())
+        moved = k_next > k0[alive]  # a ray left where it was has no step before far (float32 says otherwise)
         k0[alive] = k_next
         t_next = near[alive] + space.tau_at(k_next + 0.5, step, space.grows(field.cfg.contract))
-        alive = alive[(t_next < far[alive]) & (trans[alive] > cfg.min_transmittance)]
+        alive = alive[(t_next < far[alive]) & (trans[alive] > cfg.min_transmittance) & moved]
     opacity = 1 - trans
     depth = (t_sum / opacity.clamp(min=1e-6)).clamp(min=0)
     depth = torch.minimum(torch.maximum(depth, near), torch.maximum(far, near))

@@ -277,4 +277,10 @@ class Trainer:
 
 def config_json(cfg: TrainConfig) -> str:
     d = dataclasses.asdict(cfg)
+    # Options added since models were first saved, left out at the values that mean what came before: a scene
+    # trained then is still "already trained" and its interrupted run still resumes. contract is the scene's
+    # (the trainer takes it from the manifest), never a training option.
+    d["field"].pop("contract", None)
+    if d["render"].get("train_early_stop") is None:
+        d["render"].pop("train_early_stop", None)
     return json.dumps({k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()})

@@ -73,3 +73,17 @@ def test_far_plane_is_reached_in_a_bounded_number_of_steps():
     steps = space.s_at(space.far_plane(AABB), dt, space.grows(True))
     assert 1000 < steps < 1500
     assert space.s_at(space.far_plane(AABB), dt, space.grows(False)) == pytest.approx(512 * 32)
+
+
+def test_options_added_for_contraction_leave_old_artifacts_and_models_current():
+    """A scene reconstructed and trained before `unbounded` existed is not remade or retrained: the options are
+    hashed as they were unless one is given."""
+    import json
+
+    from instantxr.renderer.nerf.train import TrainConfig, config_json
+    from instantxr.renderer.reconstruct import ReconstructOptions, options_json
+
+    assert "unbounded" not in json.loads(options_json(ReconstructOptions()))
+    assert json.loads(options_json(ReconstructOptions(unbounded=True)))["unbounded"] is True
+    cfg = json.loads(config_json(TrainConfig()))
+    assert "contract" not in cfg["field"] and "train_early_stop" not in cfg["render"]

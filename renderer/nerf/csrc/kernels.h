@@ -110,7 +110,7 @@ int64_t march_ray(const Grid& g, const float* o, const float* d, float near, flo
     bool inside = true, in_box = true;
     for (int a = 0; a < 3; ++a) {
       if (u[a] < 0.0f || u[a] > 1.0f) inside = false;
-      if (u[a] < 0.25f || u[a] > 0.75f) in_box = false;
+      if (u[a] < 0.25f || u[a] >= 0.75f) in_box = false;  // u = 0.75 is the shell's first cell
       cell[a] = std::min<int64_t>(std::max<int64_t>(static_cast<int64_t>(u[a] * g.res), 0), g.res - 1);
     }
     if (inside && g.occ[(cell[0] * g.res + cell[1]) * g.res + cell[2]]) {
