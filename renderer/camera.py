@@ -60,8 +60,9 @@ class Tile:
 # and the torch renderer): the functions below use only what both array libraries spell the same way.
 
 def _xp(a):
-    """The array library of `a`: numpy, or torch (imported only when a tensor is passed)."""
-    if isinstance(a, np.ndarray):
+    """The array library of `a`: numpy (arrays and plain numbers), or torch (imported only when a tensor is
+    passed)."""
+    if isinstance(a, (np.ndarray, np.generic, float, int)):
         return np
     import torch
 

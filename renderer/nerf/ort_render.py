@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..camera import Intrinsics, Tile, ray_aabb, tile_rays
+from ..camera import Intrinsics, Tile, tile_rays
 from . import space
 
 WINDOW = 256  # steps marched per ray per round at most
@@ -61,14 +61,6 @@ def _march(f: OrtField, o, d, near, far, step, k0, quota):
     return ray, k[ray, col], k_next
 
 
-def ray_bounds(f: OrtField, o, d):
-    """render.ray_bounds in numpy: through the box, or from the near plane to the far plane (contracted)."""
-    if not f.contract:
-        return ray_aabb(o, d, f.aabb, f.cfg["near"])
-    near = np.full(len(o), f.cfg["near"], np.float32)
-    return near, np.full_like(near, space.far_plane(f.aabb))
-
-
 def render_rays(f: OrtField, o, d, bg, chunk: int = 1 << 13):
     cfg = f.cfg
     step = float(np.linalg.norm(f.aabb[1] - f.aabb[0])) / cfg["n_steps"]
@@ -76,7 +68,7 @@ def render_rays(f: OrtField, o, d, bg, chunk: int = 1 << 13):
     for s in range(0, len(o), chunk):
         oc, dc = o[s : s + chunk], d[s : s + chunk]
         n = len(oc)
-        near, far = ray_bounds(f, oc, dc)
+        near, far = space.ray_bounds(oc, dc, f.aabb, cfg["near"], f.contract)
         trans, col, t_sum = np.ones(n, np.float32), np.zeros((n, 3), np.float32), np.zeros(n, np.float32)
         k0 = np.zeros(n, np.int64)
         alive = np.nonzero(far > near)[0]

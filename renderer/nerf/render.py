@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from ..camera import Tile, ray_aabb, tile_rays
+from ..camera import Tile, tile_rays
 from . import kernels, space
 from .field import RadianceField
 from .occupancy import OccupancyGrid
@@ -44,10 +44,7 @@ def step_size(aabb: Tensor, cfg: RenderConfig) -> float:
 
 def ray_bounds(field: RadianceField, rays_o: Tensor, rays_d: Tensor, cfg: RenderConfig):
     """near, far [n] of each ray: through the box, or (contracted) from the near plane to the far plane."""
-    if not field.cfg.contract:
-        return ray_aabb(rays_o, rays_d, field.aabb, cfg.near)
-    near = torch.full(rays_o.shape[:1], cfg.near, device=rays_o.device)
-    return near, torch.full_like(near, space.far_plane(field.aabb))
+    return space.ray_bounds(rays_o, rays_d, field.aabb, cfg.near, field.cfg.contract)
 
 
 def max_steps(field: RadianceField, cfg: RenderConfig) -> int:

@@ -25,17 +25,10 @@ import math
 
 import numpy as np
 
+from ..camera import _xp, ray_aabb
+
 FAR_DIAGONALS = 32.0  # an unbounded scene's far plane, in box diagonals (contracted radius 2 - 1/64)
 GROWTH_AFTER = 256  # S: uniform steps from the near plane before steps grow (1/256 per step, instant-ngp's cone)
-
-
-def _xp(a):
-    """numpy for arrays and plain numbers, torch for tensors (imported only when one is passed)."""
-    if isinstance(a, (np.ndarray, np.generic, float, int)):
-        return np
-    import torch
-
-    return torch
 
 
 def _box_coords(x, aabb):
@@ -99,6 +92,16 @@ def s_at(tau, dt: float, grow_after: float):
     knee = grow_after * dt
     t_far = xp.maximum(tau, xp.full_like(tau, knee)) if xp is np else tau.clamp(min=knee)
     return xp.where(tau <= knee, tau / dt, grow_after * (1 + xp.log(t_far / knee)))
+
+
+def ray_bounds(o, d, aabb, near: float, contract: bool):
+    """near, far [n] of each ray, numpy or torch: through the box, or (contract) from the near plane to the far
+    plane."""
+    if not contract:
+        return ray_aabb(o, d, aabb, near)
+    xp = _xp(o)
+    first = xp.full_like(o[..., 0], near)
+    return first, xp.full_like(first, far_plane(aabb))
 
 
 def far_plane(aabb) -> float:
