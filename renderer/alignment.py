@@ -30,6 +30,18 @@ def height_above(floor: Floor, x: np.ndarray) -> np.ndarray:
     return x @ floor.normal - floor.offset
 
 
+def rotation_to(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Rotation taking unit vector a to unit vector b."""
+    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
+    v, c = np.cross(a, b), float(np.dot(a, b))
+    if c < -1 + 1e-9:  # opposite: rotate pi about any axis perpendicular to a
+        axis = np.cross(a, [1, 0, 0] if abs(a[0]) < 0.9 else [0, 1, 0])
+        axis /= np.linalg.norm(axis)
+        return 2 * np.outer(axis, axis) - np.eye(3)
+    vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + vx + vx @ vx / (1 + c)
+
+
 def fit_plane(pts: np.ndarray) -> tuple[np.ndarray, float]:
     centre = pts.mean(0)
     normal = np.linalg.svd(pts - centre)[2][-1]
@@ -93,7 +105,8 @@ def align(points: np.ndarray, c2ws: np.ndarray, camera_height_m: float | None, l
     cams = c2ws[:, :3, 3]
     floor = find_floor(points, cams)
     if floor is None:
-        log("warning: no floor found under the cameras: the scene stays in SfM units (scene_from_xr = identity)")
+        log("warning: no floor found under the cameras: the scene keeps its own units and frame "
+            "(scene_from_xr = identity; `instantxr align --metres-per-unit` sets the scale by hand)")
         return np.eye(4), {}
     heights = height_above(floor, cams)
     told = camera_height_m is not None

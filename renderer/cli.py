@@ -69,7 +69,8 @@ def cmd_reconstruct(a) -> None:
         raise ArtifactError(f"{a.photos}: the photo set should carry its poses (transforms.json, a COLMAP "
                             "sparse/0 or LLFF poses_bounds.npy) and does not")
     opts = ReconstructOptions(max_side=a.max_side, force_sfm=a.force_sfm, mapper=a.mapper,
-                              camera_height=a.camera_height, stills=a.stills, unbounded=a.unbounded)
+                              camera_height=a.camera_height, stills=a.stills, unbounded=a.unbounded,
+                              matching=a.matching)
     m = reconstruct(Path(a.photos), Path(a.out), opts)
     print(f"scene artifact {a.out}: {m.extra.get('registered')} posed photos ({m.source}), "
           f"box {[[round(v, 3) for v in row] for row in m.aabb.tolist()]}")
@@ -425,10 +426,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--max-side", type=bounded(int, 16, 8192), default=800, help="longest image side kept (default 800)")
     s.add_argument("--force-sfm", action="store_true", help="run SfM even if the photos carry poses")
     s.add_argument("--camera-height", type=bounded(float, 0.05, 1000), default=None, metavar="M",
-                   help="metres above the floor the photos were taken from: the SfM scene's scale "
-                   "(default: 1.5, a handheld capture)")
+                   help="metres above the floor the photos were taken from: the scene's scale (SfM default: "
+                   "1.5, a handheld capture; given poses keep their own frame unless it is given)")
     s.add_argument("--mapper", choices=("auto", "incremental", "global"), default="auto",
                    help="auto (default): incremental, then global (GLOMAP) if photos were left out")
+    s.add_argument("--matching", choices=("auto", "exhaustive", "sequential", "retrieval"), default="auto",
+                   help="which photo pairs are matched; auto (default): every pair up to 150 photos, each photo "
+                   "with its look-alikes above (retrieval), a video's stills with their neighbours (sequential)")
     s.add_argument("--stills", type=bounded(int, 3, 1000), default=100, metavar="N",
                    help="from a video: the sharpest frame of each of N equal stretches (default 100)")
     s.add_argument("--require-poses", action="store_true", help="fail unless the photo set carries its poses")

@@ -26,6 +26,7 @@ import torch
 
 from .artifact import ArtifactError, read_manifest
 from .assets.gltf import AssetError, Model, load
+from .assets.placement import FILE as PLACEMENTS
 from .assets.placement import Placement, read_placements
 from .assets.raster import Draw, Rasteriser
 from .camera import Intrinsics, Tile, tile_rays
@@ -47,7 +48,49 @@ class HybridScene:
         self.assets: dict[str, tuple[Placement, Model]] = {}
         self.errors: dict[str, str] = {}  # assets that could not be loaded: the scene renders without them
         self._raster: Rasteriser | None = None  # created on the first frame that has an asset in view
+        self._stamps = self.stamps()
         for p in read_placements(self.scene) if placements is None else placements:
+            self.add(p)
+
+    # -- live changes --------------------------------------------------------------------------------
+    def stamps(self) -> dict[str, tuple | None]:
+        out = {}
+        for name in ("scene.json", PLACEMENTS):
+            try:
+                st = (self.scene / name).stat()
+                out[name] = (st.st_mtime_ns, st.st_size, st.st_ino)
+            except OSError:
+                out[name] = None
+        return out
+
+    def refresh(self) -> list[str]:
+        """Take up a scene.json or an asset list rewritten while the scene is shown (`instantxr align` or a
+        Scene's spec.alignment; `asset add/sync` or its assets): the new alignment and layout from the next
+        frame on, the field kept (new poses retrain it, and a retrained scene is a new session). A file that
+        cannot be read keeps what was shown, said once per change. -> the files taken up"""
+        now = self.stamps()
+        changed = [name for name in now if now[name] != self._stamps[name]]
+        self._stamps = now
+        taken = []
+        for name in changed:
+            try:
+                if name == "scene.json":
+                    self.manifest.scene_from_xr = read_manifest(self.scene).scene_from_xr
+                else:
+                    self.replace_assets(read_placements(self.scene))
+                taken.append(name)
+            except ArtifactError as e:
+                self.log(f"{self.scene / name} changed but cannot be used; the scene keeps what it had: {e}")
+        if taken:
+            self.log(f"{', '.join(taken)} changed: taken up")
+        return taken
+
+    def replace_assets(self, placements: list[Placement]) -> None:
+        """The assets exactly these: each loaded again (a model may be replaced under its old name), one that
+        fails to load keeps its previous model."""
+        for name in set(self.assets) - {p.name for p in placements}:
+            self.remove(name)
+        for p in placements:
             self.add(p)
 
     # -- assets --------------------------------------------------------------------------------------

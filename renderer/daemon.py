@@ -75,10 +75,13 @@ def start_view(scene: Path, field=None) -> dict:
 class SceneBackend:
     """Renders with the trained scene and its assets (HybridScene)."""
 
-    def __init__(self, scene: Path, device: str = "cpu"):
-        self.scene, self.device = scene, device
+    REFRESH_S = 1.0  # how often a frame looks whether scene.json or the asset list was rewritten
+
+    def __init__(self, scene: Path, device: str = "cpu", clock=time.monotonic):
+        self.scene, self.device, self.clock = scene, device, clock
         self.hybrid = None
         self.start = None  # told to the encoder on joining (the encoder has no scene); known once loaded
+        self.looked = 0.0
 
     def load(self) -> None:
         from .compose import HybridScene
@@ -91,6 +94,9 @@ class SceneBackend:
         from .camera import Intrinsics, Tile
 
         h = self.hybrid
+        if self.clock() - self.looked >= self.REFRESH_S:
+            self.looked = self.clock()
+            h.refresh()
         k = Intrinsics(*r.intrinsics, r.width, r.height)
         c2w = scene_pose(r.c2w, h.manifest.scene_from_xr)
         out = h.render(k, c2w, r.scene_time, Tile(*r.tile))

@@ -1,8 +1,8 @@
 """Photos (or a video's stills) -> posed photos: the scene artifact's poses, by SfM or from poses already given.
 
 A photo set with poses (transforms.json, or NeRF-synthetic transforms_{train,val,test}.json)
-skips SfM. Otherwise pycolmap runs SIFT extraction, matching (exhaustive, sequential for large
-sets), incremental mapping and, when that leaves photos out, global mapping (GLOMAP); the model
+skips SfM. Otherwise pycolmap runs SIFT extraction and matching (features.py), incremental mapping
+and, when that leaves photos out, global mapping (GLOMAP); the model
 registering more photos is kept, undistorted to pinhole (and kept in sparse/ for COLMAP), and the
 scene is normalised: rotated so the mean camera up is +y, centred, and boxed around the points.
 
@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from PIL import ExifTags, Image, ImageOps, UnidentifiedImageError
 
-from .alignment import align
+from .alignment import align, rotation_to
 from .artifact import (
     IMAGE_SUFFIXES,
     MAX_SIDE,
@@ -42,7 +42,9 @@ from .artifact import (
 )
 from .camera import Intrinsics, fitted_size
 from .clip import VIDEO_SUFFIXES, is_clip, write_stills
+from .features import extract, match, why_not_registered
 from .lens import Undistorter, distortion
+from .posed_points import place_on_floor, triangulate
 
 MIN_IMAGES = 3
 PAST_BOX = 0.01  # an SfM scene with more of its points far past its box than this is unbounded
@@ -60,6 +62,7 @@ class ReconstructOptions:
     camera_height: float | None = None  # metres above the floor the photos were taken from (SfM scale)
     stills: int = 100  # from a video: the sharpest frame of each of this many equal stretches
     unbounded: bool | None = None  # contract space past the box (nerf/space.py); None: decided from the photos
+    matching: str = "auto"  # exhaustive, sequential or retrieval; auto: by the set's size and kind (match())
 
 
 def log(msg: str) -> None:
@@ -207,18 +210,6 @@ def given_pose_files(folder: Path) -> list[tuple[Path, str | None]]:
 
 
 # -- normalisation ----------------------------------------------------------------
-def rotation_to(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Rotation taking unit vector a to unit vector b."""
-    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
-    v, c = np.cross(a, b), float(np.dot(a, b))
-    if c < -1 + 1e-9:  # opposite: rotate pi about any axis perpendicular to a
-        axis = np.cross(a, [1, 0, 0] if abs(a[0]) < 0.9 else [0, 1, 0])
-        axis /= np.linalg.norm(axis)
-        return 2 * np.outer(axis, axis) - np.eye(3)
-    vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-    return np.eye(3) + vx + vx @ vx / (1 + c)
-
-
 def focus_box(c2ws: np.ndarray, scale: float = 1.0) -> np.ndarray:
     """Box of an outside-in capture: around the point nearest all optical axes, `scale` times the object's."""
     o, d = c2ws[:, :3, 3], -c2ws[:, :3, 2]
@@ -513,51 +504,16 @@ def aabb_scale(meta: dict, where) -> float:
     return s
 
 
-EXHAUSTIVE_MAX = 150  # above this many photos, exhaustive matching (quadratic) gives way to sequential
-
-
-def extract(photos: list[Path], sizes: list[tuple[int, int]], raw: Path, db: Path, opts: ReconstructOptions):
-    """SIFT features of every photo, a few at a time so the user sees i/N; one camera per size and EXIF camera
-    (portrait and landscape photos of one phone are two cameras)."""
-    import pycolmap
-
-    reader = pycolmap.ImageReaderOptions()
-    reader.camera_model = "SIMPLE_RADIAL"  # focal from COLMAP's default guess, refined by mapping: never forced
-    extract = pycolmap.FeatureExtractionOptions()
-    extract.sift.max_num_features = opts.max_features
+def camera_groups(photos: list[Path], sizes: list[tuple[int, int]]) -> list[list[str]]:
+    """The photos' names, one list per camera: per size and EXIF camera (portrait and landscape photos of one
+    phone are two cameras)."""
     groups: dict[tuple, list[str]] = {}
     for p, size in zip(photos, sizes, strict=True):
         groups.setdefault(camera_key(p, size), []).append(p.name)
     if len(groups) > 1:
         each = [f"{w}x{h} {make} {model}".strip() + f": {len(v)}" for ((w, h), make, model, _), v in groups.items()]
         log(f"cameras: {len(groups)} ({'; '.join(each)} photos)")
-    chunk, done = max(8, len(photos) // 10), 0  # about ten progress lines (each call has a start-up cost)
-    for names in groups.values():
-        reader.existing_camera_id = -1  # the group's first chunk makes its camera, later chunks share it
-        for i in range(0, len(names), chunk):
-            pycolmap.extract_features(db, raw, image_names=names[i : i + chunk], reader_options=reader,
-                                      camera_mode=pycolmap.CameraMode.SINGLE, extraction_options=extract,
-                                      device=pycolmap.Device.auto)
-            if reader.existing_camera_id == -1:
-                with pycolmap.Database.open(db) as database:
-                    reader.existing_camera_id = database.read_image_with_name(names[0]).camera_id
-            done += len(names[i : i + chunk])
-            log(f"features: {done}/{len(photos)} photos")
-
-
-def match(db: Path, n: int, ordered: bool = False) -> None:
-    """Exhaustive for a small set; neighbours in name order for a large one or a video's stills (`ordered`)."""
-    import pycolmap
-
-    if n <= EXHAUSTIVE_MAX and not ordered:
-        log(f"matching: every pair of {n} photos ({n * (n - 1) // 2} pairs)")
-        pycolmap.match_exhaustive(db, device=pycolmap.Device.auto)
-    else:  # no vocabulary tree ships with pycolmap (and nothing is downloaded at run time): neighbours in order
-        pairing = pycolmap.SequentialPairingOptions()
-        pairing.overlap, pairing.quadratic_overlap = 20, True
-        why = "a video's stills" if ordered else f"above {EXHAUSTIVE_MAX} photos exhaustive matching is quadratic"
-        log(f"matching: {n} photos, each with its 20 neighbours in name order (sequential: {why})")
-        pycolmap.match_sequential(db, pairing_options=pairing, device=pycolmap.Device.auto)
+    return list(groups.values())
 
 
 def registered_names(rec) -> list[str]:
@@ -602,26 +558,6 @@ def map_photos(db: Path, raw: Path, work: Path, n: int, mapper: str = "auto"):
     return best, how
 
 
-def why_not_registered(db: Path, names: list[str]) -> list[str]:
-    """For each photo left out: its features and how many photos it was matched with (the usual reasons)."""
-    import pycolmap
-
-    database = pycolmap.Database.open(db)
-    try:
-        ids = {img.name: img.image_id for img in database.read_all_images()}
-        partners: dict[int, int] = {}
-        for pair_id, geometry in zip(*database.read_two_view_geometries(), strict=True):
-            if len(geometry.inlier_matches) < 15:  # below the mappers' min_num_matches: not a usable match
-                continue
-            a, b = pycolmap.pair_id_to_image_pair(pair_id)
-            partners[a] = partners.get(a, 0) + 1
-            partners[b] = partners.get(b, 0) + 1
-        return [f"{n} ({database.num_keypoints_for_image(ids[n])} features, matched with "
-                f"{partners.get(ids[n], 0)} photos)" for n in names if n in ids]
-    finally:
-        database.close()
-
-
 def check_focal(rec, photos: list[Path], sizes: list[tuple[int, int]]) -> None:
     """EXIF's focal length is only a check on what mapping found (forcing it made real sets diverge)."""
     by_name = {p.name: (p, size) for p, size in zip(photos, sizes, strict=True)}
@@ -652,8 +588,8 @@ def run_sfm(photos: list[Path], work: Path, opts: ReconstructOptions, ordered: b
     sizes = [resize_into(p, raw / p.name, opts.max_side) for p in photos]
     db = work / "database.db"
     t0 = time.perf_counter()
-    extract(photos, sizes, raw, db, opts)
-    match(db, len(photos), ordered)
+    extract(camera_groups(photos, sizes), raw, db, opts.max_features, log)
+    match(db, len(photos), ordered, opts.matching, log)
     log(f"features and matches: {time.perf_counter() - t0:.1f}s")
     names = [p.name for p in photos]
     rec, how = map_photos(db, raw, work, len(names), opts.mapper)
@@ -713,7 +649,8 @@ def posed_from_model(model: Path, photos: Path, work: Path, opts: ReconstructOpt
         f"mean reprojection error {errors:.3f} px")
     for d in ("raw", "undistorted", "global", "incremental", "model", "stills"):
         shutil.rmtree(work / d, ignore_errors=True)
-    (work / "database.db").unlink(missing_ok=True)
+    for f in ("database.db", "visual-index.bin"):
+        (work / f).unlink(missing_ok=True)
     outside = points_far_past(scene_points, aabb)
     unbounded = opts.unbounded if opts.unbounded is not None else outside > PAST_BOX
     log(f"{100 * outside:.1f}% of the points lie more than half the box past it: "
@@ -730,6 +667,25 @@ def points_far_past(points: np.ndarray, aabb: np.ndarray) -> float:
     return float(np.mean(np.abs((points - centre) / half).max(-1) > 2))
 
 
+def given_on_floor(m: Manifest, work: Path, opts: ReconstructOptions) -> None:
+    """Given poses put on their floor in metres when the camera height is told: points triangulated from
+    the poses say where the floor is. Otherwise the poses' frame is kept, as metres with y = 0 the floor: the
+    built-in room's is; a capture app's (ARKit, ARCore) is metric too."""
+    if opts.camera_height is None:
+        log("poses given: their frame is kept (units taken as metres, y = 0 as the floor); --camera-height M "
+            "puts them on the floor found under the cameras, scaled so the cameras stand M metres above it")
+        return
+    poses = read_transforms(work / "transforms.json")
+    rec = triangulate(poses, work / "images", work, opts.matching, opts.max_features, log)
+    xr, basis = place_on_floor(poses, rec, opts.camera_height, log)
+    (work / "sparse").mkdir()
+    rec.write(work / "sparse")  # in the poses' frame: opens in COLMAP
+    shutil.rmtree(work / "triangulated", ignore_errors=True)
+    m.scene_from_xr = xr
+    m.extra.update({"points3d": rec.num_points3D(), "world_from_sfm": np.eye(4).tolist(),
+                    "alignment_found": {"scene_from_xr": xr.tolist(), **basis}})
+
+
 IMPORTERS = {"transforms": import_poses, "colmap": import_colmap, "llff": import_llff}
 
 
@@ -741,12 +697,13 @@ def video_stills(clip: Path, folder: Path, opts: ReconstructOptions) -> list[Pat
     return paths
 
 
+ADDED_OPTIONS = {"unbounded": None, "matching": "auto"}  # options that came after artifacts were first made
+
+
 def options_json(opts: ReconstructOptions) -> str:
-    """The options as hashed with the inputs; `unbounded` left out when not given, as it was before it existed
-    (an artifact made then is not remade)."""
-    d = dict(opts.__dict__)
-    if d.get("unbounded") is None:
-        d.pop("unbounded", None)
+    """The options as hashed with the inputs; an option added later is left out at its default, as it was
+    before it existed (an artifact made then is not remade)."""
+    d = {k: v for k, v in opts.__dict__.items() if not (k in ADDED_OPTIONS and v == ADDED_OPTIONS[k])}
     return json.dumps(d, sort_keys=True)
 
 
@@ -773,6 +730,8 @@ def reconstruct(photos: Path, out: Path, opts: ReconstructOptions | None = None)
     try:
         if kind:
             manifest = IMPORTERS[kind](photos, work, opts)
+            if kind != "colmap":  # a COLMAP model has its points, and is put on its floor as SfM's are
+                given_on_floor(manifest, work, opts)
         elif video:
             manifest = run_sfm(video_stills(photos, work / "stills", opts), work, opts, ordered=True)
         else:

@@ -4,7 +4,8 @@ Each set goes through `instantxr reconstruct` (forced to SfM) as its own process
 and, given --before REV, once with that revision (a git worktree): photos registered, seconds, and where the
 set has known poses, camera-centre and rotation error after a similarity alignment (SfM has no scale).
 
-Sets: the built-in room (24 views, poses dropped), fox (its 50 photos without their transforms.json;
+Sets: the built-in room (24 views, poses dropped), the room from 200 views with its photos' names shuffled
+(room-200: above 150 photos, matched by retrieval), fox (its 50 photos without their transforms.json;
 ../shared/datasets), sceaux_castle (11 photos, no known poses), and mixed sets made from each (photos resized,
 turned by EXIF orientation, turned for real, cropped: several cameras in one set).
 Writes bench-out/sfm/results.json and sfm.png.
@@ -25,7 +26,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from ..artifact import IMAGE_SUFFIXES, read_transforms
+from ..artifact import IMAGE_SUFFIXES, Frame, Poses, read_transforms, write_transforms
 from ..example import write_example
 from . import machine
 from .align import camera_centre_errors
@@ -36,6 +37,24 @@ def room(folder: Path) -> dict:
     write_example(folder / "given", n_views=24, width=320, height=240)
     shutil.copytree(folder / "given" / "images", folder / "photos")
     return {"photos": folder / "photos", "truth": folder / "given" / "transforms.json"}
+
+
+def room_shuffled(folder: Path, n: int = 200) -> dict:
+    """The room from n views, its photos renamed in a random order (name order says nothing of which photos
+    overlap): more than exhaustive matching is given (150), so retrieval's pairs are what registers it."""
+    write_example(folder / "given", n_views=n, width=320, height=240, seed=1)
+    poses = read_transforms(folder / "given" / "transforms.json")
+    order = np.random.default_rng(0).permutation(len(poses.frames))
+    (folder / "photos").mkdir()
+    frames = []
+    for i, f in zip(order, poses.frames, strict=True):
+        name = f"{i:04d}.png"
+        shutil.copy(folder / "given" / f.file_path, folder / "photos" / name)
+        frames.append(Frame(f"images/{name}", f.c2w))
+    truth = folder / "truth" / "transforms.json"
+    truth.parent.mkdir()
+    write_transforms(truth, Poses(poses.intrinsics, frames))
+    return {"photos": folder / "photos", "truth": truth}
 
 
 def fox(folder: Path) -> dict:
@@ -82,7 +101,8 @@ def mixed_sceaux(folder: Path) -> dict:
     return mixed(folder, DATASETS / "sceaux_castle" / "images", 11)
 
 
-SETS = {"room": room, "fox": fox, "sceaux": sceaux, "mixed-fox": mixed_fox, "mixed-sceaux": mixed_sceaux}
+SETS = {"room": room, "room-200": room_shuffled, "fox": fox, "sceaux": sceaux, "mixed-fox": mixed_fox,
+        "mixed-sceaux": mixed_sceaux}
 
 
 def package_root(rev: str | None, tmp: Path) -> Path:
@@ -99,11 +119,13 @@ def package_root(rev: str | None, tmp: Path) -> Path:
     return root.parent
 
 
-def run(root: Path, photos: Path, out: Path, max_side: int) -> dict:
+def run(root: Path, photos: Path, out: Path, max_side: int, matching: str) -> dict:
     env = {**os.environ, "PYTHONPATH": str(root)}
     t0 = time.perf_counter()
+    how = [] if matching == "auto" else ["--matching", matching]
     r = subprocess.run([sys.executable, "-m", "instantxr.renderer.cli", "reconstruct", str(photos), str(out),
-                        "--force-sfm", "--max-side", str(max_side)], capture_output=True, text=True, env=env, cwd=root)
+                        "--force-sfm", "--max-side", str(max_side), *how], capture_output=True, text=True, env=env,
+                       cwd=root)
     seconds = time.perf_counter() - t0
     if r.returncode != 0:
         return {"ok": False, "seconds": seconds, "error": (r.stderr or r.stdout).strip().splitlines()[-1:]}
@@ -150,6 +172,8 @@ def main(argv=None) -> None:
     p.add_argument("--sets", default=",".join(SETS))
     p.add_argument("--before", default=None, help="also run this git revision (e.g. HEAD~3) on each set")
     p.add_argument("--max-side", type=int, default=800)
+    p.add_argument("--matching", default="auto", help="comma list: each set runs with each (auto, exhaustive, "
+                   "sequential, retrieval); --before runs auto only (older code knows no --matching)")
     a = p.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -166,9 +190,12 @@ def main(argv=None) -> None:
                     continue
                 s = SETS[name](tmp / name)
                 n = sum(1 for q in s["photos"].iterdir() if q.suffix.lower() in IMAGE_SUFFIXES)
-                for code, root in codes.items():  # side by side, one after the other (2 cores: never at once)
+                hows = a.matching.split(",")
+                runs = [(c, r, m) for c, r in codes.items() for m in (hows if c == "now" else ["auto"])]
+                for code, root, how in runs:  # side by side, one after the other (2 cores: never at once)
                     scene = tmp / name / f"scene-{len(results)}"
-                    r = {"set": name, "code": code, "n": n, **run(root, s["photos"], scene, a.max_side)}
+                    r = {"set": name, "code": code if how == "auto" else f"{code}, {how}", "n": n,
+                         **run(root, s["photos"], scene, a.max_side, how)}
                     r["pose_error"] = pose_error(scene, s["truth"]) if r["ok"] else None
                     print(json.dumps({k: v for k, v in r.items() if k != "log"}), flush=True)
                     results.append(r)

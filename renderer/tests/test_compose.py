@@ -138,3 +138,49 @@ def test_cli_asset_add_and_render(trained_scene, cube_file, tmp_path):
         assert r.returncode == 0 and "GL pass on" in r.stdout, r.stderr
     a, b = (np.asarray(Image.open(tmp_path / m / "rgb.png")) for m in ("transmittance", "depth-test"))
     assert a.shape == b.shape and (a != b).any()
+
+
+def test_a_rewritten_alignment_and_asset_list_reach_a_running_renderer(trained_scene, cube_file, tmp_path):
+    """`instantxr align` (a Scene's spec.alignment) and `asset add` rewrite scene.json and assets.json while a
+    session renders: the renderer takes them up within its refresh period (an injected clock), and its frame
+    is then a fresh renderer's; a scene.json that cannot be read keeps what was shown. Before, a session
+    showed the old alignment and layout until its renderers restarted."""
+    from instantxr.encoder import protocol as p
+    from instantxr.renderer.daemon import SceneBackend
+
+    scene = tmp_path / "scene"
+    shutil.copytree(trained_scene, scene)
+    now = [0.0]
+    backend = SceneBackend(scene, clock=lambda: now[0])
+    backend.load()
+    logged = []
+    backend.hybrid.log = logged.append
+    k = read_transforms(scene / "transforms.json").intrinsics
+    req = p.FrameRequest(index=1, eye=0, tile=(0, 0, k.w, k.h), width=k.w, height=k.h,
+                         intrinsics=(k.fl_x, k.fl_y, k.cx, k.cy), c2w=look_at((0.3, 1.5, 1.8), (0.0, 0.8, 0.0)),
+                         scene_time=0.0, budget_ms=100.0, pose_seq=1)
+
+    def fresh():
+        b = SceneBackend(scene)
+        b.load()
+        return b.render(req)[0]
+
+    now[0] = 5.0
+    before = backend.render(req)[0]
+    cli = [sys.executable, "-m", "instantxr.renderer.cli"]
+    subprocess.run([*cli, "align", str(scene), "--translation", "0.4", "0", "0", "--yaw", "20"], check=True)
+    subprocess.run([*cli, "asset", "add", str(scene), str(cube_file), "--translation", "0.3", "0.74", "0",
+                    "--scale", "0.5"], check=True, capture_output=True)
+    now[0] = 5.5  # within the refresh period: not looked at yet
+    assert backend.render(req)[0] == before
+    now[0] = 6.0
+    after = backend.render(req)[0]
+    assert after != before and after == fresh()
+    assert set(backend.hybrid.assets) == {"cube"} and any("taken up" in line for line in logged)
+
+    shown = backend.hybrid.manifest.scene_from_xr.copy()
+    (scene / "scene.json").write_text("{ not json")
+    now[0] = 7.0
+    assert backend.render(req)[0] == after
+    np.testing.assert_array_equal(backend.hybrid.manifest.scene_from_xr, shown)
+    assert "cannot be used" in logged[-1]

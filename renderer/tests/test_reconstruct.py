@@ -1,6 +1,7 @@
 """Photos -> poses: given poses are imported, SfM recovers the built-in room, bad photo sets fail clearly."""
 
 import json
+import re
 import shutil
 
 import numpy as np
@@ -108,6 +109,67 @@ def test_the_global_mapper_alone_recovers_the_room(tmp_path):
     names = sorted(est)
     err = camera_centre_errors(np.stack([est[n].c2w for n in names]), np.stack([gt[n].c2w for n in names]))
     assert err["max_relative"] < 0.01 and err["max_rotation_deg"] < 1.0
+
+
+@pytest.mark.slow
+def test_retrieval_matching_registers_a_set_whose_names_say_nothing(tmp_path, capsys, monkeypatch):
+    """Each photo matched only with the 8 that look most like it, found through visual words learned from the
+    set's own features (above 150 photos this is the default): the room under shuffled names registers whole
+    and within 1%, from fewer pairs than exhaustive matching's 276."""
+    from instantxr.renderer import features
+    from instantxr.renderer.bench.sfm import room_shuffled
+
+    monkeypatch.setattr(features, "RETRIEVED", 8)
+    made = room_shuffled(tmp_path, n=24)
+    photos, truth = made["photos"], by_name(read_transforms(made["truth"]))
+    m = reconstruct(photos, tmp_path / "out", ReconstructOptions(matching="retrieval"))
+    out = capsys.readouterr().out
+    assert "the 8 that look most like it (retrieval)" in out and "visual words" in out
+    pairs = int(re.search(r"matching: (\d+) pairs matched", out).group(1))
+    assert pairs <= 24 * 8 < 24 * 23 // 2
+    assert m.extra["registered"] == 24
+    est = by_name(read_transforms(tmp_path / "out" / "transforms.json"))
+    names = sorted(est)
+    err = camera_centre_errors(np.stack([est[n].c2w for n in names]), np.stack([truth[n].c2w for n in names]))
+    assert err["max_relative"] < 0.01 and err["max_rotation_deg"] < 1.0
+
+
+@pytest.mark.slow
+def test_given_poses_in_a_frame_of_their_own_are_put_on_the_floor_in_metres(tmp_path, capsys):
+    """The room's poses as instant-ngp or NeRF would give them: z up, scaled by 0.37, moved. Told the camera
+    height, reconstruct triangulates points from the poses, finds the floor and the scale: in the headset's
+    world the cameras stand at their true heights within 3 cm and their distances are metres within 3 cm.
+    Told nothing, the poses' own frame is kept and the log says how to change that."""
+    from instantxr.renderer.example import write_example
+
+    photos = tmp_path / "photos"
+    write_example(photos, n_views=24, width=320, height=240)
+    meta = json.loads((photos / "transforms.json").read_text())
+    gt = {f["file_path"]: np.array(f["transform_matrix"]) for f in meta["frames"]}
+    foreign = np.diag([0.37, 0.37, 0.37, 1.0]) @ np.array(  # y up -> z up, then scaled and moved
+        [[1, 0, 0, 0.4], [0, 0, -1, -1.1], [0, 1, 0, 2.0], [0, 0, 0, 1]], dtype=float)
+    for f in meta["frames"]:
+        c2w = foreign @ gt[f["file_path"]]
+        c2w[:3, :3] /= 0.37  # a rotation again: the scale goes into the positions only
+        f["transform_matrix"] = c2w.tolist()
+    (photos / "transforms.json").write_text(json.dumps(meta))
+
+    m = reconstruct(photos, tmp_path / "kept")
+    assert "their frame is kept" in capsys.readouterr().out
+    np.testing.assert_allclose(m.scene_from_xr, np.eye(4))
+
+    heights = [c[1, 3] for c in gt.values()]
+    m = reconstruct(photos, tmp_path / "out", ReconstructOptions(camera_height=float(np.median(heights))))
+    out = capsys.readouterr().out
+    assert "triangulated from the given poses" in out and "floor:" in out
+    assert (tmp_path / "out" / "sparse" / "points3D.bin").is_file()  # the points, for COLMAP
+    est = read_transforms(tmp_path / "out" / "transforms.json")
+    xr_from_scene = np.linalg.inv(m.scene_from_xr)
+    est_xr = np.stack([xr_from_scene[:3, :3] @ f.c2w[:3, 3] + xr_from_scene[:3, 3] for f in est.frames])
+    true = np.stack([gt[f.file_path][:3, 3] for f in est.frames])
+    assert np.abs(est_xr[:, 1] - true[:, 1]).max() < 0.03, "the floor is at y = 0 within 3 cm"
+    d_est, d_gt = (np.linalg.norm(a[:, None] - a[None], axis=-1) for a in (est_xr, true))
+    assert np.abs(d_est - d_gt).max() < 0.03, "distances are in metres"
 
 
 @pytest.mark.slow
