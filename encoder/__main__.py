@@ -51,7 +51,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--overlay", action="store_true", help="debug overlay: index, pose and render ms in each frame")
     s.add_argument("--cert", help="TLS certificate (WebXR needs a secure context beyond localhost)")
     s.add_argument("--key", help="TLS private key")
+    s.add_argument("--local-port", type=positive(int, 65535),
+                   help="also serve plain HTTP on 127.0.0.1:PORT (renderers on this machine, beside TLS)")
     s.add_argument("--start", metavar="X,Y,Z,YAW,PITCH", help="where a desktop viewer starts (XR metres, radians)")
+    s.add_argument("--renderers-expected", type=int, choices=range(0, 1025), metavar="0..1024", default=0,
+                   help="how many renderers the session is meant to have: the page says 'N of M joined'")
     return s
 
 
@@ -68,14 +72,14 @@ def config(a):
     except ValueError as e:
         raise SystemExit(f"encoder: {e}") from None
     return SessionConfig(token, rtoken, a.eye_width, a.fps, a.mode, a.deadline_frames, a.preset, a.crf,
-                         not a.mono, a.overlay, start)
+                         not a.mono, a.overlay, start, renderers_expected=a.renderers_expected)
 
 
 async def run(a, cfg, stop: asyncio.Event) -> None:
     from .server import serve, session_url
 
     try:
-        runner = await serve(cfg, a.host, a.port, stop, a.cert, a.key)
+        runner = await serve(cfg, a.host, a.port, stop, a.cert, a.key, a.local_port)
     except (OSError, ssl.SSLError) as e:  # a port in use, a bad address, an unreadable certificate
         raise SystemExit(f"encoder: cannot serve on {a.host}:{a.port}: {e.strerror or e}") from None
     print(f"encoder: serving {session_url(a.host, a.port, bool(a.cert))} (the page needs ?token=)",

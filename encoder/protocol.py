@@ -31,7 +31,9 @@ Encoder to client: JSON {"type": "config", "codec": str, "width", "height", "lay
 "eyes": n, "projections": [[16], ...] (each eye's projection the stream is rendered with),
 "start": {"position": [3], "yaw", "pitch"} (optional: where a desktop viewer begins, XR metres)},
 {"type": "error", "code": str, "message": str} (codes: bad-message, bad-token, hello-first,
-session-ended), and, after each video packet to a client that asked for stats,
+session-ended), {"type": "renderers", "joined": n, "expected": m or null} (after the config, and whenever a
+renderer joins or leaves: what a page says while it waits), and, after each video packet to a client that
+asked for stats,
 {"type": "timing", "index", "pose_seq", "arrival": epoch ms the pose reached the encoder,
 "queue_ms" (arrival to request), "render_ms" (request to answer), "renderer_ms" (the renderer's own
 time), "reorder_ms", "encode_ms", "sent": epoch ms}. The client clock `t` is the client's choice;
@@ -393,6 +395,10 @@ def config_message(codec: str, width: int, height: int, projections: list, start
 def timing_message(index: int, pose_seq: int, **stages: float) -> str:
     return json.dumps({"type": "timing", "index": index, "pose_seq": pose_seq,
                        **{k: round(v, 3) for k, v in stages.items()}})
+
+
+def renderers_message(joined: int, expected: int | None) -> str:
+    return json.dumps({"type": "renderers", "joined": joined, "expected": expected or None})
 
 
 def error_message(code: str, message: str) -> str:

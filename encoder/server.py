@@ -66,6 +66,7 @@ class SessionConfig:
     queued_frames: int = 6  # video packets waiting for one viewer before its frames are dropped (~0.2 s)
     send_timeout: float = 10.0  # one write stuck this long: the peer's transport is dead, abort it
     first_frame_s: float = 20.0  # how long a frame may take before any has come back (a cold renderer)
+    renderers_expected: int = 0  # how many renderers the session is meant to have, for the page (0: not known)
 
 
 def token_ok(given: str | None, expected: str) -> bool:
@@ -101,12 +102,14 @@ class Viewer:
         self.bucket = TokenBucket(cfg.message_hz, cfg.message_hz / 4)
         self.decoded = 0  # messages decoded (what the rate limit let through)
         self.pending: str | bytes | None = None  # its newest message over the rate limit, handled later
+        self.renderers_told: str | None = None  # the renderers message it has; a newer one waits for room
 
 
 class Session:
     def __init__(self, cfg: SessionConfig, clock=time.monotonic):
         self.cfg, self.clock = cfg, clock
         self.viewers: dict[object, Viewer] = {}  # socket -> viewer (said hello with the right token)
+        self.viewers_joined = 0  # ever: `up` tells joins from it, however brief
         self.waiting = 0  # sockets not yet past hello
         self.renderers: dict[str, Outbox] = {}
         self.scheduler: Scheduler | None = None
@@ -194,9 +197,24 @@ class Session:
             if len(self.viewers) >= self.cfg.max_viewers:
                 return None
             v = self.viewers[ws] = Viewer(ws, outbox, self.cfg)
+            self.viewers_joined += 1
         v.stats = hello.stats
         self.send_control(v, self.on_hello(hello, sole=set(self.viewers) <= {ws}))
+        v.renderers_told = None
+        self.tell_renderers(v)
         return v
+
+    def tell_renderers(self, v: Viewer) -> None:
+        """How many renderers have joined, when it changed. Unlike a config it may wait: a viewer with no room
+        for it now gets the newest count with its next packet (a renderer joining and leaving in a loop
+        never cuts a slow viewer off)."""
+        text = p.renderers_message(len(self.renderers), self.cfg.renderers_expected)
+        if text != v.renderers_told and v.outbox.offer(text):
+            v.renderers_told = text
+
+    def announce_renderers(self) -> None:
+        for v in list(self.viewers.values()):
+            self.tell_renderers(v)
 
     def leave(self, ws) -> None:
         self.viewers.pop(ws, None)
@@ -253,6 +271,7 @@ class Session:
             v.outbox.kill()
 
     def _deliver(self, v: Viewer, packet: bytes, key: bool, timing: str) -> None:
+        self.tell_renderers(v)
         if v.needs_key and not key:
             v.dropped += 1
             return
@@ -284,6 +303,7 @@ class Session:
         self.renderers[rid] = outbox
         if self.scheduler is not None:
             self.scheduler.add_renderer(rid)
+        self.announce_renderers()
         return rid
 
     def remove_renderer(self, rid: str) -> None:
@@ -291,6 +311,7 @@ class Session:
         if self.scheduler is not None:
             for i in self.scheduler.remove_renderer(rid):
                 self.reorder.cancel(i)
+        self.announce_renderers()
 
     def on_response(self, rid: str, data: bytes) -> None:
         r = p.decode_response(data)
@@ -397,6 +418,7 @@ class Session:
                                                 "eye_positions": [e[:3, 3].round(5).tolist() for e in self.pose.eyes]}
         return {
             **self.health(),
+            "viewers_joined": self.viewers_joined,
             "poses_received": self.poses_received,
             "pose_hz": round((len(poses) - 1) / (poses[-1] - poses[0]), 1) if len(poses) > 2 else 0.0,
             "last_pose": last,
@@ -579,7 +601,9 @@ def make_app(cfg: SessionConfig) -> web.Application:
 
 
 async def serve(cfg: SessionConfig, host: str, port: int, stop: asyncio.Event, cert: str | None = None,
-                key: str | None = None) -> web.AppRunner:
+                key: str | None = None, local_port: int | None = None) -> web.AppRunner:
+    """Serve the session on host:port (TLS with cert and key) and, given local_port, in plain HTTP on
+    127.0.0.1:local_port too: renderers on this machine join there (`up --lan`), with no certificate to trust."""
     ctx = None
     if cert:
         ctx = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
@@ -587,6 +611,8 @@ async def serve(cfg: SessionConfig, host: str, port: int, stop: asyncio.Event, c
     runner = web.AppRunner(make_app(cfg))
     await runner.setup()
     await web.TCPSite(runner, host, port, ssl_context=ctx).start()
+    if local_port:
+        await web.TCPSite(runner, "127.0.0.1", local_port).start()
     return runner
 
 

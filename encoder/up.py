@@ -57,18 +57,66 @@ def stop_all(procs: list[subprocess.Popen], grace: float = 10.0) -> None:
             pr.kill()
 
 
+class Watch:
+    """What `up` says while the session runs: viewers joining and leaving (at once), and while any watch, the
+    frame rate they get every few seconds. It reads the encoder's /status over loopback."""
+
+    EVERY_S = 5.0
+
+    def __init__(self, base: str, token: str, renderers: int, clock=time.monotonic, say=None):
+        self.base, self.token, self.renderers, self.clock = base, token, renderers, clock
+        self.say = say or (lambda text: print(text, flush=True))
+        self.viewers, self.joined, self.told = 0, 0, clock()
+
+    def status(self) -> dict | None:
+        req = urllib.request.Request(f"{self.base}/status", headers={"Authorization": f"Bearer {self.token}"})
+        try:
+            with urllib.request.urlopen(req, timeout=1) as r:
+                return json.loads(r.read())
+        except (OSError, ValueError):
+            return None
+
+    def look(self, s: dict | None = None) -> None:
+        s = s if s is not None else self.status()
+        if s is None:
+            return
+        n, joined = s["clients"], s["viewers_joined"] - self.joined
+        left = self.viewers + joined - n
+        if joined:
+            self.say(f"up: {'a viewer' if joined == 1 else f'{joined} viewers'} joined ({n} watching)")
+        if left:
+            self.say(f"up: {'a viewer' if left == 1 else f'{left} viewers'} left ({n} watching)")
+        self.viewers, self.joined = n, s["viewers_joined"]
+        if n and self.clock() - self.told >= self.EVERY_S:
+            self.told = self.clock()
+            p50 = s.get("latency_ms_p50")
+            self.say(f"up: {n} watching, {s['renderers']}/{self.renderers} renderers, {s['delivered_fps']:.1f} fps "
+                     f"delivered" + (f", {p50:.0f} ms from pose to packet (median)" if p50 is not None else ""))
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def up(scene: Path | None, renderers: int, host: str = "127.0.0.1", port: int = 8080, eye_width: int = 640,
        fps: float = 30.0, mode: str = "frames", synthetic_ms: float | None = None,
-       device: str = "cpu", ready_timeout: float = 120.0, on_ready=None, stop_after: float | None = None,
-       start: str | None = None) -> int:
+       device: str = "auto", ready_timeout: float = 120.0, on_ready=None, stop_after: float | None = None,
+       start: str | None = None, tls: tuple[str, str] | None = None, url_host: str | None = None) -> int:
     """Run until interrupted (or for stop_after seconds); returns the exit status: 1 when a process died.
     The session token is $INSTANTXR_TOKEN or a new random one; both tokens reach the children through
-    their environment (argv is visible to every user of the machine)."""
+    their environment (argv is visible to every user of the machine). With `tls` (cert, key) the page is
+    served over HTTPS on host:port, and the renderers join over plain HTTP on a loopback port of their own."""
     token = os.environ.get(TOKEN_ENV) or secrets.token_urlsafe(18)
     env = {**os.environ, TOKEN_ENV: token, RENDERER_TOKEN_ENV: secrets.token_urlsafe(18)}
+    local = f"127.0.0.1:{free_port()}" if tls else f"{host}:{port}"
+    secure = ["--cert", tls[0], "--key", tls[1], "--local-port", local.split(":")[1]] if tls else []
     enc = subprocess.Popen(_encoder("--host", host, "--port", str(port), "--eye-width", str(eye_width),
-                                    "--fps", str(fps), "--mode", mode, *(["--start", start] if start else [])),
-                           env=env)
+                                    "--fps", str(fps), "--mode", mode, *(["--start", start] if start else []),
+                                    "--renderers-expected", str(renderers), *secure), env=env)
     procs = [enc]
     stopping = []
 
@@ -77,21 +125,25 @@ def up(scene: Path | None, renderers: int, host: str = "127.0.0.1", port: int = 
 
     old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        status = f"http://{host}:{port}/healthz"
+        status = f"http://{local}/healthz"
         wait_for(status, lambda s: True, 30, procs)
         for _ in range(renderers):
             src = ["--synthetic", str(synthetic_ms)] if synthetic_ms is not None else [str(scene)]
-            procs.append(subprocess.Popen(_renderer(*src, "--encoder", f"ws://{host}:{port}/renderers",
+            procs.append(subprocess.Popen(_renderer(*src, "--encoder", f"ws://{local}/renderers",
                                                     "--device", device, "--port", "0"), env=env))
         wait_for(status, lambda s: s["renderers"] >= renderers, ready_timeout, procs)
-        url = f"http://{host}:{port}/?token={token}"
+        url = f"{'https' if tls else 'http'}://{url_host or host}:{port}/?token={token}"
         print(f"session ready with {renderers} renderer(s): {url}", flush=True)
         if on_ready:
             on_ready(url, token)
-        t0 = time.monotonic()
+        t0 = looked = time.monotonic()
+        watch = Watch(f"http://{local}", token, renderers)
         while not stopping and all(pr.poll() is None for pr in procs):
             if stop_after is not None and time.monotonic() - t0 > stop_after:
                 break
+            if time.monotonic() - looked >= 1.0:
+                looked = time.monotonic()
+                watch.look()
             time.sleep(0.2)
         dead = [pr for pr in procs if pr.poll() is not None]
         for pr in dead:

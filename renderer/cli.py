@@ -379,11 +379,37 @@ def cmd_up(a) -> None:
             t = Trainer(scene, TrainConfig(max_seconds=a.train_seconds))
             t.run()
             t.save()
+    host, tls, url_host, on_ready = where_to_serve(a)
     try:
-        sys.exit(up(scene, a.renderers, a.host, a.port, a.eye_width, a.fps, a.mode, a.synthetic, a.device,
-                    stop_after=a.stop_after, start=a.start))
+        sys.exit(up(scene, a.renderers, host, a.port, a.eye_width, a.fps, a.mode, a.synthetic, a.device,
+                    stop_after=a.stop_after, start=a.start, tls=tls, url_host=url_host, on_ready=on_ready))
     except (RuntimeError, TimeoutError) as e:  # a child that died at start (a port in use) said why already
         raise SystemExit(f"instantxr up: {e}") from None
+
+
+def where_to_serve(a):
+    """-> (host, (cert, key) or None, the host the URL names, what to print once ready). With --lan: every
+    address, HTTPS, and the LAN URL with a QR code and how to open it on a headset."""
+    from instantxr.encoder import lan
+
+    if bool(a.cert) != bool(a.key):
+        raise SystemExit("instantxr up: --cert and --key go together")
+    host = a.host or ("0.0.0.0" if a.lan else "127.0.0.1")
+    if not a.lan:
+        if host not in ("127.0.0.1", "localhost") and not a.cert:
+            print(f"warning: serving plain HTTP on {host}: a headset's browser allows WebXR only over HTTPS "
+                  "(use --lan)", file=sys.stderr)
+        return host, (a.cert, a.key) if a.cert else None, None, None
+    address = lan.lan_address() if host == "0.0.0.0" else host
+    tls = (a.cert, a.key) if a.cert else tuple(map(str, lan.certificate(lan.tls_dir(), lan.names_for(address))))
+
+    def on_ready(url: str, _token: str) -> None:
+        print(lan.qr_code(url), flush=True)
+        print(f"Open it on the headset (same network). Its browser warns once about this machine's own "
+              f"certificate ({tls[0]}): Advanced, then proceed. Or over USB: adb reverse tcp:{a.port} tcp:{a.port}, "
+              f"then open {url.replace(address, 'localhost', 1)}", flush=True)
+
+    return host, tls, address, on_ready
 
 
 def start_spot(text: str) -> str:
@@ -527,12 +553,16 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("up", help="run a session on this machine: the encoder and N renderers")
     s.add_argument("scene", nargs="?")
     s.add_argument("--renderers", type=bounded(int, 1, 64), default=1)
-    s.add_argument("--host", default="127.0.0.1")
+    s.add_argument("--host", default=None, help="address to serve on (default 127.0.0.1; with --lan 0.0.0.0)")
     s.add_argument("--port", type=bounded(int, 1, 65535), default=8080)
+    s.add_argument("--lan", action="store_true", help="for a headset on this network: HTTPS on every address "
+                   "(a certificate made on first run and kept, unless --cert and --key), the LAN URL and its QR code")
+    s.add_argument("--cert", help="TLS certificate to serve HTTPS with (with --key)")
+    s.add_argument("--key", help="its private key")
     s.add_argument("--eye-width", type=bounded(int, 16, 4096), default=320)
     s.add_argument("--fps", type=bounded(float, 0, 240, lo_open=True), default=30.0)
     s.add_argument("--mode", default="frames", choices=["frames", "tiles"])
-    s.add_argument("--device", type=device, default="cpu")
+    s.add_argument("--device", type=device, default="auto", help="the renderers' device (default: a GPU if any)")
     s.add_argument("--synthetic", type=bounded(float, 0, 60000), metavar="MS",
                    help="synthetic renderers instead of a scene")
     s.add_argument("--train-seconds", type=SECONDS, default=120.0,

@@ -256,6 +256,34 @@ def test_the_client_reconnects_after_the_encoder_dies_and_stops_when_the_session
                 pr.kill()
 
 
+def test_the_page_says_what_it_waits_for_until_the_first_frame(tmp_path):
+    """No renderer yet (scaled to zero, or cold): the page says "0 of 2 joined" instead of staying blank, and
+    once a renderer joins and frames are shown, it says nothing. Before, the page was blank until a frame."""
+    port = free_port()
+    env = {**os.environ, "INSTANTXR_TOKEN": "t", "INSTANTXR_RENDERER_TOKEN": "r"}
+    enc = subprocess.Popen(cli("encoder", "--port", str(port), "--eye-width", "160", "--renderers-expected", "2"),
+                           env=env)
+    ren = driver = None
+    try:
+        out = OUT / "waiting"
+        out.mkdir(parents=True, exist_ok=True)
+        driver = subprocess.Popen(["node", str(DRIVER), "--url", f"http://127.0.0.1:{port}/?token=t", "--scenario",
+                                   "waiting", "--out", str(out)], stdout=subprocess.PIPE, text=True, cwd=ROOT / "web")
+        for line in driver.stdout:
+            if line.strip() == "phase: waiting":
+                break
+        ren = subprocess.Popen(cli("renderer", "--synthetic", "20", "--encoder", f"ws://127.0.0.1:{port}/renderers",
+                                   "--port", "0"), env=env)
+        assert driver.wait(timeout=90) == 0, (out / "result.json").read_text()
+        r = json.loads((out / "result.json").read_text())
+        assert "Waiting for renderers: 0 of 2 joined" in r["waitingMessage"]
+        assert r["streamingMessage"] == "" and r["summary"]["shown"] >= 3
+    finally:
+        for pr in (driver, ren, enc):
+            if pr and pr.poll() is None:
+                pr.kill()
+
+
 @pytest.mark.slow
 def test_end_to_end_the_built_in_scene_in_the_browser(trained_scene):
     """`instantxr up` on the trained room; the desktop page shows what HybridScene renders from its pose."""

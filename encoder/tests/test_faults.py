@@ -323,3 +323,41 @@ def test_the_encoder_command_refuses_to_start_without_tokens_and_never_prints_th
     pr.terminate()
     pr.wait(timeout=10)
     assert line.startswith(f"encoder: serving http://127.0.0.1:{free}/") and "s3" not in line and "secret" not in line
+
+
+def test_a_renderer_joining_and_leaving_in_a_loop_cuts_no_viewer_off(port):  # noqa: F811
+    """Viewers are told how many renderers have joined (what the page says while it waits). That message may
+    wait for room in a viewer's queue, unlike a config: a renderer that joins and leaves 100 times cuts no
+    viewer off, not even one that has stopped reading, and the good viewer keeps its frames and ends up
+    told the true count."""
+
+    async def run():
+        async with Stack(port, renderers=0, renderers_expected=2, send_timeout=60.0) as stack, \
+                ClientSession() as http:
+            stack.stops.append(asyncio.Event())
+            noise = Daemon(NoiseBackend(10.0, 0.0, 0), f"ws://127.0.0.1:{port}/renderers", RTOKEN)
+            stack.tasks.append(asyncio.create_task(noise.run(stack.stops[-1])))
+            session = session_of(stack)
+            await until(lambda: len(session.renderers) == 1, "the renderer joined")
+            async with Viewer(http, port) as good:
+                await good.frames(5, "at the start")
+                slow = await http.ws_connect(f"ws://127.0.0.1:{port}/session")
+                await slow.send_str(hello())
+                slow._response.connection.transport.pause_reading()
+                await until(lambda: any(v.dropped for v in session.viewers.values()), "the slow viewer's queue full")
+                for _ in range(100):
+                    ws = await http.ws_connect(f"ws://127.0.0.1:{port}/renderers",
+                                               headers={"Authorization": f"Bearer {RTOKEN}"})
+                    await ws.close()
+                await good.frames(10, "after the renderer's loop")
+                await until(lambda: len(session.renderers) == 1, "the flapping renderer gone")
+                await good.frames(3, "once it is gone")
+                viewers = len(session.viewers)
+                slow._response.connection.transport.abort()
+                told = [t for t in good.texts if t["type"] == "renderers"]
+                return viewers, told
+
+    viewers, told = asyncio.run(run())
+    assert viewers == 2, "a renderer's comings and goings cut a viewer off"
+    assert told[0] == {"type": "renderers", "joined": 1, "expected": 2}
+    assert told[-1] == {"type": "renderers", "joined": 1, "expected": 2} and len(told) > 2

@@ -14,7 +14,7 @@ from aiohttp import ClientSession, WSMsgType
 from instantxr.encoder import protocol as p
 from instantxr.encoder.video import H264Decoder
 from instantxr.renderer.artifact import read_transforms
-from instantxr.renderer.camera import gl_projection
+from instantxr.renderer.camera import Intrinsics, gl_projection
 from instantxr.renderer.compose import HybridScene
 
 
@@ -69,6 +69,7 @@ def test_up_streams_the_scene(trained_scene):
         proc.terminate()
         proc.wait(timeout=30)
     assert proc.returncode == 0, proc.stderr.read()
+    assert "up: a viewer joined (1 watching)" in proc.stdout.read()
     assert len(packets) >= 8
     dec = H264Decoder()
     frame = [f for pk in packets for f in dec.decode(pk[4])][-1]
@@ -99,3 +100,69 @@ def test_tokens_never_reach_argv_or_the_encoders_log():
 def _children(pid: int) -> list[int]:
     kids = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
     return [int(k) for k in kids]
+
+
+def test_up_lan_serves_https_with_a_kept_certificate(tmp_path):
+    """`up --lan` (here held to loopback, as tests are): the page over HTTPS with a certificate it made and
+    keeps, trusted by nothing but itself; a wss session that streams from a renderer joined over the plain
+    loopback port; the URL's QR code and how to open it on a headset. Before, up served plain HTTP on
+    127.0.0.1, where a headset cannot reach it and WebXR would not run beyond localhost anyway."""
+    import ssl
+    import urllib.error
+    import urllib.request
+
+    env = {**os.environ, "INSTANTXR_TLS_DIR": str(tmp_path / "tls")}
+    port = free_port()
+    args = [sys.executable, "-m", "instantxr.renderer.cli", "up", "--synthetic", "5", "--renderers", "1", "--lan",
+            "--host", "127.0.0.1", "--port", str(port), "--eye-width", "64", "--fps", "10"]
+    proc = subprocess.Popen([*args, "--stop-after", "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=env)
+    try:
+        line = ""
+        while "session ready" not in line:
+            line = proc.stdout.readline()
+            assert line or proc.poll() is None, proc.stderr.read()
+        assert f"https://127.0.0.1:{port}/?token=" in line
+        token = re.search(r"token=([\w-]+)", line).group(1)
+        after = ""
+        while "adb reverse" not in after and len(after) < 20_000:
+            after += proc.stdout.readline()
+        assert "█" in after and f"adb reverse tcp:{port} tcp:{port}" in after
+        cert = tmp_path / "tls" / "cert.pem"
+        trusted = ssl.create_default_context(cafile=str(cert))
+        with urllib.request.urlopen(f"https://127.0.0.1:{port}/", context=trusted, timeout=10) as r:
+            assert r.status == 200 and b"<html" in r.read().lower()
+        try:
+            urllib.request.urlopen(f"https://127.0.0.1:{port}/", timeout=10)
+            raise AssertionError("a certificate nobody trusts was accepted")
+        except urllib.error.URLError as e:
+            assert isinstance(e.reason, ssl.SSLCertVerificationError)
+
+        async def client():
+            got = []
+            proj = col(gl_projection(Intrinsics(60.0, 60.0, 32.0, 24.0, 64, 48), 0.05, 100.0))
+            eyes = [{"viewport": [0, 0, 64, 48], "projection": proj}] * 2
+            async with ClientSession() as http, http.ws_connect(f"wss://127.0.0.1:{port}/session",
+                                                                ssl=trusted) as ws:
+                await ws.send_str(json.dumps({"type": "hello", "version": 1, "token": token, "eyes": eyes}))
+                for seq in range(6000):
+                    await ws.send_str(json.dumps({"type": "pose", "seq": seq, "t": seq * 10.0,
+                                                  "eyes": [col(np.eye(4))] * 2}))
+                    try:
+                        msg = await ws.receive(timeout=0.01)
+                    except TimeoutError:
+                        continue
+                    if msg.type == WSMsgType.BINARY:
+                        got.append(p.decode_video(msg.data))
+                    if len(got) >= 3:
+                        return got
+            return got
+
+        assert len(asyncio.run(client())) >= 3
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+    first = cert.read_bytes()
+    again = subprocess.run([*args, "--stop-after", "1"], capture_output=True, text=True, env=env, timeout=120)
+    assert again.returncode == 0, again.stderr
+    assert cert.read_bytes() == first, "the certificate is kept: the headset trusted it once"

@@ -16,7 +16,8 @@ const hud = new Hud(display.camera);
 const stats = new Stats();
 const worker = new Worker(new URL('./session-worker.js', import.meta.url), { type: 'module' });
 
-const app = { stats, display, state: 'starting', error: null, config: null, posesSent: 0, keyRequests: 0, decoded: [],
+const app = { stats, display, state: 'starting', error: null, config: null, renderers: null, firstFrame: false,
+  posesSent: 0, keyRequests: 0, decoded: [],
   presenting: false, helloEyes: null, renderEyes: new Map(), freeze: (on) => worker.postMessage({ type: 'freeze', on }) };
 window.instantxr = app;
 
@@ -38,13 +39,17 @@ worker.onmessage = ({ data }) => {
     app.decoded.push({ index: data.meta.index, key: data.meta.key }); // every decoded frame, shown or overtaken
     if (app.decoded.length > 64) app.decoded.shift();
     display.show(data.frame, data.eyes, data.meta);
+    if (!app.firstFrame) {
+      app.firstFrame = true;
+      waiting();
+    }
   } else if (data.type === 'config') {
     app.config = m;
     display.configure(m);
     if (m.start && !controls.touched) controls.place(m.start.position, m.start.yaw, m.start.pitch);
     standAtStart();
     if (app.error) return; // a page that cannot show the stream keeps saying why
-    message('');
+    waiting();
     // Asked here as well as in the worker, so the page can say so before any frame is due.
     VideoDecoder.isConfigSupported({ codec: m.codec, codedWidth: m.width, codedHeight: m.height })
       .then((s) => s.supported || unsupported(m.codec, `this browser cannot decode ${m.codec}`));
@@ -54,8 +59,12 @@ worker.onmessage = ({ data }) => {
     app.error = m;
     if (FATAL[m.code]) message(FATAL[m.code], 'error');
     else console.warn('instantxr: encoder says', m.code, m.message);
+  } else if (data.type === 'renderers') {
+    app.renderers = m;
+    waiting();
   } else if (data.type === 'state') {
     app.state = data.name;
+    if (data.name === 'connecting' || data.name === 'open') waiting();
     if (data.name === 'reconnecting') message(`Connection lost; reconnecting in ${(data.detail / 1000).toFixed(1)} s`);
     if (data.name === 'ended') message(FATAL['session-ended'], 'error');
     if (data.name === 'refused') message(NOT_VALID, 'error');
@@ -66,6 +75,20 @@ worker.onmessage = ({ data }) => {
     stats.clientDrops = data.clientDrops;
   }
 };
+
+/** What the page says until the stream shows, and when every renderer has gone: never a blank page. */
+function waiting() {
+  if (app.error || ['reconnecting', 'ended', 'refused'].includes(app.state)) return;
+  const r = app.renderers;
+  const of = r?.expected ? ` of ${r.expected}` : '';
+  let text = '';
+  if (!app.config || app.state === 'connecting') text = 'Connecting to the session…';
+  else if (r && r.joined === 0) {
+    text = `Waiting for renderers: 0${of} joined. They are started when a viewer arrives; a cold start ` +
+      'can take a minute.';
+  } else if (!app.firstFrame) text = `Rendering the first frame (${r ? r.joined : 1}${of} renderers joined)…`;
+  message(text);
+}
 
 function unsupported(codec, reason) {
   if (app.error) return; // the first reason is the one to fix (an insecure page has no decoder at all)
@@ -162,7 +185,13 @@ async function setUpVR() {
       display.renderer.xr.getSession().end();
       return;
     }
-    const session = await navigator.xr.requestSession('immersive-vr', { requiredFeatures: ['local-floor'] });
+    let session;
+    try {
+      session = await navigator.xr.requestSession('immersive-vr', { requiredFeatures: ['local-floor'] });
+    } catch (e) { // refused permission, no floor-level tracking, another session running
+      message(`VR could not start: ${e.name}: ${e.message}`, 'error');
+      return;
+    }
     session.addEventListener('squeeze', () => hud.toggle());
     session.addEventListener('end', () => {
       enter.textContent = 'Enter VR';

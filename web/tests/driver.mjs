@@ -5,7 +5,7 @@
 //   node web/tests/driver.mjs --url URL --scenario NAME --out DIR [--seconds S] [--frames N] [--no-hud]
 //
 // Scenarios: desktop, still (desktop, no input), xr, reproject, lifecycle (prints each phase on stdout for
-// the test that stops and restarts the encoder), refused (waits for a final error), nocodec (a browser
+// the test that stops and restarts the encoder), waiting (for the test that starts a renderer late), refused (waits for a final error), nocodec (a browser
 // whose decoder refuses H.264), insecure (a plain-http page that is not localhost), bench (VR with the head turning, motion-to-photon records).
 
 import { mkdirSync, readFileSync, writeFileSync } from 'node:fs';
@@ -95,6 +95,15 @@ const scenarios = {
     await sleep(300);
     await page.screenshot({ path: join(out, 'still.png') });
     return snapshot(page);
+  },
+
+  async waiting(page, out) { // the encoder starts with no renderer; the test starts one after 'phase: waiting'
+    await until(page, () => window.instantxr.renderers?.joined === 0, null, 30000, 'the renderers count');
+    const waitingMessage = await page.textContent('#message');
+    await page.screenshot({ path: join(out, 'waiting.png') });
+    phase('waiting');
+    await shownAtLeast(page, 3, 'frames once a renderer joined', 60000);
+    return { waitingMessage, streamingMessage: await page.textContent('#message'), ...(await snapshot(page)) };
   },
 
   async lifecycle(page, out) {
