@@ -159,6 +159,34 @@ def test_vr_stands_the_viewer_at_the_scene_start_facing_its_way():
     assert np.allclose(mid, want, atol=1e-3), f"the head is at {mid.round(3)}, not {np.round(want, 3)}"
 
 
+def heading(m) -> float:
+    """Yaw (radians about +y, from -z) of a 16-number column-major matrix."""
+    return float(np.arctan2(m[8], m[10]))
+
+
+def test_thumbsticks_glide_and_snap_turn_and_the_trigger_teleports(synthetic):
+    """In VR (IWER's Quest 3 and its controllers): the left stick pushed away glides the head forward along
+    its heading; the right stick flicked turns by one 30-degree snap about the head, held or not; the right
+    trigger held aims a ring at the floor and, released, stands the head over it. The pose the page sends is
+    the head's pose in the scene after each. Before, there was no way to move but to walk."""
+    r = drive(synthetic, "locomotion")
+    start, glided, stepped, turned = (np.array(r[k]["head"]) for k in ("start", "glided", "stepped", "turned"))
+    fwd = -start[8:11][[0, 2]] / np.linalg.norm(start[8:11][[0, 2]])
+    step = (glided[12:15] - start[12:15])[[0, 2]]
+    assert step @ fwd > 0.3, f"the head did not glide forward: {step}"
+    assert abs(fwd[0] * step[1] - fwd[1] * step[0]) < 0.05 * (step @ fwd), "it glided sideways"
+    assert abs(glided[13] - start[13]) < 1e-6, "gliding keeps the head's height"
+    assert np.linalg.norm(stepped[12:15] - glided[12:15]) > 0.4  # the head stepped off the rig's origin
+    turn = np.degrees(heading(turned) - heading(stepped))
+    assert abs((turn + 180) % 360 - 180 + 30) < 0.5, f"one snap to the right is -30 degrees, not {turn:.2f}"
+    assert np.linalg.norm(turned[12:15] - stepped[12:15]) < 0.01, "the snap turns about the head"
+    ring = r["aiming"]["ring"]
+    assert ring is not None and abs(ring[1] - 0.01) < 1e-6, "the ring lies on the floor while aiming"
+    after = np.array(r["teleported"]["head"])
+    assert r["teleported"]["teleports"] == 1 and r["teleported"]["ring"] is None
+    assert np.hypot(after[12] - ring[0], after[14] - ring[2]) < 0.02, "the head stands over the ring"
+
+
 def edges(row: np.ndarray) -> np.ndarray:
     """Columns where the bars change (red channel crosses its midpoint)."""
     hi = row > 130

@@ -46,6 +46,18 @@ export class Display {
     this.quads = [];
     this.renderEyes = null; // the eye matrices the shown frame was rendered for
     this.fresh = null; // metadata of a frame set since the last draw
+    // Where a teleport would land: a ring on the floor, drawn over the stream.
+    this.ring = new THREE.Mesh(new THREE.RingGeometry(0.18, 0.24, 32).rotateX(-Math.PI / 2),
+      new THREE.MeshBasicMaterial({ color: 0x7fdcff, depthTest: false, transparent: true, opacity: 0.85 }));
+    this.ring.renderOrder = 5;
+    this.ring.visible = false;
+    this.scene.add(this.ring);
+  }
+
+  /** Show the teleport ring at floor point [x, z] (scene metres), or hide it (null). */
+  marker(at) {
+    this.ring.visible = !!at;
+    if (at) this.ring.position.set(at[0], 0.01, at[1]);
   }
 
   /** A new stream shape (codec config): one quad per eye, each showing its own half of the frame. */

@@ -5,6 +5,7 @@
 
 import { Display } from './display.js';
 import { Hud, Stats } from './hud.js';
+import { floorHit, Locomotion, sticks } from './locomotion.js';
 import { clock, DesktopControls } from './poses.js';
 import * as protocol from './protocol.js';
 
@@ -14,11 +15,13 @@ const display = new Display($('view'));
 const controls = new DesktopControls(display.camera, $('view'));
 const hud = new Hud(display.camera);
 const stats = new Stats();
+const rig = new Locomotion();
 const worker = new Worker(new URL('./session-worker.js', import.meta.url), { type: 'module' });
 
 const app = { stats, display, state: 'starting', error: null, config: null, renderers: null, firstFrame: false,
   posesSent: 0, keyRequests: 0, decoded: [],
-  presenting: false, helloEyes: null, renderEyes: new Map(), freeze: (on) => worker.postMessage({ type: 'freeze', on }) };
+  presenting: false, helloEyes: null, renderEyes: new Map(), rig, teleports: 0,
+  freeze: (on) => worker.postMessage({ type: 'freeze', on }) };
 window.instantxr = app;
 
 const NOT_VALID = 'This session link is not valid (wrong or expired token).';
@@ -123,6 +126,8 @@ display.renderer.setAnimationLoop((time, xrFrame) => {
     const pose = xrFrame.getViewerPose(xr.getReferenceSpace());
     const cams = xr.getCamera().cameras;
     if (pose) {
+      move(xrFrame, pose.transform.matrix, dt);
+      app.sentHead = Array.from(pose.transform.matrix); // the head in the scene, as the eyes sent are
       eyes = pose.views.map((v) => Array.from(v.transform.matrix));
       if (cams.length === pose.views.length && cams.every((c) => c.viewport.z > 0 && c.viewport.w > 0)) {
         setHelloEyes(pose.views.map((v, i) => ({ projection: Array.from(v.projectionMatrix),
@@ -155,13 +160,40 @@ function standAtStart() {
   const xr = display.renderer.xr;
   const start = app.config?.start;
   if (!xr.isPresenting || !start || !app.floorSpace || app.standing === start) return;
-  const [x, , z] = start.position;
-  const c = Math.cos(start.yaw), s = Math.sin(start.yaw);
-  // The offset space's origin in local-floor is the inverse of "stand at (x, 0, z) turned by yaw about +y".
-  const offset = new XRRigidTransform({ x: -(x * c - z * s), y: 0, z: -(x * s + z * c) },
-    { x: 0, y: -Math.sin(start.yaw / 2), z: 0, w: Math.cos(start.yaw / 2) });
-  xr.setReferenceSpace(app.floorSpace.getOffsetReferenceSpace(offset));
+  rig.place(start.position[0], start.position[2], start.yaw);
+  applyRig();
   app.standing = start;
+}
+
+/** The page's reference space: local-floor with its origin where the rig stands in the scene. */
+function applyRig() {
+  if (!app.floorSpace) return;
+  const o = rig.offset();
+  display.renderer.xr.setReferenceSpace(app.floorSpace.getOffsetReferenceSpace(
+    new XRRigidTransform(o.position, o.orientation)));
+}
+
+/** One XR frame's locomotion: thumbsticks glide and snap-turn; the right trigger held aims a teleport at
+ * the floor (a ring shows where), released it goes there. head: the viewer's 16-number matrix in the scene. */
+function move(xrFrame, head, dt) {
+  const fwd = [-head[8], -head[10]];
+  const at = [head[12], head[14], Math.atan2(-fwd[0], -fwd[1])];
+  const session = xrFrame.session;
+  let moved = rig.update(sticks(session.inputSources), at, dt);
+  const right = [...session.inputSources].find((src) => src.handedness === 'right');
+  const pressed = right?.gamepad?.buttons?.[0]?.pressed ?? false;
+  const ray = right && xrFrame.getPose(right.targetRaySpace, display.renderer.xr.getReferenceSpace());
+  const m = ray?.transform.matrix;
+  const hit = pressed && m ? floorHit([m[12], m[13], m[14]], [-m[8], -m[9], -m[10]]) : null;
+  if (app.aiming && !pressed && app.target) { // released: go there
+    rig.teleport(at, app.target[0], app.target[1]);
+    app.teleports++;
+    moved = true;
+  }
+  app.aiming = pressed;
+  app.target = hit ?? (pressed ? app.target : null);
+  display.marker(app.target);
+  if (moved) applyRig();
 }
 
 // -- page controls -----------------------------------------------------------------------------------
@@ -193,11 +225,16 @@ async function setUpVR() {
       return;
     }
     session.addEventListener('squeeze', () => hud.toggle());
+    session.addEventListener('inputsourceschange', () => (app.aiming = false));
     session.addEventListener('end', () => {
       enter.textContent = 'Enter VR';
     });
     await display.renderer.xr.setSession(session);
     app.floorSpace = display.renderer.xr.getReferenceSpace();
+    app.floorSpace.addEventListener?.('reset', () => { // recentred, or tracking lost and found: the rig stays
+      app.resets = (app.resets ?? 0) + 1;
+      applyRig();
+    });
     app.standing = null;
     standAtStart();
     enter.textContent = 'Exit VR';

@@ -183,6 +183,46 @@ const scenarios = {
     return { ...s, ipd: IPD };
   },
 
+  /** Thumbsticks and a teleport (IWER's Quest 3 controllers): where the head is in the scene after each. */
+  async locomotion(page, out) {
+    await enterVR(page);
+    await until(page, () => window.instantxr.config?.eyes === 2, null, 15000, 'a stereo stream');
+    await stereoFrames(page, 3, 30000);
+    const head = () => page.evaluate(() => {
+      const a = window.instantxr;
+      return { head: a.sentHead, rig: { x: a.rig.x, z: a.rig.z, yaw: a.rig.yaw }, teleports: a.teleports,
+        ring: a.display.ring.visible ? a.display.ring.position.toArray() : null };
+    });
+    const stick = (hand, x, y) => page.evaluate(([h, sx, sy]) => window.__xrDevice.controllers[h]
+      .updateAxes('thumbstick', sx, sy), [hand, x, y]);
+    const start = await head();
+    await stick('left', 0, -1); // pushed away: forward
+    await frames(page, 40);
+    await stick('left', 0, 0);
+    await frames(page, 3);
+    const glided = await head();
+    await page.evaluate(() => window.__xrDevice.position.set(0.4, 1.6, 0.3)); // a step aside in the room
+    await frames(page, 3);
+    const stepped = await head();
+    await stick('right', 1, 0); // flicked right: one snap, however long it is held
+    await frames(page, 10);
+    await stick('right', 0, 0);
+    await frames(page, 3);
+    const turned = await head();
+    await page.evaluate(() => { // the right controller held at the hip, pointing ahead and down
+      const c = window.__xrDevice.controllers.right;
+      c.position.set(0.2, 1.0, -0.3);
+      c.quaternion.set(-0.3826834, 0, 0, 0.9238795); // 45 degrees down
+      c.updateButtonValue('trigger', 1);
+    });
+    await frames(page, 5);
+    const aiming = await head();
+    await page.evaluate(() => window.__xrDevice.controllers.right.updateButtonValue('trigger', 0));
+    await frames(page, 5);
+    const teleported = await head();
+    return { start, glided, stepped, turned, aiming, teleported, ...(await snapshot(page)) };
+  },
+
   /** Freeze the picture, turn the head: the frozen frame must stay put in the world (move on screen). */
   async reproject(page, out) {
     await enterVR(page);
@@ -231,7 +271,7 @@ try {
       VideoDecoder.isConfigSupported = async (config) => ({ supported: false, config });
     });
   }
-  if (['xr', 'reproject', 'bench'].includes(args.scenario)) {
+  if (['xr', 'reproject', 'bench', 'locomotion'].includes(args.scenario)) {
     await page.addInitScript(`${IWER}
       const device = new IWER.XRDevice(IWER.metaQuest3);
       device.ipd = ${IPD};
