@@ -168,7 +168,8 @@ def test_thumbsticks_glide_and_snap_turn_and_the_trigger_teleports(synthetic):
     """In VR (IWER's Quest 3 and its controllers): the left stick pushed away glides the head forward along
     its heading; the right stick flicked turns by one 30-degree snap about the head, held or not; the right
     trigger held aims a ring at the floor and, released, stands the head over it. The pose the page sends is
-    the head's pose in the scene after each. Before, there was no way to move but to walk."""
+    the head's pose in the scene after each. The HUD is off until squeezed for, and then stands in the scene.
+    Before, there was no way to move but to walk, and the HUD was on and head-locked."""
     r = drive(synthetic, "locomotion")
     start, glided, stepped, turned = (np.array(r[k]["head"]) for k in ("start", "glided", "stepped", "turned"))
     fwd = -start[8:11][[0, 2]] / np.linalg.norm(start[8:11][[0, 2]])
@@ -185,6 +186,14 @@ def test_thumbsticks_glide_and_snap_turn_and_the_trigger_teleports(synthetic):
     after = np.array(r["teleported"]["head"])
     assert r["teleported"]["teleports"] == 1 and r["teleported"]["ring"] is None
     assert np.hypot(after[12] - ring[0], after[14] - ring[2]) < 0.02, "the head stands over the ring"
+    # the HUD: off in VR until squeezed for, then standing in the scene 0.7 m ahead, left behind by a glide
+    assert not r["hudOff"]["visible"] and r["hudShown"]["visible"]
+    head, at = np.array(r["hudShown"]["head"]), np.array(r["hudShown"]["at"])
+    ahead = -head[8:11][[0, 2]] / np.linalg.norm(head[8:11][[0, 2]])
+    np.testing.assert_allclose(at[[0, 2]], head[[12, 14]] + 0.7 * ahead, atol=0.02)
+    assert abs(at[1] - (head[13] - 0.15)) < 0.02
+    moved = np.array(r["hudLeftBehind"]["head"])[12:15] - head[12:15]
+    assert np.linalg.norm(moved) > 0.3 and np.allclose(r["hudLeftBehind"]["at"], at), "the HUD is world-anchored"
 
 
 def edges(row: np.ndarray) -> np.ndarray:

@@ -53,7 +53,9 @@ export class Stats {
 
 /** A small text panel: a DOM canvas on the desktop, a head-locked plane in VR. */
 export class Hud {
-  constructor(camera) {
+  /** The figures on the desktop page (H), and in VR on a plane anchored in the scene, off until asked for
+   * (squeeze): a head-locked panel follows every turn of the head, which is uncomfortable to stand in. */
+  constructor(scene) {
     this.canvas = document.createElement('canvas');
     this.canvas.width = 512;
     this.canvas.height = 176;
@@ -63,26 +65,47 @@ export class Hud {
     this.texture.colorSpace = THREE.SRGBColorSpace;
     this.plane = new THREE.Mesh(new THREE.PlaneGeometry(0.32, 0.11),
       new THREE.MeshBasicMaterial({ map: this.texture, transparent: true, depthTest: false }));
-    this.plane.position.set(-0.1, -0.12, -0.6);
     this.plane.renderOrder = 10;
-    camera.add(this.plane);
-    this.visible = true;
+    this.plane.visible = false;
+    scene.add(this.plane);
+    this.visible = true; // on the desktop page
+    this.inVR = false; // in VR: off until asked for
+    this.anchored = false;
     this.lines = [];
     this.alert = '';
   }
 
-  toggle() {
-    this.visible = !this.visible;
+  /** H on the desktop, squeeze in VR. head: the viewer's 16-number matrix in the scene (VR). */
+  toggle(presenting, head) {
+    if (!presenting) {
+      this.visible = !this.visible;
+      return;
+    }
+    this.inVR = !this.inVR;
+    if (this.inVR && head) this.anchor(head);
   }
 
-  update(summary, state, presenting) {
+  /** Stand the plane 0.7 m ahead of the head along its heading, a little below the eyes, facing it. */
+  anchor(head) {
+    const fx = -head[8], fz = -head[10];
+    const n = Math.hypot(fx, fz) || 1;
+    const eye = [head[12], head[13] - 0.15, head[14]];
+    this.plane.position.set(eye[0] + (0.7 * fx) / n, eye[1], eye[2] + (0.7 * fz) / n);
+    this.plane.lookAt(...eye);
+    this.anchored = true;
+  }
+
+  update(summary, state, presenting, head) {
     const s = summary;
     const f = (v) => (Number.isFinite(v) ? v.toFixed(1) : '–');
     this.lines = [`${s.fps} fps   decode ${f(s.decodeMs)} ms   dropped ${s.dropped}`,
       `motion-to-photon ${f(s.m2pMs)} ms (p99 ${f(s.m2pP99Ms)})`, state];
-    const show = this.visible || !!this.alert;
-    this.canvas.style.display = show && !presenting ? 'block' : 'none';
-    this.plane.visible = show && presenting;
+    this.canvas.style.display = (this.visible || this.alert) && !presenting ? 'block' : 'none';
+    if (presenting && this.alert && !this.inVR && head) { // an error is shown in VR unasked, where one looks
+      this.inVR = true;
+      this.anchor(head);
+    }
+    this.plane.visible = presenting && this.inVR && this.anchored;
     const g = this.canvas.getContext('2d');
     g.clearRect(0, 0, this.canvas.width, this.canvas.height);
     g.fillStyle = 'rgba(0, 0, 0, 0.6)';

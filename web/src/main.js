@@ -13,14 +13,14 @@ const $ = (id) => document.getElementById(id);
 const token = new URLSearchParams(location.search).get('token') ?? '';
 const display = new Display($('view'));
 const controls = new DesktopControls(display.camera, $('view'));
-const hud = new Hud(display.camera);
+const hud = new Hud(display.scene);
 const stats = new Stats();
 const rig = new Locomotion();
 const worker = new Worker(new URL('./session-worker.js', import.meta.url), { type: 'module' });
 
 const app = { stats, display, state: 'starting', error: null, config: null, renderers: null, firstFrame: false,
   posesSent: 0, keyRequests: 0, decoded: [],
-  presenting: false, helloEyes: null, renderEyes: new Map(), rig, teleports: 0,
+  presenting: false, helloEyes: null, renderEyes: new Map(), rig, hud, teleports: 0,
   freeze: (on) => worker.postMessage({ type: 'freeze', on }) };
 window.instantxr = app;
 
@@ -149,7 +149,7 @@ display.renderer.setAnimationLoop((time, xrFrame) => {
   if (shown) stats.onShown(shown, clock());
   if (time - hudAt > 250) {
     hudAt = time;
-    hud.update(stats.summary(), app.state, xr.isPresenting);
+    hud.update(stats.summary(), app.state, xr.isPresenting, app.sentHead);
   }
 });
 
@@ -199,7 +199,7 @@ function move(xrFrame, head, dt) {
 // -- page controls -----------------------------------------------------------------------------------
 window.addEventListener('resize', () => display.resize());
 window.addEventListener('keydown', (e) => {
-  if (e.code === 'KeyH') hud.toggle();
+  if (e.code === 'KeyH') hud.toggle(display.renderer.xr.isPresenting, app.sentHead);
 });
 
 const enter = $('enter-vr');
@@ -224,7 +224,7 @@ async function setUpVR() {
       message(`VR could not start: ${e.name}: ${e.message}`, 'error');
       return;
     }
-    session.addEventListener('squeeze', () => hud.toggle());
+    session.addEventListener('squeeze', () => hud.toggle(true, app.sentHead));
     session.addEventListener('inputsourceschange', () => (app.aiming = false));
     session.addEventListener('end', () => {
       enter.textContent = 'Enter VR';

@@ -220,7 +220,24 @@ const scenarios = {
     await page.evaluate(() => window.__xrDevice.controllers.right.updateButtonValue('trigger', 0));
     await frames(page, 5);
     const teleported = await head();
-    return { start, glided, stepped, turned, aiming, teleported, ...(await snapshot(page)) };
+    const hud = () => page.evaluate(() => ({ visible: window.instantxr.hud.plane.visible,
+      at: window.instantxr.hud.plane.position.toArray(), head: window.instantxr.sentHead }));
+    const hudOff = await hud();
+    const squeeze = (v) => page.evaluate((x) => window.__xrDevice.controllers.left.updateButtonValue('squeeze', x), v);
+    await squeeze(1);
+    await frames(page, 3);
+    await squeeze(0);
+    await frames(page, 3);
+    await sleep(400); // the HUD redraws at 4 Hz
+    const hudShown = await hud();
+    await stick('left', 0, -1);
+    await frames(page, 20);
+    await stick('left', 0, 0);
+    await frames(page, 3);
+    await sleep(400);
+    const hudLeftBehind = await hud();
+    return { start, glided, stepped, turned, aiming, teleported, hudOff, hudShown, hudLeftBehind,
+      ...(await snapshot(page)) };
   },
 
   /** Freeze the picture, turn the head: the frozen frame must stay put in the world (move on screen). */
