@@ -30,6 +30,27 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+async def watch(url: str, token: str, k, c2w, n: int, ssl=True) -> list:
+    """A viewer of both eyes at c2w: hello, then poses at up to 100 Hz until n video packets have come
+    (a budget of 6000 poses, not a time window)."""
+    proj = col(gl_projection(k, 0.05, 100.0))
+    eyes = [{"viewport": [0, 0, k.w, k.h], "projection": proj}] * 2
+    got = []
+    async with ClientSession() as http, http.ws_connect(url, ssl=ssl) as ws:
+        await ws.send_str(json.dumps({"type": "hello", "version": 1, "token": token, "eyes": eyes}))
+        for seq in range(6000):
+            await ws.send_str(json.dumps({"type": "pose", "seq": seq, "t": seq * 10.0, "eyes": [col(c2w)] * 2}))
+            try:
+                msg = await ws.receive(timeout=0.01)
+            except TimeoutError:
+                continue
+            if msg.type == WSMsgType.BINARY:
+                got.append(p.decode_video(msg.data))
+            if len(got) >= n:
+                break
+    return got
+
+
 def test_up_streams_the_scene(trained_scene):
     poses = read_transforms(trained_scene / "transforms.json")
     k = poses.intrinsics.scaled(64, 48)
@@ -45,26 +66,7 @@ def test_up_streams_the_scene(trained_scene):
             assert line or proc.poll() is None, proc.stderr.read()
         token = re.search(r"token=([\w-]+)", line).group(1)
 
-        async def client():
-            proj = col(gl_projection(k, 0.05, 100.0))
-            eyes = [{"viewport": [0, 0, 64, 48], "projection": proj}] * 2
-            got = []
-            async with ClientSession() as http, http.ws_connect(f"ws://127.0.0.1:{port}/session") as ws:
-                await ws.send_str(json.dumps({"type": "hello", "version": 1, "token": token, "eyes": eyes}))
-                for seq in range(6000):  # a budget of poses (60 s at 100 Hz), not a time window
-                    await ws.send_str(json.dumps({"type": "pose", "seq": seq, "t": seq * 10.0,
-                                                  "eyes": [col(c2w), col(c2w)]}))
-                    try:
-                        msg = await ws.receive(timeout=0.01)
-                    except TimeoutError:
-                        continue
-                    if msg.type == WSMsgType.BINARY:
-                        got.append(p.decode_video(msg.data))
-                    if len(got) >= 8:
-                        break
-            return got
-
-        packets = asyncio.run(client())
+        packets = asyncio.run(watch(f"ws://127.0.0.1:{port}/session", token, k, c2w, 8))
     finally:
         proc.terminate()
         proc.wait(timeout=30)
@@ -138,27 +140,8 @@ def test_up_lan_serves_https_with_a_kept_certificate(tmp_path):
         except urllib.error.URLError as e:
             assert isinstance(e.reason, ssl.SSLCertVerificationError)
 
-        async def client():
-            got = []
-            proj = col(gl_projection(Intrinsics(60.0, 60.0, 32.0, 24.0, 64, 48), 0.05, 100.0))
-            eyes = [{"viewport": [0, 0, 64, 48], "projection": proj}] * 2
-            async with ClientSession() as http, http.ws_connect(f"wss://127.0.0.1:{port}/session",
-                                                                ssl=trusted) as ws:
-                await ws.send_str(json.dumps({"type": "hello", "version": 1, "token": token, "eyes": eyes}))
-                for seq in range(6000):
-                    await ws.send_str(json.dumps({"type": "pose", "seq": seq, "t": seq * 10.0,
-                                                  "eyes": [col(np.eye(4))] * 2}))
-                    try:
-                        msg = await ws.receive(timeout=0.01)
-                    except TimeoutError:
-                        continue
-                    if msg.type == WSMsgType.BINARY:
-                        got.append(p.decode_video(msg.data))
-                    if len(got) >= 3:
-                        return got
-            return got
-
-        assert len(asyncio.run(client())) >= 3
+        k = Intrinsics(60.0, 60.0, 32.0, 24.0, 64, 48)
+        assert len(asyncio.run(watch(f"wss://127.0.0.1:{port}/session", token, k, np.eye(4), 3, trusted))) >= 3
     finally:
         proc.terminate()
         proc.wait(timeout=30)
