@@ -13,6 +13,8 @@ import io
 import ipaddress
 import os
 import socket
+import stat
+import tempfile
 from pathlib import Path
 
 DAYS = 397  # the longest validity browsers accept for a server certificate
@@ -41,33 +43,49 @@ def names_for(address: str) -> list[str]:
 
 
 def certificate(folder: Path, names: list[str], now: datetime.datetime | None = None) -> tuple[Path, Path]:
-    """cert.pem and key.pem in `folder`: the kept pair when it is valid for every name for at least another
-    day, else a new self-signed one (the key readable by its owner alone). -> (cert, key)"""
+    """cert.pem and key.pem in `folder`: the kept pair when it is this user's own, matches, and is valid for
+    every name for at least another day; else a new self-signed one. The folder must be a real directory only
+    this user can enter (anyone who could plant a key there could read the session). -> (cert, key)"""
     cert_path, key_path = folder / "cert.pem", folder / "key.pem"
     now = now or datetime.datetime.now(datetime.UTC)
+    folder.mkdir(parents=True, exist_ok=True, mode=0o700)
+    check_private(folder, directory=True)
     if kept_covers(cert_path, key_path, names, now):
         return cert_path, key_path
     key_pem, cert_pem = self_signed(names, now)
-    folder.mkdir(parents=True, exist_ok=True, mode=0o700)
-    write_private(key_path, key_pem)
-    tmp = cert_path.with_suffix(".tmp")
-    tmp.write_bytes(cert_pem)
-    tmp.replace(cert_path)
+    write_private(folder, key_path, key_pem)
+    write_private(folder, cert_path, cert_pem)
     return cert_path, key_path
+
+
+def check_private(path: Path, directory: bool) -> None:
+    """Refuse a path that is a symlink, not this user's, or open to others (one line, no traceback)."""
+    st = path.lstat()
+    kind_ok = stat.S_ISDIR(st.st_mode) if directory else stat.S_ISREG(st.st_mode)
+    if not kind_ok or st.st_uid != os.getuid() or st.st_mode & 0o077:
+        raise SystemExit(f"instantxr up: {path} must be a {'folder' if directory else 'file'} of this user's "
+                         f"that no one else can read (mode {stat.S_IMODE(st.st_mode):o}); fix it or set "
+                         f"{TLS_DIR_ENV} to another")
 
 
 def kept_covers(cert_path: Path, key_path: Path, names: list[str], now: datetime.datetime) -> bool:
     from cryptography import x509
+    from cryptography.hazmat.primitives import serialization
 
     if not (cert_path.is_file() and key_path.is_file()):
         return False
     try:
+        check_private(key_path, directory=False)
         cert = x509.load_pem_x509_certificate(cert_path.read_bytes())
+        key = serialization.load_pem_private_key(key_path.read_bytes(), password=None)
         sans = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
-    except (ValueError, x509.ExtensionNotFound):
-        return False
+    except (OSError, ValueError, TypeError, SystemExit, x509.ExtensionNotFound):
+        return False  # unreadable, not ours, or not a pair: made again
+    pem = serialization.PublicFormat.SubjectPublicKeyInfo
+    same = cert.public_key().public_bytes(serialization.Encoding.PEM, pem) == key.public_key().public_bytes(
+        serialization.Encoding.PEM, pem)
     have = set(sans.get_values_for_type(x509.DNSName)) | {str(a) for a in sans.get_values_for_type(x509.IPAddress)}
-    return set(names) <= have and cert.not_valid_after_utc > now + datetime.timedelta(days=1)
+    return same and set(names) <= have and cert.not_valid_after_utc > now + datetime.timedelta(days=1)
 
 
 def self_signed(names: list[str], now: datetime.datetime) -> tuple[bytes, bytes]:
@@ -98,14 +116,16 @@ def self_signed(names: list[str], now: datetime.datetime) -> tuple[bytes, bytes]
     return key_pem, cert.public_bytes(serialization.Encoding.PEM)
 
 
-def write_private(path: Path, data: bytes) -> None:
-    """Write a file only its owner can read, created so from the start (never briefly world-readable)."""
-    tmp = path.with_suffix(".tmp")
-    tmp.unlink(missing_ok=True)
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    with os.fdopen(fd, "wb") as f:
-        f.write(data)
-    tmp.replace(path)
+def write_private(folder: Path, path: Path, data: bytes) -> None:
+    """Write a file only its owner can read: a fresh temporary file (never a symlink someone left), renamed."""
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tls-")  # O_EXCL, mode 0600
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def qr_code(url: str) -> str:

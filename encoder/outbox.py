@@ -43,6 +43,11 @@ class Outbox:
     def empty(self) -> bool:
         return not self._queue
 
+    @property
+    def room(self) -> int:
+        """Messages it would still take now."""
+        return 0 if self.dead else self.max_messages - len(self._queue)
+
     def kill(self) -> None:
         """Give up on this peer: abort its transport now (no flush) and refuse everything from here on."""
         if not self.dead:

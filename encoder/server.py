@@ -205,11 +205,11 @@ class Session:
         return v
 
     def tell_renderers(self, v: Viewer) -> None:
-        """How many renderers have joined, when it changed. Unlike a config it may wait: a viewer with no room
-        for it now gets the newest count with its next packet (a renderer joining and leaving in a loop
-        never cuts a slow viewer off)."""
+        """How many renderers have joined, when it changed. Unlike a config it may wait, and it never takes a
+        viewer's last free slot from a video packet: a viewer with no room for it now gets the newest count
+        after its next packet or pose (a renderer joining and leaving in a loop cuts no slow viewer off)."""
         text = p.renderers_message(len(self.renderers), self.cfg.renderers_expected)
-        if text != v.renderers_told and v.outbox.offer(text):
+        if text != v.renderers_told and v.outbox.room >= 2 and v.outbox.offer(text):
             v.renderers_told = text
 
     def announce_renderers(self) -> None:
@@ -235,6 +235,7 @@ class Session:
             return
         if isinstance(m, p.Pose):
             self.on_pose(m, v.ws)
+            self.tell_renderers(v)  # no frames flow while no renderer has joined: the count still gets there
         elif isinstance(m, p.Hello):  # the socket is authenticated already: a re-shape (entering VR)
             self.join(v.ws, v.outbox, m)
         elif isinstance(m, p.KeyframeRequest):
@@ -271,7 +272,10 @@ class Session:
             v.outbox.kill()
 
     def _deliver(self, v: Viewer, packet: bytes, key: bool, timing: str) -> None:
+        self._deliver_video(v, packet, key, timing)
         self.tell_renderers(v)
+
+    def _deliver_video(self, v: Viewer, packet: bytes, key: bool, timing: str) -> None:
         if v.needs_key and not key:
             v.dropped += 1
             return

@@ -7,6 +7,7 @@ stops everything cleanly on Ctrl-C or SIGTERM.
 
 from __future__ import annotations
 
+import http.client
 import json
 import os
 import secrets
@@ -73,7 +74,7 @@ class Watch:
         try:
             with urllib.request.urlopen(req, timeout=1) as r:
                 return json.loads(r.read())
-        except (OSError, ValueError):
+        except (OSError, ValueError, http.client.HTTPException):  # a hiccup is passed over, never fatal
             return None
 
     def look(self, s: dict | None = None) -> None:

@@ -36,32 +36,42 @@ from .nerf.render import render_infer
 MODES = ("transmittance", "depth-test")
 
 
+def file_stamp(path: Path) -> tuple | None:
+    try:
+        st = path.stat()
+        return (st.st_mtime_ns, st.st_size, st.st_ino)
+    except OSError:
+        return None
+
+
+def usable_alignment(m) -> np.ndarray:
+    """scene_from_xr as a live change may bring it: refused unless a finite 4x4 with a positive scale."""
+    m = np.asarray(m, dtype=np.float64)
+    if m.shape != (4, 4) or not np.isfinite(m).all() or np.linalg.det(m[:3, :3]) <= 1e-12:
+        raise ArtifactError("scene_from_xr is not a finite 4x4 transform with a positive scale")
+    return m
+
+
 class HybridScene:
     """A trained scene artifact plus its assets; renders any camera, tile and scene time."""
 
     def __init__(self, scene: Path, device: str = "cpu", placements: list[Placement] | None = None, log=None):
         self.scene = Path(scene)
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
+        self._stamps = self.stamps()  # before reading: a rewrite meanwhile is taken up at the next look
         self.manifest = read_manifest(self.scene)
         self.field, self.grid, self.rcfg, _ = checkpoint.load(self.scene / "model.pt", device)
         self.dev = torch.device(device)
         self.assets: dict[str, tuple[Placement, Model]] = {}
         self.errors: dict[str, str] = {}  # assets that could not be loaded: the scene renders without them
+        self._model_stamps: dict[str, tuple | None] = {}  # each loaded model's file as it was when loaded
         self._raster: Rasteriser | None = None  # created on the first frame that has an asset in view
-        self._stamps = self.stamps()
         for p in read_placements(self.scene) if placements is None else placements:
             self.add(p)
 
     # -- live changes --------------------------------------------------------------------------------
     def stamps(self) -> dict[str, tuple | None]:
-        out = {}
-        for name in ("scene.json", PLACEMENTS):
-            try:
-                st = (self.scene / name).stat()
-                out[name] = (st.st_mtime_ns, st.st_size, st.st_ino)
-            except OSError:
-                out[name] = None
-        return out
+        return {name: file_stamp(self.scene / name) for name in ("scene.json", PLACEMENTS)}
 
     def refresh(self) -> list[str]:
         """Take up a scene.json or an asset list rewritten while the scene is shown (`instantxr align` or a
@@ -75,23 +85,25 @@ class HybridScene:
         for name in changed:
             try:
                 if name == "scene.json":
-                    self.manifest.scene_from_xr = read_manifest(self.scene).scene_from_xr
+                    self.manifest.scene_from_xr = usable_alignment(read_manifest(self.scene).scene_from_xr)
                 else:
                     self.replace_assets(read_placements(self.scene))
                 taken.append(name)
-            except ArtifactError as e:
+            except Exception as e:  # noqa: BLE001 -- whatever is wrong with the file, the frame goes on as it was
                 self.log(f"{self.scene / name} changed but cannot be used; the scene keeps what it had: {e}")
         if taken:
             self.log(f"{', '.join(taken)} changed: taken up")
         return taken
 
     def replace_assets(self, placements: list[Placement]) -> None:
-        """The assets exactly these: each loaded again (a model may be replaced under its old name), one that
-        fails to load keeps its previous model."""
+        """The assets exactly these: one whose placement or model file changed is loaded again (a model may be
+        replaced under its old name), the rest are kept as loaded; one that fails to load keeps its model."""
         for name in set(self.assets) - {p.name for p in placements}:
             self.remove(name)
         for p in placements:
-            self.add(p)
+            old = self.assets.get(p.name)
+            if old is None or old[0] != p or self._model_stamps.get(p.name) != file_stamp(p.path(self.scene)):
+                self.add(p)
 
     # -- assets --------------------------------------------------------------------------------------
     def add(self, placement: Placement) -> bool:
@@ -104,6 +116,7 @@ class HybridScene:
             return False
         self.remove(placement.name)
         self.assets[placement.name] = (placement, model)
+        self._model_stamps[placement.name] = file_stamp(placement.path(self.scene))
         self.errors.pop(placement.name, None)
         return True
 

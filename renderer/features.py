@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .artifact import ArtifactError
+
 EXHAUSTIVE_MAX = 150  # above this many photos, exhaustive matching (quadratic) gives way to retrieval
 RETRIEVED = 30  # retrieval matches each photo with this many look-alikes (make bench-sfm: room-200)
 TRAIN_DESCRIPTORS = 100_000  # the visual words are learned from this many of the set's descriptors
@@ -44,6 +46,8 @@ def match(db: Path, n: int, ordered: bool, how: str, log) -> None:
     import pycolmap
 
     how = how if how != "auto" else "sequential" if ordered else "exhaustive" if n <= EXHAUSTIVE_MAX else "retrieval"
+    if how == "retrieval" and n <= 2:
+        how = "exhaustive"  # nothing to choose among
     if how == "exhaustive":
         log(f"matching: every pair of {n} photos ({n * (n - 1) // 2} pairs)")
         pycolmap.match_exhaustive(db, device=pycolmap.Device.auto)
@@ -73,16 +77,24 @@ def visual_index(db: Path, path: Path, log) -> Path:
     import pycolmap
 
     rng = np.random.default_rng(0)
+    parts, kind = [], None
     with pycolmap.Database.open(db) as database:
-        descs = [database.read_descriptors(img.image_id) for img in database.read_all_images()]
-    per = max(1, TRAIN_DESCRIPTORS // len(descs))
-    sample = np.concatenate([d.to_float().data[rng.permutation(len(d.data))[:per]] for d in descs if len(d.data)])
+        images = database.read_all_images()
+        per = max(1, TRAIN_DESCRIPTORS // max(len(images), 1))
+        for img in images:  # sampled as read: a large set's descriptors are never all held at once
+            d = database.read_descriptors(img.image_id)
+            kind = d.type
+            parts.append(d.to_float().data[rng.permutation(len(d.data))[:per]])
+    if sum(len(q) for q in parts) < 64:
+        raise ArtifactError(f"{sum(len(q) for q in parts)} SIFT features in the whole set: too few to retrieve "
+                            "photos by (the photos need texture)")
+    sample = np.concatenate(parts)
     words = int(np.clip(2 ** np.floor(np.log2(len(sample) / 40)), 64, 4096))
     t0 = time.perf_counter()
     index = pycolmap.VisualIndex.create(128, 64)
     build = pycolmap.VisualIndex.BuildOptions()
     build.num_visual_words, build.num_iterations, build.num_rounds = words, 20, 1
-    index.build(build, pycolmap.FeatureDescriptorsFloat(descs[0].type, sample.astype(np.float32)))
+    index.build(build, pycolmap.FeatureDescriptorsFloat(kind, sample.astype(np.float32)))
     index.write(str(path))
     log(f"retrieval: {words} visual words from {len(sample)} descriptors in {time.perf_counter() - t0:.1f}s")
     return path

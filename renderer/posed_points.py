@@ -30,7 +30,6 @@ def opencv_w2c(c2w: np.ndarray) -> np.ndarray:
 def triangulate(poses: Poses, images: Path, work: Path, matching: str, max_features: int, log):
     """A COLMAP model of the posed photos under `images` (paths as in their frames, less `images/`), with the
     points their matched features triangulate to, in the poses' frame. -> pycolmap.Reconstruction"""
-    import pycolmap
 
     names = [f.file_path.removeprefix("images/") for f in poses.frames]
     cams = [poses.camera(f) for f in poses.frames]
@@ -39,6 +38,18 @@ def triangulate(poses: Poses, images: Path, work: Path, matching: str, max_featu
         groups.setdefault(k, []).append(name)
     db = work / "points.db"
     t0 = time.perf_counter()
+    try:
+        rec = _triangulated(poses, names, groups, images, db, work, matching, max_features, log)
+    finally:
+        db.unlink(missing_ok=True)
+        (work / "visual-index.bin").unlink(missing_ok=True)
+    log(f"points: {rec.num_points3D()} triangulated from the given poses in {time.perf_counter() - t0:.1f}s")
+    return rec
+
+
+def _triangulated(poses, names, groups, images, db, work, matching, max_features, log):
+    import pycolmap
+
     extract(list(groups.values()), images, db, max_features, log)
     match(db, len(names), matching == "sequential", matching, log)
     rec = pycolmap.Reconstruction()
@@ -55,12 +66,7 @@ def triangulate(poses: Poses, images: Path, work: Path, matching: str, max_featu
                                                             image_id=img.image_id),
                                              pycolmap.Rigid3d(opencv_w2c(f.c2w)))
     (work / "triangulated").mkdir(exist_ok=True)
-    rec = pycolmap.triangulate_points(rec, db, images, work / "triangulated")
-    log(f"points: {rec.num_points3D()} triangulated from the given poses in {time.perf_counter() - t0:.1f}s")
-    db.unlink()
-    for f in ("visual-index.bin",):
-        (work / f).unlink(missing_ok=True)
-    return rec
+    return pycolmap.triangulate_points(rec, db, images, work / "triangulated")
 
 
 def place_on_floor(poses: Poses, rec, camera_height_m: float | None, log) -> tuple[np.ndarray, dict]:

@@ -71,3 +71,22 @@ def test_the_qr_code_reads_back_as_the_url():
         if text:
             break
     assert text == url
+
+
+def test_a_folder_others_can_enter_or_a_planted_pair_is_not_trusted(tmp_path):
+    """Anyone who could plant a key in the folder could read the session: a folder open to others is refused
+    (one line, no traceback), and a pair whose key is not the certificate's is made again."""
+    import pytest
+
+    shared = tmp_path / "shared"
+    shared.mkdir(mode=0o777)
+    shared.chmod(0o777)
+    with pytest.raises(SystemExit, match="no one else can read"):
+        lan.certificate(shared, NAMES)
+    mine = tmp_path / "mine"
+    cert, key = lan.certificate(mine, NAMES)
+    other_key, _ = lan.self_signed(NAMES, datetime.datetime.now(datetime.UTC))
+    key.write_bytes(other_key)  # a key that is not the certificate's (a crash between the two writes)
+    first = cert.read_bytes()
+    lan.certificate(mine, NAMES)
+    assert cert.read_bytes() != first, "a mismatched pair is not kept"

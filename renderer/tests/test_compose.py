@@ -1,5 +1,6 @@
 """Hybrid rendering on the built-in room, whose true geometry is known."""
 
+import json
 import shutil
 import subprocess
 import sys
@@ -179,8 +180,12 @@ def test_a_rewritten_alignment_and_asset_list_reach_a_running_renderer(trained_s
     assert set(backend.hybrid.assets) == {"cube"} and any("taken up" in line for line in logged)
 
     shown = backend.hybrid.manifest.scene_from_xr.copy()
-    (scene / "scene.json").write_text("{ not json")
-    now[0] = 7.0
-    assert backend.render(req)[0] == after
-    np.testing.assert_array_equal(backend.hybrid.manifest.scene_from_xr, shown)
-    assert "cannot be used" in logged[-1]
+    good = json.loads((scene / "scene.json").read_text())
+    bad = [("{ not json", 7.0), (json.dumps({**good, "scene_from_xr": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}), 8.0),
+           (json.dumps({**good, "scene_from_xr": np.zeros((4, 4)).tolist()}), 9.0)]
+    for text, t in bad:  # not JSON; a 3x3; a transform of scale 0
+        (scene / "scene.json").write_text(text)
+        now[0] = t
+        assert backend.render(req)[0] == after
+        np.testing.assert_array_equal(backend.hybrid.manifest.scene_from_xr, shown)
+        assert "cannot be used" in logged[-1]

@@ -101,7 +101,8 @@ export class Hud {
     this.lines = [`${s.fps} fps   decode ${f(s.decodeMs)} ms   dropped ${s.dropped}`,
       `motion-to-photon ${f(s.m2pMs)} ms (p99 ${f(s.m2pP99Ms)})`, state];
     this.canvas.style.display = (this.visible || this.alert) && !presenting ? 'block' : 'none';
-    if (presenting && this.alert && !this.inVR && head) { // an error is shown in VR unasked, where one looks
+    if (presenting && this.alert && this.alert !== this.alerted && head) { // an error is shown in VR unasked,
+      this.alerted = this.alert; // where one looks, once: squeezing then puts it away
       this.inVR = true;
       this.anchor(head);
     }

@@ -26,7 +26,7 @@ export class Locomotion {
     let moved = false;
     const [lx, ly] = sticks.left ?? [0, 0];
     const mag = Math.hypot(lx, ly);
-    if (mag > DEAD_ZONE) { // forward is the stick pushed away (negative y), along the head's heading
+    if (mag > DEAD_ZONE && Number.isFinite(head[2])) { // forward: the stick pushed away, along the heading
       const step = (this.speed * Math.min(dt, 0.1) * (mag - DEAD_ZONE)) / (1 - DEAD_ZONE) / mag;
       const s = Math.sin(head[2]), c = Math.cos(head[2]);
       this.x += step * (-s * -ly + c * lx);

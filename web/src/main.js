@@ -231,6 +231,7 @@ async function setUpVR() {
     });
     await display.renderer.xr.setSession(session);
     app.floorSpace = display.renderer.xr.getReferenceSpace();
+    rig.place(0, 0, 0); // a new session starts where local-floor is, until the start spot says otherwise
     app.floorSpace.addEventListener?.('reset', () => { // recentred, or tracking lost and found: the rig stays
       app.resets = (app.resets ?? 0) + 1;
       applyRig();
