@@ -367,6 +367,9 @@ def cmd_up(a) -> None:
     from instantxr.encoder.up import up
 
     scene = None
+    if a.synthetic is None and not a.scene:
+        raise SystemExit("instantxr up: give a scene artifact (or --synthetic MS for a test pattern)")
+    host, tls, url_host, on_ready = where_to_serve(a)  # bad TLS options fail before any training
     if a.synthetic is None:
         from .artifact import read_manifest
 
@@ -379,7 +382,6 @@ def cmd_up(a) -> None:
             t = Trainer(scene, TrainConfig(max_seconds=a.train_seconds))
             t.run()
             t.save()
-    host, tls, url_host, on_ready = where_to_serve(a)
     try:
         sys.exit(up(scene, a.renderers, host, a.port, a.eye_width, a.fps, a.mode, a.synthetic, a.device,
                     stop_after=a.stop_after, start=a.start, tls=tls, url_host=url_host, on_ready=on_ready))

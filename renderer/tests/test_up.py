@@ -149,3 +149,12 @@ def test_up_lan_serves_https_with_a_kept_certificate(tmp_path):
     again = subprocess.run([*args, "--stop-after", "1"], capture_output=True, text=True, env=env, timeout=120)
     assert again.returncode == 0, again.stderr
     assert cert.read_bytes() == first, "the certificate is kept: the headset trusted it once"
+
+
+def test_up_without_a_scene_or_with_half_a_certificate_says_so_in_one_line():
+    """Before, `instantxr up` with no scene ended in a TypeError traceback."""
+    for args, says in ((["up"], "give a scene artifact"),
+                       (["up", "--synthetic", "5", "--cert", "c.pem"], "--cert and --key go together")):
+        r = subprocess.run([sys.executable, "-m", "instantxr.renderer.cli", *args], capture_output=True, text=True,
+                           timeout=60)
+        assert r.returncode != 0 and says in r.stderr and "Traceback" not in r.stderr, r.stderr
