@@ -165,16 +165,19 @@ def heading(m) -> float:
 
 
 def test_thumbsticks_glide_and_snap_turn_and_the_trigger_teleports(synthetic):
-    """In VR (IWER's Quest 3 and its controllers): the left stick pushed away glides the head forward along
-    its heading; the right stick flicked turns by one 30-degree snap about the head, held or not; the right
-    trigger held aims a ring at the floor and, released, stands the head over it. The pose the page sends is
-    the head's pose in the scene after each. The HUD is off until squeezed for, and then stands in the scene.
+    """In VR (IWER's Quest 3 and its controllers): the left stick pushed away for a second glides the head
+    forward along its heading at the configured speed (1.5 m/s) for the time it was held; the right stick
+    flicked turns by one 30-degree snap about the head, held or not; the right trigger held aims a ring at
+    the floor and, released, stands the head over it. The pose the page sends is the head's pose in the
+    scene after each. The HUD is off until squeezed for, and then stands in the scene.
     Before, there was no way to move but to walk, and the HUD was on and head-locked."""
     r = drive(synthetic, "locomotion")
     start, glided, stepped, turned = (np.array(r[k]["head"]) for k in ("start", "glided", "stepped", "turned"))
     fwd = -start[8:11][[0, 2]] / np.linalg.norm(start[8:11][[0, 2]])
     step = (glided[12:15] - start[12:15])[[0, 2]]
-    assert step @ fwd > 0.3, f"the head did not glide forward: {step}"
+    g = r["glided"]
+    assert abs(step @ fwd - g["speed"] * g["glidedS"]) < 0.01, "the glide is the configured speed times its time"
+    assert 0.6 < g["glidedS"] / (g["heldMs"] / 1e3) <= 1.05, f"the stick was held {g['heldMs']:.0f} ms: {g}"
     assert abs(fwd[0] * step[1] - fwd[1] * step[0]) < 0.05 * (step @ fwd), "it glided sideways"
     assert abs(glided[13] - start[13]) < 1e-6, "gliding keeps the head's height"
     assert np.linalg.norm(stepped[12:15] - glided[12:15]) > 0.4  # the head stepped off the rig's origin

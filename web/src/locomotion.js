@@ -14,6 +14,7 @@ export class Locomotion {
     this.z = 0;
     this.yaw = 0; // the rig: local-floor's origin at (x, 0, z) in the scene, turned by yaw about +y
     this.armed = true; // the right stick has come back to centre since the last snap
+    this.glided = 0; // seconds of full-stick glide so far (what tests compare the distance with)
   }
 
   /** Stand the rig at (x, z), turned by yaw (radians about +y, from -z). */
@@ -27,7 +28,9 @@ export class Locomotion {
     const [lx, ly] = sticks.left ?? [0, 0];
     const mag = Math.hypot(lx, ly);
     if (mag > DEAD_ZONE && Number.isFinite(head[2])) { // forward: the stick pushed away, along the heading
-      const step = (this.speed * Math.min(dt, 0.1) * (mag - DEAD_ZONE)) / (1 - DEAD_ZONE) / mag;
+      const share = Math.min(1, (mag - DEAD_ZONE) / (1 - DEAD_ZONE)); // of full speed
+      this.glided += Math.min(dt, 0.1) * share;
+      const step = (this.speed * Math.min(dt, 0.1) * share) / mag;
       const s = Math.sin(head[2]), c = Math.cos(head[2]);
       this.x += step * (-s * -ly + c * lx);
       this.z += step * (-c * -ly - s * lx);

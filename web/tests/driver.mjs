@@ -196,11 +196,14 @@ const scenarios = {
     const stick = (hand, x, y) => page.evaluate(([h, sx, sy]) => window.__xrDevice.controllers[h]
       .updateAxes('thumbstick', sx, sy), [hand, x, y]);
     const start = await head();
-    await stick('left', 0, -1); // pushed away: forward
-    await frames(page, 40);
+    const held = await page.evaluate(() => performance.now());
+    await stick('left', 0, -1); // pushed away: forward, for a second
+    await sleep(1000);
     await stick('left', 0, 0);
+    const heldMs = (await page.evaluate(() => performance.now())) - held;
     await frames(page, 3);
-    const glided = await head();
+    const glided = { ...(await head()), heldMs, glidedS: await page.evaluate(() => window.instantxr.rig.glided),
+      speed: await page.evaluate(() => window.instantxr.rig.speed) };
     await page.evaluate(() => window.__xrDevice.position.set(0.4, 1.6, 0.3)); // a step aside in the room
     await frames(page, 3);
     const stepped = await head();
