@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import signal
+import socket
 import ssl
 import sys
 
@@ -51,8 +52,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--overlay", action="store_true", help="debug overlay: index, pose and render ms in each frame")
     s.add_argument("--cert", help="TLS certificate (WebXR needs a secure context beyond localhost)")
     s.add_argument("--key", help="TLS private key")
-    s.add_argument("--local-port", type=positive(int, 65535),
-                   help="also serve plain HTTP on 127.0.0.1:PORT (renderers on this machine, beside TLS)")
+    s.add_argument("--local-fd", type=positive(int, 1 << 20),
+                   help="also serve plain HTTP on this inherited socket, bound to a loopback port (`up --lan`: "
+                   "renderers on this machine, beside TLS)")
     s.add_argument("--start", metavar="X,Y,Z,YAW,PITCH", help="where a desktop viewer starts (XR metres, radians)")
     s.add_argument("--renderers-expected", type=int, choices=range(0, 1025), metavar="0..1024", default=0,
                    help="how many renderers the session is meant to have: the page says 'N of M joined'")
@@ -79,7 +81,8 @@ async def run(a, cfg, stop: asyncio.Event) -> None:
     from .server import serve, session_url
 
     try:
-        runner = await serve(cfg, a.host, a.port, stop, a.cert, a.key, a.local_port)
+        local = socket.socket(fileno=a.local_fd) if a.local_fd else None
+        runner = await serve(cfg, a.host, a.port, stop, a.cert, a.key, local)
     except (OSError, ssl.SSLError) as e:  # a port in use, a bad address, an unreadable certificate
         raise SystemExit(f"encoder: cannot serve on {a.host}:{a.port}: {e.strerror or e}") from None
     print(f"encoder: serving {session_url(a.host, a.port, bool(a.cert))} (the page needs ?token=)",

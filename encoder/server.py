@@ -24,6 +24,7 @@ import contextlib
 import hmac
 import itertools
 import os
+import socket
 import ssl
 import sys
 import time
@@ -605,9 +606,10 @@ def make_app(cfg: SessionConfig) -> web.Application:
 
 
 async def serve(cfg: SessionConfig, host: str, port: int, stop: asyncio.Event, cert: str | None = None,
-                key: str | None = None, local_port: int | None = None) -> web.AppRunner:
-    """Serve the session on host:port (TLS with cert and key) and, given local_port, in plain HTTP on
-    127.0.0.1:local_port too: renderers on this machine join there (`up --lan`), with no certificate to trust."""
+                key: str | None = None, local: socket.socket | None = None) -> web.AppRunner:
+    """Serve the session on host:port (TLS with cert and key) and, given `local` (a socket bound to a loopback
+    port), in plain HTTP there too: renderers on this machine join there (`up --lan`), with no certificate to
+    trust. The socket comes bound from `up`, so no other process can take its port in between."""
     ctx = None
     if cert:
         ctx = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
@@ -615,8 +617,8 @@ async def serve(cfg: SessionConfig, host: str, port: int, stop: asyncio.Event, c
     runner = web.AppRunner(make_app(cfg))
     await runner.setup()
     await web.TCPSite(runner, host, port, ssl_context=ctx).start()
-    if local_port:
-        await web.TCPSite(runner, "127.0.0.1", local_port).start()
+    if local is not None:
+        await web.SockSite(runner, local).start()
     return runner
 
 

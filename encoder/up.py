@@ -95,12 +95,15 @@ class Watch:
                      f"delivered" + (f", {p50:.0f} ms from pose to packet (median)" if p50 is not None else ""))
 
 
-def free_port() -> int:
+def loopback_socket():
+    """A TCP socket bound to a free loopback port, for the encoder to serve its renderers on."""
     import socket
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    s = socket.socket()
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    s.bind(("127.0.0.1", 0))
+    s.set_inheritable(True)
+    return s
 
 
 def up(scene: Path | None, renderers: int, host: str = "127.0.0.1", port: int = 8080, eye_width: int = 640,
@@ -113,11 +116,15 @@ def up(scene: Path | None, renderers: int, host: str = "127.0.0.1", port: int = 
     served over HTTPS on host:port, and the renderers join over plain HTTP on a loopback port of their own."""
     token = os.environ.get(TOKEN_ENV) or secrets.token_urlsafe(18)
     env = {**os.environ, TOKEN_ENV: token, RENDERER_TOKEN_ENV: secrets.token_urlsafe(18)}
-    local = f"127.0.0.1:{free_port()}" if tls else f"{host}:{port}"
-    secure = ["--cert", tls[0], "--key", tls[1], "--local-port", local.split(":")[1]] if tls else []
+    sock = loopback_socket() if tls else None  # bound here and handed over: no one can take the port between
+    local = f"127.0.0.1:{sock.getsockname()[1]}" if sock else f"{host}:{port}"
+    secure = ["--cert", tls[0], "--key", tls[1], "--local-fd", str(sock.fileno())] if sock else []
     enc = subprocess.Popen(_encoder("--host", host, "--port", str(port), "--eye-width", str(eye_width),
                                     "--fps", str(fps), "--mode", mode, *(["--start", start] if start else []),
-                                    "--renderers-expected", str(renderers), *secure), env=env)
+                                    "--renderers-expected", str(renderers), *secure), env=env,
+                           pass_fds=(sock.fileno(),) if sock else ())
+    if sock:
+        sock.close()  # the encoder holds it now
     procs = [enc]
     stopping = []
 
