@@ -113,6 +113,7 @@ class Session:
         self.viewers_joined = 0  # ever: `up` tells joins from it, however brief
         self.waiting = 0  # sockets not yet past hello
         self.renderers: dict[str, Outbox] = {}
+        self.renderers_text = p.renderers_message(0, cfg.renderers_expected)  # made once per join or leave
         self.scheduler: Scheduler | None = None
         self.reorder = ReorderBuffer()
         self.video = None
@@ -209,11 +210,12 @@ class Session:
         """How many renderers have joined, when it changed. Unlike a config it may wait, and it never takes a
         viewer's last free slot from a video packet: a viewer with no room for it now gets the newest count
         after its next packet or pose (a renderer joining and leaving in a loop cuts no slow viewer off)."""
-        text = p.renderers_message(len(self.renderers), self.cfg.renderers_expected)
+        text = self.renderers_text
         if text != v.renderers_told and v.outbox.room >= 2 and v.outbox.offer(text):
             v.renderers_told = text
 
     def announce_renderers(self) -> None:
+        self.renderers_text = p.renderers_message(len(self.renderers), self.cfg.renderers_expected)
         for v in list(self.viewers.values()):
             self.tell_renderers(v)
 

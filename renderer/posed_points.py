@@ -14,10 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from .alignment import align, rotation_to
-from .artifact import ArtifactError, Poses
+from .artifact import Poses
 from .features import extract, match
-
-MIN_POINTS = 50  # fewer triangulated points than this cannot hold a floor
 
 
 def opencv_w2c(c2w: np.ndarray) -> np.ndarray:
@@ -73,10 +71,7 @@ def place_on_floor(poses: Poses, rec, camera_height_m: float | None, log) -> tup
     """scene_from_xr for a posed set from its triangulated points: the floor found in a frame turned so the
     cameras' mean up is +y (alignment.find_floor looks below the cameras), then turned back to the poses'.
     No floor found: the identity, with a warning (the poses' frame is kept, as without a camera height)."""
-    points = np.array([p.xyz for p in rec.points3D.values()]).reshape(-1, 3)
-    if len(points) < MIN_POINTS:
-        raise ArtifactError(f"{len(points)} points triangulated from the given poses; too few to find the floor "
-                            "(the photos need overlap and texture)")
+    points = np.array([p.xyz for p in rec.points3D.values()]).reshape(-1, 3)  # too few: find_floor finds none
     c2ws = np.stack([f.c2w for f in poses.frames])
     turn = np.eye(4)
     turn[:3, :3] = rotation_to(c2ws[:, :3, 1].mean(0), np.array([0.0, 1.0, 0.0]))
