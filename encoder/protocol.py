@@ -22,6 +22,7 @@ Client protocol (headset <-> encoder). Client to encoder, JSON text messages, at
 MAX_CLIENT_MESSAGE bytes; matrices are 16 numbers column-major, as WebXR and three.js give them:
 
     {"type": "hello", "version": 1, "token": str, "stats": bool (optional: per-frame timing wanted),
+     "depth": bool (optional: the stream should carry depth, encoder/depth.py),
      "eyes": [{"viewport": [x, y, w, h], "projection": [16]}, ...]}         1 or 2 eyes
     {"type": "pose", "seq": int, "t": client clock ms, "eyes": [[16], ...]} world-from-eye per eye
     {"type": "keyframe"}
@@ -29,7 +30,9 @@ MAX_CLIENT_MESSAGE bytes; matrices are 16 numbers column-major, as WebXR and thr
 
 Encoder to client: JSON {"type": "config", "codec": str, "width", "height", "layout": "side-by-side",
 "eyes": n, "projections": [[16], ...] (each eye's projection the stream is rendered with),
-"start": {"position": [3], "yaw", "pitch"} (optional: where a desktop viewer begins, XR metres)},
+"start": {"position": [3], "yaw", "pitch"} (optional: where a desktop viewer begins, XR metres),
+"depth": {"top", "rows", "scale", "near", "samples": [x, y]} (optional: the picture's colour is its top
+`top` rows and each frame's depth is in the strip under it, as encoder/depth.py writes it)},
 {"type": "error", "code": str, "message": str} (codes: bad-message, bad-token, hello-first,
 session-ended), {"type": "renderers", "joined": n, "expected": m or null} (after the config, and whenever a
 renderer joins or leaves: what a page says while it waits), and, after each video packet to a client that
@@ -218,6 +221,7 @@ class Hello:
     token: str
     eyes: list[Eye]
     stats: bool = False
+    depth: bool = False  # it reprojects with depth: the stream it shapes carries each frame's depth
 
 
 @dataclass
@@ -301,10 +305,10 @@ def decode_client(text) -> Hello | Pose | KeyframeRequest | Move:
             if abs(proj[3, 2] + 1) > 1e-6 or proj[0, 0] <= 0 or proj[1, 1] <= 0:
                 raise ProtocolError(f"hello.eyes[{i}].projection is not a perspective projection")
             out.append(Eye(tuple(int(v) for v in vp), proj))
-        stats = m.get("stats", False)
-        if not isinstance(stats, bool):
-            raise ProtocolError("hello.stats must be true or false")
-        return Hello(token, out, stats)
+        stats, depth = m.get("stats", False), m.get("depth", False)
+        if not isinstance(stats, bool) or not isinstance(depth, bool):
+            raise ProtocolError("hello.stats and hello.depth must be true or false")
+        return Hello(token, out, stats, depth)
     if kind == "keyframe":
         return KeyframeRequest()
     if kind == "move":
@@ -384,11 +388,16 @@ def parse_start(text: str) -> dict:
     return {"position": v[:3], "yaw": v[3], "pitch": v[4]}
 
 
-def config_message(codec: str, width: int, height: int, projections: list, start: dict | None = None) -> str:
+def config_message(codec: str, width: int, height: int, projections: list, start: dict | None = None,
+                   depth: dict | None = None) -> str:
+    """width x height is the coded picture; with `depth` (encoder/depth.py's describe) its colour is the top
+    depth["top"] rows and the depth strip is under it."""
     m = {"type": "config", "codec": codec, "width": width, "height": height, "layout": "side-by-side",
          "eyes": len(projections), "projections": [np.asarray(pr, float).T.reshape(16).tolist() for pr in projections]}
     if start:
         m["start"] = start
+    if depth:
+        m["depth"] = depth
     return json.dumps(m)
 
 

@@ -9,7 +9,7 @@ Pure and clock-free like the reorder buffer. Two modes:
 
 Each renderer takes up to `in_flight` requests at once (pipelined: it never idles waiting
 for the encoder). A frame that no renderer has room for is not issued at all, rather than
-queued behind late work. Completed parts are assembled into one side-by-side RGB frame.
+queued behind late work. Completed parts are assembled into one side-by-side RGB frame and its depth.
 
 Nothing waits forever: a frame has a deadline from the moment it is issued (before any latency is
 known, `first_frame_s`). A request still unanswered at its frame's deadline is taken back, its frame
@@ -58,6 +58,7 @@ class _Frame:
     issued: float
     parts: set  # (eye, tile) still to come
     rgb: np.ndarray  # [h, sum of widths, 3] side by side
+    depth: np.ndarray  # [h, sum of widths] float16 metres along each eye's axis, as the renderers sent it
     requests: dict = field(default_factory=dict)  # (eye, tile) -> its FrameRequest, to reissue it
     render_ms: float = 0.0
     completed: float = 0.0
@@ -152,8 +153,9 @@ class Scheduler:
         self.issued += 1
         self._turn += 1
         h = max(v.height for v in self.views)
-        rgb = np.zeros((h, sum(v.width for v in self.views), 3), np.uint8)
-        frame = self._frames[index] = _Frame(index, pose_seq, client_ms, now, set(parts), rgb)
+        w = sum(v.width for v in self.views)
+        rgb, depth = np.zeros((h, w, 3), np.uint8), np.zeros((h, w), np.float16)
+        frame = self._frames[index] = _Frame(index, pose_seq, client_ms, now, set(parts), rgb, depth)
         budget_ms = (self.typical_latency + self.cfg.deadline_frames * self.interval) * 1e3
         out = []
         for (eye, tile), rid in zip(parts, owners, strict=True):
@@ -229,6 +231,7 @@ class Scheduler:
         x0 = sum(v.width for v in self.views[: r.eye])
         x, y, w, h = r.tile
         f.rgb[y : y + h, x0 + x : x0 + x + w] = r.image()
+        f.depth[y : y + h, x0 + x : x0 + x + w] = np.frombuffer(r.depth, np.float16).reshape(h, w)
         f.render_ms = max(f.render_ms, r.gl_ms + r.nerf_ms)
         f.parts.discard((r.eye, tuple(r.tile)))
         if f.parts:

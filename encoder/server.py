@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 from aiohttp import WSMsgType, web
 
+from . import depth as depth_strip
 from . import protocol as p
 from .outbox import Outbox
 from .reorder import ReorderBuffer
@@ -68,6 +69,7 @@ class SessionConfig:
     send_timeout: float = 10.0  # one write stuck this long: the peer's transport is dead, abort it
     first_frame_s: float = 20.0  # how long a frame may take before any has come back (a cold renderer)
     renderers_expected: int = 0  # how many renderers the session is meant to have, for the page (0: not known)
+    depth: bool = True  # frames carry depth (encoder/depth.py) when the viewer shaping the stream asks for it
 
 
 def token_ok(given: str | None, expected: str) -> bool:
@@ -135,6 +137,7 @@ class Session:
         self.start = cfg.start  # where a desktop viewer begins: --start, else the first renderer's scene says
         self.projections: list = []
         self.shape: tuple[int, int] | None = None  # (height, width) of the side-by-side frame
+        self.depth: dict | None = None  # the depth strip's layout when the stream carries depth
 
     # -- clients ----------------------------------------------------------------------------------------
     def eye_size(self, e: p.Eye) -> tuple[int, int]:
@@ -152,12 +155,13 @@ class Session:
         for e in eyes:
             w, h = self.eye_size(e)
             views.append(View(w, h, p.intrinsics_from_projection(e.projection, w, h)))
-        if self.scheduler is None or (sole and views != self.scheduler.views):
-            self._configure(views, [e.projection for e in eyes])
+        depth = self.cfg.depth and hello.depth
+        if self.scheduler is None or (sole and (views != self.scheduler.views or depth != bool(self.depth))):
+            self._configure(views, [e.projection for e in eyes], depth)
         self.want_key = True
         return self.stream_config
 
-    def _configure(self, views: list[View], projections: list[np.ndarray]) -> None:
+    def _configure(self, views: list[View], projections: list[np.ndarray], depth: bool = False) -> None:
         # Frame indices go on where the old stream stopped, so the client sees one increasing sequence;
         # frames of the old shape still in flight are dropped before encoding (stream()).
         old = self.scheduler
@@ -172,13 +176,26 @@ class Session:
         self.reorder = ReorderBuffer(next_index=start)
         width, height = sum(v.width for v in views), max(v.height for v in views)
         self.shape = (height, width)
-        self.video = H264Encoder(width, height, self.cfg.fps, self.cfg.preset, self.cfg.crf)
+        self.depth = depth_strip.describe(height, views[0].width) if depth else None
+        coded = height + (self.depth["rows"] if self.depth else 0)
+        self.video = H264Encoder(width, coded, self.cfg.fps, self.cfg.preset, self.cfg.crf)
         if old is None:  # said once: which encoder runs matters (NVENC replaces libx264 when it opens)
             print(f"encoder: H.264 by {self.video.name}", file=sys.stderr, flush=True)
-        self.video.encode(np.zeros((height, width, 3), np.uint8), key=True)  # learns the codec string
+        self.video.encode(np.zeros((coded, width, 3), np.uint8), key=True)  # learns the codec string
         self.projections = projections
-        self.stream_config = p.config_message(self.video.codec_string, self.video.width, self.video.height,
-                                              projections, self.start)
+        self.stream_config = self._config_text()
+
+    def _config_text(self) -> str:
+        return p.config_message(self.video.codec_string, self.video.width, self.video.height, self.projections,
+                                self.start, self.depth)
+
+    def picture(self, frame) -> np.ndarray:
+        """What is encoded for a frame: its colour (with the debug overlay), and its depth strip under it."""
+        rgb = draw_overlay(frame) if self.cfg.overlay else frame.rgb
+        if not self.depth:
+            return rgb
+        views = self.scheduler.views
+        return np.concatenate([rgb, depth_strip.strip(frame.depth, views[0].width, len(views))])
 
     def on_pose(self, pose: p.Pose, client: object = None) -> None:
         """The newest pose from any client drives the stream; a client's stale (reordered) pose does not."""
@@ -299,8 +316,7 @@ class Session:
         self.start = start
         if self.video is None:
             return
-        self.stream_config = p.config_message(self.video.codec_string, self.video.width, self.video.height,
-                                              self.projections, start)
+        self.stream_config = self._config_text()
         self.want_key = True  # a client reconfigures its decoder on a config: it needs a key frame next
         for v in list(self.viewers.values()):
             self.send_control(v, self.stream_config)
@@ -389,8 +405,7 @@ class Session:
             self.grant_keys()
             key, self.want_key = self.want_key, False
             t0 = time.perf_counter()
-            rgb = draw_overlay(frame) if self.cfg.overlay else frame.rgb
-            data, is_key = await loop.run_in_executor(self._pool, self.video.encode, rgb, key)
+            data, is_key = await loop.run_in_executor(self._pool, self._encode, frame, key)
             if frame.rgb.shape[:2] != self.shape:
                 self.want_key |= key  # re-shaped while this frame encoded: its packet is the old stream's
                 continue
@@ -408,6 +423,9 @@ class Session:
             for ws, v in list(self.viewers.items()):
                 self._deliver(v, packets[ws is owner], is_key, timing)
             self.sent.append((now, (now - arrival) * 1e3, enc_ms, (now - released) * 1e3))
+
+    def _encode(self, frame, key: bool) -> tuple[bytes, bool]:
+        return self.video.encode(self.picture(frame), key)
 
     def health(self) -> dict:
         now = self.clock()

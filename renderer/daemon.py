@@ -111,8 +111,8 @@ class SceneBackend:
 
 
 class PatternBackend:
-    """A synthetic renderer for tests and benchmarks: a test pattern (eye, index and pose visible in
-    it) after a render time drawn from a lognormal distribution (per whole eye; a tile takes its share)."""
+    """A synthetic renderer for tests and benchmarks: renderer/pattern.py's world, after a render time drawn
+    from a lognormal distribution (per whole eye; a tile takes its share)."""
 
     def __init__(self, median_ms: float = 20.0, sigma: float = 0.0, seed: int = 0):
         self.median_ms, self.sigma = median_ms, sigma
@@ -122,31 +122,21 @@ class PatternBackend:
         pass
 
     def render(self, r: p.FrameRequest) -> tuple[bytes, bytes, float, float]:
+        from . import pattern
+        from .camera import Intrinsics, Tile
+
         t0 = time.perf_counter()
         x, y, w, h = r.tile
-        yy, xx = np.mgrid[y : y + h, x : x + w]
-        img = pattern_image(xx, yy, r)
+        img, depth = pattern.render(Intrinsics(*r.intrinsics, r.width, r.height), r.c2w, Tile(*r.tile), r.eye)
         # median_ms is a whole eye's render time; a tile costs its share of the pixels, as a NeRF's would
         share = w * h / (r.width * r.height)
         jitter = float(self.rng.lognormal(0.0, self.sigma)) if self.sigma else 1.0
         wait = self.median_ms * share * jitter / 1e3
         time.sleep(max(0.0, wait - (time.perf_counter() - t0)))
-        depth = np.full(w * h, 2.0, np.float16)
-        return img.tobytes(), depth.tobytes(), 0.0, (time.perf_counter() - t0) * 1e3
+        return img.tobytes(), depth.astype(np.float16).tobytes(), 0.0, (time.perf_counter() - t0) * 1e3
 
     def move(self, m) -> None:
         pass
-
-
-def pattern_image(xx: np.ndarray, yy: np.ndarray, r: p.FrameRequest) -> np.ndarray:
-    """Bars that slide with the pose's yaw (red), a mark per eye (green), the frame index (blue); the top
-    eighth of the image is a flat red 128, so a client that flips the image shows it at the bottom."""
-    yaw = np.arctan2(r.c2w[0, 2], r.c2w[2, 2])
-    shift = yaw / (2 * np.pi) * r.width
-    bars = (((xx + shift) // 16) % 2 * 200 + 30).astype(np.uint8)
-    bars[yy < r.height // 8] = 128
-    eye_mark = np.full_like(bars, 60 + 150 * r.eye)
-    return np.stack([bars, eye_mark, np.full_like(bars, r.index % 256)], -1).astype(np.uint8)
 
 
 @dataclass

@@ -50,9 +50,10 @@ class Stack:
             await self.add_renderer(seed=i)
         return self
 
-    async def add_renderer(self, seed=0):
+    async def add_renderer(self, seed=0, backend=None):
         stop = asyncio.Event()
-        d = Daemon(PatternBackend(self.median_ms, 0.2, seed), f"ws://127.0.0.1:{self.port}/renderers", RTOKEN)
+        backend = backend or PatternBackend(self.median_ms, 0.2, seed)
+        d = Daemon(backend, f"ws://127.0.0.1:{self.port}/renderers", RTOKEN)
         self.stops.append(stop)
         self.tasks.append(asyncio.create_task(d.run(stop)))
 
@@ -270,7 +271,8 @@ def test_debug_overlay_draws_into_a_copy():
     from instantxr.encoder.scheduler import _Frame
     from instantxr.encoder.server import draw_overlay
 
-    frame = _Frame(12, 3, 0.0, 0.0, set(), np.zeros((48, 320, 3), np.uint8), render_ms=41.0)
+    frame = _Frame(12, 3, 0.0, 0.0, set(), np.zeros((48, 320, 3), np.uint8), np.zeros((48, 320), np.float16),
+                   render_ms=41.0)
     img = draw_overlay(frame)
     assert img[:24, :200].max() > 0 and frame.rgb.max() == 0  # text top left; the frame itself untouched
 
