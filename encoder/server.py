@@ -595,6 +595,16 @@ async def status(request: web.Request) -> web.Response:
     return web.json_response(session.status())
 
 
+def _fatal(task: asyncio.Task) -> None:
+    """A session loop that died would leave the encoder up and streaming nothing: say why and exit, so that
+    whatever runs it (up, a Deployment) starts it again."""
+    if not task.cancelled() and task.exception() is not None:
+        e = task.exception()
+        print(f"encoder: the session's {task.get_coro().__name__} loop failed: {e!r}; exiting", file=sys.stderr,
+              flush=True)
+        os._exit(70)
+
+
 def make_app(cfg: SessionConfig) -> web.Application:
     app = web.Application()
     app[SESSION] = Session(cfg)
@@ -609,6 +619,8 @@ def make_app(cfg: SessionConfig) -> web.Application:
     async def loops(app):
         s = app[SESSION]
         tasks = [asyncio.create_task(s.tick()), asyncio.create_task(s.stream())]
+        for t in tasks:
+            t.add_done_callback(_fatal)
         yield
         for t in tasks:
             t.cancel()

@@ -109,7 +109,8 @@ def loopback_socket():
 def up(scene: Path | None, renderers: int, host: str = "127.0.0.1", port: int = 8080, eye_width: int = 640,
        fps: float = 30.0, mode: str = "frames", synthetic_ms: float | None = None,
        device: str = "auto", ready_timeout: float = 120.0, on_ready=None, stop_after: float | None = None,
-       start: str | None = None, tls: tuple[str, str] | None = None, url_host: str | None = None) -> int:
+       start: str | None = None, tls: tuple[str, str] | None = None, url_host: str | None = None,
+       depth: bool = True) -> int:
     """Run until interrupted (or for stop_after seconds); returns the exit status: 1 when a process died.
     The session token is $INSTANTXR_TOKEN or a new random one; both tokens reach the children through
     their environment (argv is visible to every user of the machine). With `tls` (cert, key) the page is
@@ -121,7 +122,8 @@ def up(scene: Path | None, renderers: int, host: str = "127.0.0.1", port: int = 
     secure = ["--cert", tls[0], "--key", tls[1], "--local-fd", str(sock.fileno())] if sock else []
     enc = subprocess.Popen(_encoder("--host", host, "--port", str(port), "--eye-width", str(eye_width),
                                     "--fps", str(fps), "--mode", mode, *(["--start", start] if start else []),
-                                    "--renderers-expected", str(renderers), *secure), env=env,
+                                    "--renderers-expected", str(renderers), *secure,
+                                    *([] if depth else ["--no-depth"])), env=env,
                            pass_fds=(sock.fileno(),) if sock else ())
     if sock:
         sock.close()  # the encoder holds it now

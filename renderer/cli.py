@@ -384,7 +384,8 @@ def cmd_up(a) -> None:
             t.save()
     try:
         sys.exit(up(scene, a.renderers, host, a.port, a.eye_width, a.fps, a.mode, a.synthetic, a.device,
-                    stop_after=a.stop_after, start=a.start, tls=tls, url_host=url_host, on_ready=on_ready))
+                    stop_after=a.stop_after, start=a.start, tls=tls, url_host=url_host, on_ready=on_ready,
+                    depth=not a.no_depth))
     except (RuntimeError, TimeoutError) as e:  # a child that died at start (a port in use) said why already
         raise SystemExit(f"instantxr up: {e}") from None
 
@@ -564,6 +565,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--eye-width", type=bounded(int, 16, 4096), default=320)
     s.add_argument("--fps", type=bounded(float, 0, 240, lo_open=True), default=30.0)
     s.add_argument("--mode", default="frames", choices=["frames", "tiles"])
+    s.add_argument("--no-depth", action="store_true",
+                   help="frames without depth: the headset corrects head rotation only, not parallax")
     s.add_argument("--device", type=device, default="auto", help="the renderers' device (default: a GPU if any)")
     s.add_argument("--synthetic", type=bounded(float, 0, 60000), metavar="MS",
                    help="synthetic renderers instead of a scene")

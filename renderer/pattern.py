@@ -2,7 +2,9 @@
 
 Two surfaces with red bars, so both where a frame lands and its parallax can be measured on screen:
 a near board (the plane z = -BOARD_Z, between heights BOARD_Y, 8 cm stripes, blue 200) and a far
-cylinder (radius FAR_R about the vertical through the origin, 5 degree bars, blue 20). Green marks the
+cylinder (radius FAR_R about the vertical through the origin, 5 degree bars, blue 20). Which stripes and
+bars are bright is a fixed random choice by their number, not every other one: a shift shows as a shift, where a
+periodic pattern would look the same one period on. Green marks the
 eye (60 + 150 x eye); the top eighth of every image is a flat red 128 with no depth, so a client that flips
 the image shows it at the bottom. Depth is along the camera axis, in metres, as the NeRF renderer's is.
 """
@@ -14,7 +16,8 @@ import numpy as np
 from .camera import Intrinsics, Tile
 
 BOARD_Z, BOARD_Y, BOARD_STRIPE = 1.2, (0.9, 1.3), 0.08
-FAR_R, FAR_BAR = 6.0, np.radians(5.0)
+FAR_R, FAR_BAR = 20.0, np.radians(4.0)
+BRIGHT = np.random.default_rng(7).integers(0, 2, 4096)  # which stripe is bright, by its number
 
 
 def _cylinder(o: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -43,8 +46,9 @@ def render(k: Intrinsics, c2w: np.ndarray, tile: Tile, eye: int) -> tuple[np.nda
     x_board = o[0] + t_board * d[..., 0]
     p_far = o + t_far[..., None] * d
     azimuth = np.arctan2(p_far[..., 0], -p_far[..., 2])
-    stripes = np.where(board, np.floor(x_board / BOARD_STRIPE), np.floor(azimuth / FAR_BAR)) % 2
-    red = (stripes * 200 + 30).astype(np.uint8)
+    number = np.where(board, np.floor(x_board / BOARD_STRIPE), np.floor(azimuth / FAR_BAR) + 1000)
+    bright = BRIGHT[np.nan_to_num(number).astype(np.int64) % len(BRIGHT)]
+    red = (bright * 200 + 30).astype(np.uint8)
     depth = np.where(board, t_board, t_far).astype(np.float32)
     top = (np.arange(tile.y, tile.y + tile.h) < k.h // 8)[:, None]
     red, depth = np.where(top, 128, red).astype(np.uint8), np.where(top, np.inf, depth).astype(np.float32)

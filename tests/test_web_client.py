@@ -142,16 +142,18 @@ def test_vr_stands_the_viewer_at_the_scene_start_facing_its_way():
     """Before: VR began at the scene's origin (the demo room's is inside the table) whatever the start was.
     local-floor's origin now sits at the start spot, turned by its yaw: the head IWER holds at (0.3, 1.6, -0.2)
     arrives at the spot plus that offset turned by the yaw, at the user's own height (the spot's y is the
-    camera's, for the desktop)."""
+    camera's, for the desktop). The session has no depth: the page falls back to rotational reprojection."""
     x, z, yaw = 1.2, -0.7, 0.6
     up = Up("--synthetic", "20", "--renderers", "1", "--eye-width", "160", "--fps", "30",
-            "--start", f"{x},1.45,{z},{yaw},-0.1")
+            "--start", f"{x},1.45,{z},{yaw},-0.1", "--no-depth")
     try:
         r = drive(up, "xr")
         s = up.status()
     finally:
         up.stop()
     assert r["config"]["start"]["yaw"] == yaw
+    # a stream without depth (up --no-depth) is still shown, by rotational reprojection
+    assert "depth" not in r["config"] and r["summary"]["shown"] >= 8
     mid = np.mean([np.array(p) for p in s["last_pose"]["eye_positions"]], axis=0)
     c, sn = math.cos(yaw), math.sin(yaw)
     hx, hy, hz = 0.3, 1.6, -0.2  # where the scenario puts IWER's head, in local-floor
@@ -205,25 +207,44 @@ def edges(row: np.ndarray) -> np.ndarray:
     return np.nonzero(hi[1:] != hi[:-1])[0] + 0.5
 
 
-def test_reprojection_keeps_a_frozen_frame_where_it_was_rendered(synthetic):
-    """Freeze the picture, turn the head 10 degrees left: the image must slide right by the angle (through
-    each eye's projection), as the world would, not stay glued to the screen."""
+def shift(want: np.ndarray, got: np.ndarray, most: int = 80) -> float:
+    """How far (pixels, sub-pixel) the row `got` is shifted from `want`: the offset that matches them best
+    (the pattern's stripes are random, so only the true offset matches)."""
+    n = len(want)
+    cost = [np.mean(np.abs(got[max(s, 0) : n + min(s, 0)] - want[max(-s, 0) : n - max(s, 0)]))
+            for s in range(-most, most + 1)]
+    i = int(np.argmin(cost))
+    if 0 < i < len(cost) - 1:  # a parabola through the best and its neighbours
+        a, b, c = cost[i - 1], cost[i], cost[i + 1]
+        return i - most + 0.5 * (a - c) / max(a - 2 * b + c, 1e-9)
+    return float(i - most)
+
+
+def test_depth_reprojection_puts_near_and_far_where_a_fresh_render_does(synthetic):
+    """Freeze the picture, step 10 cm left and turn 10 degrees left. The synthetic world has a board of
+    random stripes 1.2 m away (blue) before random bars on a cylinder 20 m away. With the frame's depth, the
+    frozen frame's near and far parts each land within 2 px of where a fresh render from the new pose puts
+    them. By rotation only (the page's fallback, and all it did before), the far bars still land but the near
+    board misses by its parallax: the difference depth makes."""
     r = drive(synthetic, "reproject")
-    before, after = screenshot("reproject", "before.png"), screenshot("reproject", "after.png")
-    theta = math.radians(r["turnedDeg"])
+    assert r["config"]["depth"] and r["grids"] == 2, "the stream carries depth and the page reprojects with it"
+    shots = {k: screenshot("reproject", f"{k}.png") for k in ("before", "depth", "rotation", "fresh")}
+    fresh = shots["fresh"]
     for view in r["views"]:
         x0, _, vw, vh = (int(v) for v in view["viewport"])
-        P = view["projection"]
-        f, cx = P[0] * vw / 2, (1 - P[8]) * vw / 2
-        y = before.shape[0] // 2 + 120  # below the HUD
-        e0, e1 = edges(before[y, x0 : x0 + vw, 0]), edges(after[y, x0 : x0 + vw, 0])
-        # the centre row of a yawed camera maps columns by angle: x' = cx + f tan(atan((x - cx) / f) + theta)
-        want = cx + f * np.tan(np.arctan((e0 - cx) / f) + theta)
-        want = want[(want > 5) & (want < vw - 5)]
-        assert len(want) >= 8 and len(e1) >= 8
-        miss = np.abs(want[:, None] - e1[None, :]).min(1)
-        assert np.median(miss) < 2.5, f"edges off by {np.median(miss):.1f} px (shift should be ~{want[0]-e0[0]:.0f})"
-        assert np.mean(e1[: len(want)]) > np.mean(e0[: len(want)]), "turning left moves the image right"
+        eye = fresh[:, x0 + 8 : x0 + vw - 8]
+        board = np.mean(eye[..., 2] > 110, 1) > 0.9  # rows the board fills in the fresh frame
+        far = np.mean(eye[..., 2] < 60, 1) > 0.9
+        far[: vh // 4] = False  # below the flat band at the top (which has no depth)
+        rows = {"near": int(np.median(np.nonzero(board)[0])), "far": int(np.nonzero(far)[0][-1] - 4)}
+        parallax = view["projection"][0] * vw / 2 * r["steppedM"] / 1.2  # the board's, in pixels
+        got = {name: {k: shift(fresh[y, x0 + 8 : x0 + vw - 8, 0], shots[k][y, x0 + 8 : x0 + vw - 8, 0])
+                      for k in ("depth", "rotation", "before")} for name, y in rows.items()}
+        print(f"eye at x={x0}: rows {rows}, board parallax {parallax:.1f} px, shifts (px) {got}")
+        assert abs(got["far"]["before"]) > 20, "the turn moves the picture"
+        assert abs(got["near"]["depth"]) < 2 and abs(got["far"]["depth"]) < 2, f"depth reprojection misses: {got}"
+        assert abs(got["near"]["rotation"]) > 0.7 * parallax > 5, f"rotation misses the board by its parallax: {got}"
+        assert abs(got["far"]["rotation"]) < 2, f"rotation alone places the far bars: {got}"
 
 
 def test_desktop_mode_walks_and_shows_the_stream(synthetic):

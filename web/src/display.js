@@ -1,22 +1,25 @@
-// The three.js side: each eye's half of the decoded frame on a quad that fills the frustum the frame was
-// rendered with, oriented by the pose it was rendered for and centred on where the eye is now. Head
-// rotation since the render is thus undone on the headset (rotational reprojection); translation is not
-// (the quad is far away, so parallax is the renderer's job).
+// The three.js side: each eye's part of the decoded frame, placed for where the eye is now. With the
+// stream's depth, a depth-displaced grid mesh at the pose the frame was rendered for (reproject.js: head
+// rotation and translation since the render are both undone). Without it (a stream without depth, or a
+// depth description this page cannot use), a quad that fills the frustum the frame was rendered with,
+// oriented by its render pose and centred on the eye now: rotation is undone, parallax is not.
 
 import * as THREE from 'three';
+import { depthMeshes, usableDepth } from './reproject.js';
 
 const DISTANCE = 50; // metres along the render camera's axis; inside every camera's far plane
 const LEFT = 1, RIGHT = 2; // three.js WebXR layers: 1 is drawn only to the left eye, 2 only to the right
 
-/** The quad's corners in its camera's frame: the NDC square at z = -DISTANCE through the projection. */
-export function frustumQuad(projection, u0, u1) {
+/** The quad's corners in its camera's frame: the NDC square at z = -DISTANCE through the projection; it
+ * shows texture columns u0..u1 and rows v0..v1 (v0 = 0 is the picture's bottom). */
+export function frustumQuad(projection, u0, u1, v0 = 0, v1 = 1) {
   const p = projection; // column-major: p[0] = P00, p[5] = P11, p[8] = P02, p[9] = P12
   const x = (ndc) => (DISTANCE * (ndc + p[8])) / p[0];
   const y = (ndc) => (DISTANCE * (ndc + p[9])) / p[5];
   const g = new THREE.BufferGeometry();
   g.setAttribute('position', new THREE.Float32BufferAttribute([
     x(-1), y(-1), -DISTANCE, x(1), y(-1), -DISTANCE, x(1), y(1), -DISTANCE, x(-1), y(1), -DISTANCE], 3));
-  g.setAttribute('uv', new THREE.Float32BufferAttribute([u0, 0, u1, 0, u1, 1, u0, 1], 2));
+  g.setAttribute('uv', new THREE.Float32BufferAttribute([u0, v0, u1, v0, u1, v1, u0, v1], 2));
   g.setIndex([0, 1, 2, 0, 2, 3]);
   return g;
 }
@@ -44,6 +47,8 @@ export class Display {
     this.scene.add(this.camera);
     this.texture = null;
     this.quads = [];
+    this.grids = []; // per eye [background, main] depth meshes, when the stream carries depth
+    this.reprojection = 'depth'; // or 'rotation': tests compare the two on one frozen frame
     this.renderEyes = null; // the eye matrices the shown frame was rendered for
     this.fresh = null; // metadata of a frame set since the last draw
     // Where a teleport would land: a ring on the floor, drawn over the stream.
@@ -60,29 +65,42 @@ export class Display {
     if (at) this.ring.position.set(at[0], 0.01, at[1]);
   }
 
-  /** A new stream shape (codec config): one quad per eye, each showing its own half of the frame. */
+  /** A new stream shape (codec config): per eye a quad showing its part of the frame, and the depth meshes. */
   configure(config) {
-    for (const q of this.quads) {
+    for (const q of [...this.quads, ...this.grids.flat()]) {
       this.scene.remove(q);
       q.geometry.dispose();
+      q.material.dispose();
     }
     this.texture?.image?.close?.();
     this.texture?.dispose();
+    this.showing = false; // until the first frame of this stream
     this.texture = new THREE.VideoFrameTexture();
     this.texture.colorSpace = THREE.SRGBColorSpace;
     this.texture.generateMipmaps = false;
     this.texture.minFilter = THREE.LinearFilter;
-    const material = new THREE.MeshBasicMaterial({ map: this.texture, depthTest: false, depthWrite: false });
     const n = config.eyes;
-    this.quads = config.projections.map((proj, i) => {
-      const q = new THREE.Mesh(frustumQuad(proj, i / n, (i + 1) / n), material);
-      q.matrixAutoUpdate = false;
-      q.frustumCulled = false;
-      q.visible = false; // until the first frame of this stream
-      this.scene.add(q);
-      return q;
-    });
+    const depth = usableDepth(config);
+    if (config.depth && !depth) console.warn('instantxr: the stream\'s depth is not usable; rotational reprojection');
+    const v0 = depth ? 1 - depth.top / config.height : 0; // the colour is above the depth strip
+    this.quads = config.projections.map((proj, i) => this.add(new THREE.Mesh(frustumQuad(proj, i / n, (i + 1) / n, v0),
+      new THREE.MeshBasicMaterial({ map: this.texture, depthTest: false, depthWrite: false }))));
+    this.grids = depth ? config.projections.map((proj, i) =>
+      depthMeshes(this.texture, config, depth, proj, i).map((m) => this.add(m))) : [];
     this.eyes = n;
+  }
+
+  add(mesh) {
+    mesh.matrixAutoUpdate = false;
+    mesh.frustumCulled = false;
+    mesh.visible = false;
+    this.scene.add(mesh);
+    return mesh;
+  }
+
+  /** Per eye the meshes that show the frame now: its depth meshes, or its quad. */
+  shown() {
+    return this.grids.length && this.reprojection === 'depth' ? this.grids : this.quads.map((q) => [q]);
   }
 
   /** A decoded frame: shown from the next draw, placed by the pose it was rendered for (null: as is). */
@@ -96,7 +114,7 @@ export class Display {
     if (old && old !== frame && old.close) old.close(); // hold only the newest frame
     this.renderEyes = renderEyes;
     this.fresh = meta;
-    for (const q of this.quads) q.visible = true;
+    this.showing = true;
   }
 
   /**
@@ -104,14 +122,19 @@ export class Display {
    * in VR each eye's quad is on that eye's layer; on the desktop only the first eye is drawn.
    */
   place(nowEyes, presenting) {
-    this.quads.forEach((q, i) => {
-      const stereo = presenting && this.quads.length === 2;
-      q.layers.set(stereo ? (i === 0 ? LEFT : RIGHT) : 0);
-      if (!stereo && i > 0) q.layers.disableAll();
+    const shown = this.shown();
+    for (const m of [...this.quads, ...this.grids.flat()]) m.visible = false;
+    shown.forEach((meshes, i) => {
+      const stereo = presenting && shown.length === 2;
       const now = nowEyes[Math.min(stereo ? i : 0, nowEyes.length - 1)];
       const render = this.renderEyes?.[Math.min(i, this.renderEyes.length - 1)] ?? now;
-      reprojected(render, now, q.matrix);
-      q.matrixWorldNeedsUpdate = true;
+      for (const m of meshes) {
+        m.visible = !!this.showing && (stereo || i === 0);
+        m.layers.set(stereo ? (i === 0 ? LEFT : RIGHT) : 0);
+        if (meshes === this.grids[i]) m.matrix.fromArray(render); // the render pose, translation and all
+        else reprojected(render, now, m.matrix);
+        m.matrixWorldNeedsUpdate = true;
+      }
     });
   }
 

@@ -9,9 +9,10 @@ export const VIDEO_HEADER_BYTES = 32; // "IXRV" u8 flags, 3 pad, u32 index, u64 
 /** Matrices go up as 16 numbers, column-major, as WebXR and three.js keep them. */
 const list = (m) => Array.from(m, (v) => +v);
 
-export function hello(token, eyes, stats = true) {
+/** depth: ask for each frame's depth (the page reprojects with it: reproject.js). */
+export function hello(token, eyes, stats = true, depth = true) {
   return JSON.stringify({
-    type: 'hello', version: VERSION, token, stats,
+    type: 'hello', version: VERSION, token, stats, depth,
     eyes: eyes.map((e) => ({ viewport: list(e.viewport), projection: list(e.projection) })),
   });
 }

@@ -243,7 +243,8 @@ const scenarios = {
       ...(await snapshot(page)) };
   },
 
-  /** Freeze the picture, turn the head: the frozen frame must stay put in the world (move on screen). */
+  /** Freeze the picture, step 10 cm to the left and turn 10 degrees left: the frozen frame, reprojected
+   * with its depth and then by rotation only, against a fresh frame rendered from where the head is now. */
   async reproject(page, out) {
     await enterVR(page);
     await until(page, () => window.instantxr.config?.eyes === 2, null, 15000, 'a stereo stream');
@@ -252,13 +253,22 @@ const scenarios = {
     await sleep(200); // frames already decoding still land
     await frames(page, 3);
     await page.screenshot({ path: join(out, 'before.png') });
+    await page.evaluate(() => { window.__xrDevice.position.x -= 0.1; });
     await turnHead(page, 10);
     await frames(page, 3);
-    await page.screenshot({ path: join(out, 'after.png') });
+    await page.screenshot({ path: join(out, 'depth.png') });
+    await page.evaluate(() => { window.instantxr.display.reprojection = 'rotation'; });
+    await frames(page, 3);
+    await page.screenshot({ path: join(out, 'rotation.png') });
+    await page.evaluate(() => { window.instantxr.display.reprojection = 'depth'; });
+    await page.evaluate(() => window.instantxr.freeze(false));
+    await stereoFrames(page, 8, 30000);
+    await frames(page, 3);
+    await page.screenshot({ path: join(out, 'fresh.png') });
     const s = await snapshot(page);
     const views = await page.evaluate(() => window.instantxr.display.renderer.xr.getCamera().cameras.map((c) => ({
       projection: Array.from(c.projectionMatrix.elements), viewport: c.viewport.toArray() })));
-    return { ...s, turnedDeg: 10, views };
+    return { ...s, turnedDeg: 10, steppedM: 0.1, views, grids: await page.evaluate(() => window.instantxr.display.grids.length) };
   },
 
   /** Motion-to-photon records for the benchmark: keep the head moving for --seconds. */

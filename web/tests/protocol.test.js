@@ -38,7 +38,7 @@ test('truncated, padded or foreign packets are protocol errors', () => {
 test('hello and pose carry column-major matrices as plain numbers', () => {
   const proj = Float32Array.from({ length: 16 }, (_, i) => i);
   const h = JSON.parse(p.hello('tok', [{ viewport: [0, 0, 320, 360], projection: proj }]));
-  assert.deepEqual(h, { type: 'hello', version: 1, token: 'tok', stats: true,
+  assert.deepEqual(h, { type: 'hello', version: 1, token: 'tok', stats: true, depth: true,
     eyes: [{ viewport: [0, 0, 320, 360], projection: [...Array(16).keys()] }] });
   const eye = [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0.03, 1.6, 0, 1];
   assert.deepEqual(JSON.parse(p.pose(5, 12.5, [eye, eye])), { type: 'pose', seq: 5, t: 12.5, eyes: [eye, eye] });
