@@ -174,7 +174,7 @@ test: deps deps-k8s
 test-fast: deps
 	$(PY) -m pytest -m "not slow"
 
-bench: bench-nerf bench-compose bench-stream bench-e2e
+bench: bench-nerf bench-compose bench-stream bench-reproject bench-e2e
 
 bench-nerf: deps
 	$(PY) -m instantxr.renderer.bench.nerf --out bench-out/nerf
@@ -184,6 +184,10 @@ bench-compose: deps
 
 bench-stream: deps
 	$(PY) -m instantxr.renderer.bench.stream --out bench-out/stream
+
+# What the headset shows between frames at 2-30 fps, with no / rotational / depth reprojection (PSNR at 90 Hz).
+bench-reproject: deps
+	$(PY) -m instantxr.renderer.bench.reproject --out bench-out/reproject
 
 # Motion-to-photon through the web client in Chromium (IWER headset), N = 1, 2, 4 synthetic renderers.
 bench-e2e: deps

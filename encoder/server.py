@@ -405,7 +405,9 @@ class Session:
             self.grant_keys()
             key, self.want_key = self.want_key, False
             t0 = time.perf_counter()
-            data, is_key = await loop.run_in_executor(self._pool, self._encode, frame, key)
+            # The picture is made here, not in the encoder's thread: a hello may re-shape the stream meanwhile
+            # (a page entering VR), and the frame must be laid out by the views it was rendered for.
+            data, is_key = await loop.run_in_executor(self._pool, self.video.encode, self.picture(frame), key)
             if frame.rgb.shape[:2] != self.shape:
                 self.want_key |= key  # re-shaped while this frame encoded: its packet is the old stream's
                 continue
@@ -423,9 +425,6 @@ class Session:
             for ws, v in list(self.viewers.items()):
                 self._deliver(v, packets[ws is owner], is_key, timing)
             self.sent.append((now, (now - arrival) * 1e3, enc_ms, (now - released) * 1e3))
-
-    def _encode(self, frame, key: bool) -> tuple[bytes, bool]:
-        return self.video.encode(self.picture(frame), key)
 
     def health(self) -> dict:
         now = self.clock()

@@ -121,5 +121,9 @@ class H264Decoder:
         self.ctx = av.CodecContext.create("h264", "r")
 
     def decode(self, data: bytes) -> list[np.ndarray]:
+        return [rgb for rgb, _ in self.decode_with_luma(data)]
+
+    def decode_with_luma(self, data: bytes) -> list[tuple[np.ndarray, np.ndarray]]:
+        """RGB, and the luma plane as decoded (what a browser's VideoFrame.copyTo gives)."""
         frames = self.ctx.decode(av.Packet(data))
-        return [f.to_ndarray(format="rgb24") for f in frames]
+        return [(f.to_ndarray(format="rgb24"), f.to_ndarray(format="yuv420p")[: f.height]) for f in frames]

@@ -225,7 +225,8 @@ def test_depth_reprojection_puts_near_and_far_where_a_fresh_render_does(syntheti
     random stripes 1.2 m away (blue) before random bars on a cylinder 20 m away. With the frame's depth, the
     frozen frame's near and far parts each land within 2 px of where a fresh render from the new pose puts
     them. By rotation only (the page's fallback, and all it did before), the far bars still land but the near
-    board misses by its parallax: the difference depth makes."""
+    board misses by its parallax: the difference depth makes. What the move uncovers beside a post shows the
+    bars behind it, not the post stretched."""
     r = drive(synthetic, "reproject")
     assert r["config"]["depth"] and r["grids"] == 2, "the stream carries depth and the page reprojects with it"
     shots = {k: screenshot("reproject", f"{k}.png") for k in ("before", "depth", "rotation", "fresh")}
@@ -245,6 +246,24 @@ def test_depth_reprojection_puts_near_and_far_where_a_fresh_render_does(syntheti
         assert abs(got["near"]["depth"]) < 2 and abs(got["far"]["depth"]) < 2, f"depth reprojection misses: {got}"
         assert abs(got["near"]["rotation"]) > 0.7 * parallax > 5, f"rotation misses the board by its parallax: {got}"
         assert abs(got["far"]["rotation"]) < 2, f"rotation alone places the far bars: {got}"
+        post_uncovered(shots, x0, vw, vh)
+
+
+def post_uncovered(shots: dict, x0: int, vw: int, vh: int) -> None:
+    """The post 0.8 m away moves right of the bars behind it: what it hid in the frozen frame, left of it now,
+    must show those bars (blue 20), not the post's colour (blue 200) stretched over the gap."""
+    fresh, depth = shots["fresh"][..., 2], shots["depth"][..., 2]
+    y = vh // 4  # between the flat band at the top and the board
+    post = np.nonzero(fresh[y, x0 + 8 : x0 + vw - 8] > 110)[0] + 8
+    assert 6 <= len(post) <= 40, f"the post is {len(post)} px wide in row {y}"
+    left, right = post.min(), post.max()
+    seen = np.nonzero(depth[y, x0 + 8 : x0 + vw - 8] > 110)[0] + 8
+    # its edges within a depth sample and a half of where they belong: the strip has a sample per 4 pixels, and
+    # the side the post moves over the bars folds its last cell away
+    assert abs(seen.min() - left) <= 6 and abs(seen.max() - right) <= 6, f"post at {seen.min()}..{seen.max()}, " \
+        f"a fresh render puts it at {left}..{right}"
+    gap = depth[y - 10 : y + 10, x0 + left - 14 : x0 + left - 2]
+    assert np.mean(gap > 110) < 0.1, f"{np.mean(gap > 110):.0%} of the uncovered strip shows the post stretched"
 
 
 def test_desktop_mode_walks_and_shows_the_stream(synthetic):

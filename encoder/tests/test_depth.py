@@ -2,6 +2,7 @@
 
 import asyncio
 import json
+import time
 
 import numpy as np
 from test_session import collect, hello
@@ -105,3 +106,35 @@ def test_a_viewer_that_asks_gets_depth_garbage_arrives_as_none_and_others_stream
     assert "depth" not in cfg2 and cfg2["height"] == 120
     (_, texts3), _ = asyncio.run(run(PatternBackend(5.0), depth=False))
     assert "depth" not in next(t for t in texts3 if t["type"] == "config"), "--no-depth: the ask is ignored"
+
+
+def test_a_stream_reshaped_while_its_frame_waits_for_the_encoder_loses_that_frame_not_the_session():
+    """A page entering VR re-shapes the stream while a frame of the old shape waits for the encoder's thread.
+    That frame is laid out by the views it was rendered for and then dropped as the old stream's. Before, the
+    thread laid it out by the new views: an IndexError ended the stream loop, and the session streamed nothing
+    more (the browser test met it entering VR)."""
+    from instantxr.encoder import protocol as p
+    from instantxr.encoder.scheduler import _Frame
+    from instantxr.encoder.server import Session, SessionConfig
+
+    def asking(eyes: int) -> p.Hello:
+        m = json.loads(hello(eyes))
+        m["depth"] = True
+        return p.decode_client(json.dumps(m))
+
+    async def run():
+        s = Session(SessionConfig("session-token", "renderer-token", eye_width=160))
+        s.on_hello(asking(2))
+        h, w = s.shape
+        s._pool.submit(lambda: (time.sleep(0.3), s.on_hello(asking(1))))  # the thread is busy; the page re-shapes
+        s._out.append((_Frame(0, 0, 0.0, 0.0, set(), np.zeros((h, w, 3), np.uint8), np.ones((h, w), np.float16)),
+                       0.0))
+        s._out_ready.set()
+        task = asyncio.create_task(s.stream())
+        await asyncio.sleep(1.0)
+        alive = not task.done()
+        task.cancel()
+        return alive, s.shape, (h, w)
+
+    alive, now, before = asyncio.run(run())
+    assert now != before and alive, "the stream loop survives the re-shape"

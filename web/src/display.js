@@ -5,7 +5,7 @@
 // oriented by its render pose and centred on the eye now: rotation is undone, parallax is not.
 
 import * as THREE from 'three';
-import { depthMeshes, usableDepth } from './reproject.js';
+import { depthMeshes, fillGrid, usableDepth } from './reproject.js';
 
 const DISTANCE = 50; // metres along the render camera's axis; inside every camera's far plane
 const LEFT = 1, RIGHT = 2; // three.js WebXR layers: 1 is drawn only to the left eye, 2 only to the right
@@ -87,6 +87,9 @@ export class Display {
       new THREE.MeshBasicMaterial({ map: this.texture, depthTest: false, depthWrite: false }))));
     this.grids = depth ? config.projections.map((proj, i) =>
       depthMeshes(this.texture, config, depth, proj, i).map((m) => this.add(m))) : [];
+    this.depth = depth;
+    this.eyeWidth = config.width / n;
+    this.frameDepth = false;
     this.eyes = n;
   }
 
@@ -98,13 +101,16 @@ export class Display {
     return mesh;
   }
 
-  /** Per eye the meshes that show the frame now: its depth meshes, or its quad. */
+  /** Per eye the meshes that show the frame now: its depth meshes (when the frame's depth could be read), or
+   * its quad. */
   shown() {
-    return this.grids.length && this.reprojection === 'depth' ? this.grids : this.quads.map((q) => [q]);
+    const depth = this.grids.length && this.frameDepth && this.reprojection === 'depth';
+    return depth ? this.grids : this.quads.map((q) => [q]);
   }
 
-  /** A decoded frame: shown from the next draw, placed by the pose it was rendered for (null: as is). */
-  show(frame, renderEyes, meta) {
+  /** A decoded frame: shown from the next draw, placed by the pose it was rendered for (null: as is), with
+   * its depth's analysis per eye (depthgrid.js; null: rotational reprojection for this frame). */
+  show(frame, renderEyes, meta, depth = null) {
     if (!this.texture) {
       frame.close();
       return;
@@ -115,6 +121,8 @@ export class Display {
     this.renderEyes = renderEyes;
     this.fresh = meta;
     this.showing = true;
+    this.frameDepth = !!depth && depth.length === this.grids.length;
+    if (this.frameDepth) this.grids.forEach(([bg], i) => fillGrid(bg.geometry, depth[i], this.depth, this.eyeWidth));
   }
 
   /**

@@ -41,7 +41,7 @@ worker.onmessage = ({ data }) => {
     if (app.renderEyes.size > 256) app.renderEyes.delete(app.renderEyes.keys().next().value);
     app.decoded.push({ index: data.meta.index, key: data.meta.key }); // every decoded frame, shown or overtaken
     if (app.decoded.length > 64) app.decoded.shift();
-    display.show(data.frame, data.eyes, data.meta);
+    display.show(data.frame, data.eyes, data.meta, data.depth);
     if (!app.firstFrame) {
       app.firstFrame = true;
       waiting();

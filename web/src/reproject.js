@@ -4,89 +4,91 @@
 // translation is corrected as well as rotation, at every display frame, whatever the stream's rate.
 //
 // A move uncovers what the frame never saw (behind a near object's edge). Two layers per eye: first a
-// background layer, each vertex at the farthest depth around it and coloured from there, then the main
-// layer at true depth without its triangles that straddle a depth edge (they would stretch the near
-// object's edge across the gap). Uncovered pixels thus show the background beside them.
+// background layer, each vertex at the farthest depth RADIUS samples around and of the colour there (it is
+// behind the main layer, hidden, except where that one moved away or tore); then the main layer at true
+// depth, torn where depth breaks and the move opens the break: an edge's vertex (depthgrid.js) whose
+// neighbours the move pulls apart on screen marks its triangles, and a triangle all of whose corners are
+// marked is dropped. What the move uncovers thus shows the background beside it instead of the near
+// object's edge stretched over it, and a still head sees the frame exactly as it came. The per-sample work
+// is done once per frame in the session worker; the shader only places vertices for the head's pose.
 
 import * as THREE from 'three';
+import { usableDepth } from './depthgrid.js';
 
+export { usableDepth };
 export const FAR = 50; // metres: where level 0 (no depth) goes, as far as the rotational quad
-const EDGE_LEVELS = 3; // a 3x3 neighbourhood whose levels spread more than this (and 10%) holds an edge
+const STRETCH = 1.5; // an edge vertex's neighbours this much farther apart on screen than in the frame: torn
 
 const VERTEX = /* glsl */ `
 uniform sampler2D map;
 uniform vec2 texSize;    // the coded picture, pixels
-uniform vec4 eye;        // first colour column, eye width, colour height, first strip column of this eye
-uniform vec4 depthInfo;  // strip top row, near (m), levels, far (m)
+uniform vec3 eye;        // first colour column, eye width, colour height
+uniform vec3 depthInfo;  // near (m), levels, far (m)
 uniform vec3 grid;       // samples across, samples down, colour pixels per sample
 uniform vec4 frustum;    // the render projection's P00, P11, P02, P12
 uniform float background;
 attribute vec2 sampleAt; // this vertex's depth sample (column, row)
+attribute vec3 depthAt;  // its level, the farthest level around it, 1 if it is an edge's
+attribute vec4 around;   // the levels left, right, above and below it
+attribute vec2 farUv;    // where that farthest level's colour is (0..1, y down)
 varying vec2 vUv;
-varying float vNear;
-varying float vFar;
-
-vec2 clampSample(vec2 s) { return clamp(s, vec2(0.0), grid.xy - 1.0); }
-
-float level(vec2 s) { // the sample's level: luma of its strip pixel (luma cancels chroma bled from above)
-  vec2 px = vec2(eye.w + s.x + 0.5, depthInfo.x + s.y + 0.5);
-  vec3 c = texture2D(map, vec2(px.x / texSize.x, 1.0 - px.y / texSize.y)).rgb;
-  return floor(dot(c, vec3(0.299, 0.587, 0.114)) * depthInfo.z + 0.5);
-}
+varying vec3 vColour;    // the background layer's: one colour a vertex (a uv between two far sides would cross the near object)
+varying float vTear;
 
 vec2 sampleUv(vec2 s) { // where a sample was read in the eye's colour, 0..1 with y down
+  s = clamp(s, vec2(0.0), grid.xy - 1.0);
   return (min(s * grid.z + floor(grid.z / 2.0), eye.yz - 1.0) + 0.5) / eye.yz;
 }
 
+vec2 ndcOf(vec2 uv) { return vec2(2.0 * uv.x - 1.0, 1.0 - 2.0 * uv.y); }
+
+vec3 pointAt(vec2 ndc, float l) { // the render camera's point at that NDC and level
+  float d = l > 0.5 ? min(depthInfo.x * depthInfo.y / l, depthInfo.z) : depthInfo.z;
+  return vec3(d * (ndc.x + frustum.z) / frustum.x, d * (ndc.y + frustum.w) / frustum.y, -d);
+}
+
+vec2 onScreen(vec3 p) {
+  vec4 c = projectionMatrix * modelViewMatrix * vec4(p, 1.0);
+  return c.xy / max(c.w, 1e-6);
+}
+
+float stretch(vec2 s, float l, vec2 from, vec2 fromNow) { // how much farther a neighbour is on screen now
+  vec2 ndc = ndcOf(sampleUv(s));
+  return length(onScreen(pointAt(ndc, l)) - fromNow) / max(length(ndc - from), 1e-6);
+}
+
 void main() {
-  vec2 own = clampSample(sampleAt);
-  float l = level(own), lo = l, hi = l;
-  vec2 loAt = own;
-  for (int dy = -1; dy <= 1; dy++) {
-    for (int dx = -1; dx <= 1; dx++) {
-      vec2 s = clampSample(own + vec2(float(dx), float(dy)));
-      float v = level(s);
-      if (v < lo) { lo = v; loAt = s; }
-      hi = max(hi, v);
-    }
+  float l = background > 0.5 ? depthAt.y : depthAt.x;
+  vTear = 0.0;
+  if (background < 0.5 && depthAt.z > 0.5) { // an edge's vertex: does the move pull its neighbours apart?
+    vec2 me = ndcOf(sampleUv(sampleAt));
+    vec2 meNow = onScreen(pointAt(me, l));
+    float most = max(max(stretch(sampleAt - vec2(1.0, 0.0), around.x, me, meNow),
+                         stretch(sampleAt + vec2(1.0, 0.0), around.y, me, meNow)),
+                     max(stretch(sampleAt - vec2(0.0, 1.0), around.z, me, meNow),
+                         stretch(sampleAt + vec2(0.0, 1.0), around.w, me, meNow)));
+    vTear = most > float(${STRETCH}) ? 1.0 : 0.0;
   }
-  bool edge = hi - lo > max(${EDGE_LEVELS}.0, 0.1 * hi);
-  bool nearSide = l - lo > 0.5 * (hi - lo);
-  vNear = edge && nearSide ? 1.0 : 0.0;
-  vFar = edge && !nearSide ? 1.0 : 0.0;
-  vec2 img = uv;
-  vec2 colourAt = uv;
-  if (background > 0.5 && edge) { l = lo; colourAt = sampleUv(loAt); }
-  float d = l > 0.5 ? min(depthInfo.y * depthInfo.z / l, depthInfo.w) : depthInfo.w;
-  vec2 ndc = vec2(2.0 * img.x - 1.0, 1.0 - 2.0 * img.y);
-  vec3 p = vec3(d * (ndc.x + frustum.z) / frustum.x, d * (ndc.y + frustum.w) / frustum.y, -d);
+  vec2 colourAt = background > 0.5 ? farUv : uv;
   vUv = vec2((eye.x + colourAt.x * eye.y) / texSize.x, 1.0 - colourAt.y * eye.z / texSize.y);
-  gl_Position = projectionMatrix * modelViewMatrix * vec4(p, 1.0);
+  vColour = background > 0.5 ? texture2D(map, vUv).rgb : vec3(0.0);
+  gl_Position = projectionMatrix * modelViewMatrix * vec4(pointAt(ndcOf(uv), l), 1.0);
 }`;
 
 const FRAGMENT = /* glsl */ `
 uniform sampler2D map;
 uniform float background;
 varying vec2 vUv;
-varying float vNear;
-varying float vFar;
+varying vec3 vColour;
+varying float vTear;
 void main() {
-  if (background < 0.5 && vNear > 0.01 && vFar > 0.01) discard; // straddles an edge: the layer below shows
+  if (background > 0.5) {
+    gl_FragColor = vec4(vColour, 1.0);
+    return;
+  }
+  if (vTear > 0.999) discard; // torn: the background layer shows through
   gl_FragColor = texture2D(map, vUv); // the decoded sRGB values as they are, as the rotational quad shows them
 }`;
-
-/** The stream's depth description, if it is one this client can use (else null: rotational reprojection). */
-export function usableDepth(config) {
-  const d = config?.depth;
-  const int = (v, lo, hi) => Number.isInteger(v) && v >= lo && v <= hi;
-  if (!d || typeof d !== 'object' || !Array.isArray(d.samples) || d.samples.length !== 2) return null;
-  const eyeWidth = config.width / config.eyes;
-  const ok = int(d.scale, 1, 64) && int(d.levels, 1, 255) && Number.isFinite(d.near) && d.near > 0 &&
-    int(d.top, 1, config.height) && int(d.rows, 1, config.height - d.top) &&
-    int(d.samples[0], 1, Math.ceil(eyeWidth / d.scale)) && int(d.samples[1], 1, Math.min(d.rows, d.top)) &&
-    d.samples[0] * config.eyes <= config.width;
-  return ok ? d : null;
-}
 
 /** Positions of the grid's vertices along one side of n colour pixels: the image's first edge, the pixel
  * centre of each depth sample, the far edge. Returns [uv 0..1, the sample each reads]. */
@@ -117,11 +119,34 @@ export function gridGeometry(eyeWidth, height, depth) {
     }
   }
   const g = new THREE.BufferGeometry();
-  g.setAttribute('position', new THREE.Float32BufferAttribute(new Float32Array(uv.length / 2 * 3), 3)); // in the shader
+  const n = uv.length / 2;
+  g.setAttribute('position', new THREE.Float32BufferAttribute(new Float32Array(n * 3), 3)); // in the shader
   g.setAttribute('uv', new THREE.Float32BufferAttribute(uv, 2));
   g.setAttribute('sampleAt', new THREE.Float32BufferAttribute(sampleAt, 2));
+  for (const [name, size] of [['depthAt', 3], ['around', 4], ['farUv', 2]]) {
+    g.setAttribute(name, new THREE.Float32BufferAttribute(new Float32Array(n * size), size));
+  }
   g.setIndex(index);
   return g;
+}
+
+/** A new frame's analysis of one eye (depthgrid.js analyse) into its grid's per-vertex attributes. */
+export function fillGrid(g, a, depth, eyeWidth) {
+  const [nx, ny] = depth.samples;
+  const s = g.getAttribute('sampleAt').array;
+  const [d, r, f] = ['depthAt', 'around', 'farUv'].map((k) => g.getAttribute(k));
+  const at = (i, j) => a.levels[Math.min(Math.max(j, 0), ny - 1) * nx + Math.min(Math.max(i, 0), nx - 1)];
+  const centre = (n, i) => (Math.min(i * depth.scale + Math.floor(depth.scale / 2), n - 1) + 0.5) / n;
+  for (let v = 0; v < s.length / 2; v++) {
+    const i = s[2 * v];
+    const j = s[2 * v + 1];
+    const k = j * nx + i;
+    d.array.set([a.levels[k], a.far[k], a.edge[k]], 3 * v);
+    r.array.set([at(i - 1, j), at(i + 1, j), at(i, j - 1), at(i, j + 1)], 4 * v);
+    const far = a.farAt[k];
+    f.array.set([centre(eyeWidth, far % nx), centre(depth.top, Math.floor(far / nx))], 2 * v);
+  }
+  for (const x of [d, r, f]) x.needsUpdate = true;
 }
 
 /** The two meshes (background, main) of eye `i` of a stream with depth, sharing one grid. */
@@ -135,8 +160,8 @@ export function depthMeshes(texture, config, depth, projection, i) {
       depthFunc: THREE.LessEqualDepth,
       uniforms: {
         map: { value: texture }, texSize: { value: new THREE.Vector2(config.width, config.height) },
-        eye: { value: new THREE.Vector4(i * eyeWidth, eyeWidth, depth.top, i * depth.samples[0]) },
-        depthInfo: { value: new THREE.Vector4(depth.top, depth.near, depth.levels, FAR) },
+        eye: { value: new THREE.Vector3(i * eyeWidth, eyeWidth, depth.top) },
+        depthInfo: { value: new THREE.Vector3(depth.near, depth.levels, FAR) },
         grid: { value: new THREE.Vector3(depth.samples[0], depth.samples[1], depth.scale) },
         frustum: { value: new THREE.Vector4(p[0], p[5], p[8], p[9]) }, background: { value: background },
       },

@@ -1,7 +1,8 @@
 // The depth description and the grid, checked without a browser (the shader runs in tests/test_web_client.py).
 import assert from 'node:assert/strict';
 import { test } from 'node:test';
-import { gridGeometry, gridLine, usableDepth } from '../src/reproject.js';
+import { analyse, levelsFromLuma } from '../src/depthgrid.js';
+import { fillGrid, gridGeometry, gridLine, usableDepth } from '../src/reproject.js';
 
 // what encoder/depth.py's describe(240, 320) says, for a stereo stream of 2 x 320 x 240 with its strip
 const depth = { top: 240, rows: 60, scale: 4, near: 0.25, levels: 219, samples: [80, 60] };
@@ -24,4 +25,30 @@ test('the grid has a vertex at each sample, where encoder/depth.py read it, and 
   assert.equal(g.getIndex().count, 81 * 61 * 6);
   const s = g.getAttribute('sampleAt');
   assert.equal(Math.max(...s.array), 79);
+});
+
+test('an edge is where inverse depth bends or jumps, never on a slanted plane, and the background reaches under', () => {
+  const nx = 24;
+  const ny = 6;
+  const plane = new Uint8Array(nx * ny).map((_, k) => 10 + 3 * (k % nx)); // a wall seen at a slant: 3 levels a sample
+  assert.equal(analyse(plane, nx, ny).edge.reduce((a, b) => a + b), 0, 'a plane has no edge');
+  const post = new Uint8Array(nx * ny).fill(3);
+  for (let j = 0; j < ny; j++) post.set([35, 68, 68, 68, 68, 35], j * nx + 8); // a post, its sides blurred by video
+  const a = analyse(post, nx, ny);
+  assert.deepEqual(Array.from(a.edge.slice(0, nx)).join(''), '000000011100111000000000');
+  assert.equal(a.far[nx + 10], 3, 'the post middle sees the bars behind within RADIUS');
+  assert.equal(a.farAt[nx + 10] % nx < 8 || a.farAt[nx + 10] % nx > 13, true);
+  assert.equal(a.far[nx + 2], 3);
+});
+
+test('levels come from limited-range luma, clamped, and fill the grid per vertex', () => {
+  const luma = (x, y) => [10, 16, 17, 235, 250][(x + y) % 5];
+  assert.deepEqual(Array.from(levelsFromLuma(luma, 5, 1, 0)), [0, 0, 1, 219, 219]);
+  const small = { top: 8, rows: 2, scale: 4, near: 0.25, levels: 219, samples: [2, 2] };
+  const g = gridGeometry(8, 8, small);
+  const a = analyse(Uint8Array.from([10, 12, 14, 16]), 2, 2); // a plane
+  fillGrid(g, a, small, 8);
+  const d = g.getAttribute('depthAt').array;
+  assert.deepEqual(Array.from(d.slice(0, 3)), [10, 10, 0], 'the corner vertex reads sample 0');
+  assert.deepEqual(Array.from(g.getAttribute('around').array.slice(4 * 5, 4 * 6)), [10, 12, 10, 14]);
 });
