@@ -31,7 +31,7 @@ attribute vec2 sampleAt; // this vertex's depth sample (column, row)
 attribute vec3 depthAt;  // its level, the farthest level around it, 1 if it is an edge's
 attribute vec4 around;   // the levels left, right, above and below it
 attribute vec2 farUv;    // where that farthest level's colour is (0..1, y down)
-varying vec2 vUv;
+varying vec3 vUvZ;       // the colour's uv times the render camera's depth, and that depth (see main)
 varying vec3 vColour;    // the background layer's: one colour a vertex (a uv between two far sides would cross the near object)
 varying float vTear;
 
@@ -70,15 +70,20 @@ void main() {
     vTear = most > float(${STRETCH}) ? 1.0 : 0.0;
   }
   vec2 colourAt = background > 0.5 ? farUv : uv;
-  vUv = vec2((eye.x + colourAt.x * eye.y) / texSize.x, 1.0 - colourAt.y * eye.z / texSize.y);
-  vColour = background > 0.5 ? texture2D(map, vUv).rgb : vec3(0.0);
-  gl_Position = projectionMatrix * modelViewMatrix * vec4(pointAt(ndcOf(uv), l), 1.0);
+  vec2 texUv = vec2((eye.x + colourAt.x * eye.y) / texSize.x, 1.0 - colourAt.y * eye.z / texSize.y);
+  vColour = background > 0.5 ? texture2D(map, texUv).rgb : vec3(0.0);
+  vec3 p = pointAt(ndcOf(uv), l);
+  // The colour must be read as the frame's own pixels are laid out, affine in the frame's image: uv x depth
+  // and depth are linear in space, so interpolated in 3D (as every varying is) their ratio is exactly that.
+  // uv itself, interpolated in 3D, would bend the picture inside triangles that are steep in depth.
+  vUvZ = vec3(texUv * -p.z, -p.z);
+  gl_Position = projectionMatrix * modelViewMatrix * vec4(p, 1.0);
 }`;
 
 const FRAGMENT = /* glsl */ `
 uniform sampler2D map;
 uniform float background;
-varying vec2 vUv;
+varying vec3 vUvZ;
 varying vec3 vColour;
 varying float vTear;
 void main() {
@@ -87,7 +92,7 @@ void main() {
     return;
   }
   if (vTear > 0.999) discard; // torn: the background layer shows through
-  gl_FragColor = texture2D(map, vUv); // the decoded sRGB values as they are, as the rotational quad shows them
+  gl_FragColor = texture2D(map, vUvZ.xy / vUvZ.z); // the decoded sRGB values as they are, as the quad shows them
 }`;
 
 /** Positions of the grid's vertices along one side of n colour pixels: the image's first edge, the pixel
