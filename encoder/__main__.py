@@ -58,6 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--start", metavar="X,Y,Z,YAW,PITCH", help="where a desktop viewer starts (XR metres, radians)")
     s.add_argument("--renderers-expected", type=int, choices=range(0, 1025), metavar="0..1024", default=0,
                    help="how many renderers the session is meant to have: the page says 'N of M joined'")
+    s.add_argument("--renderers-expected-file", metavar="PATH",
+                   help="a file holding that count, re-read every 2 s (a mounted ConfigMap: scaling needs no restart)")
     s.add_argument("--no-depth", action="store_true",
                    help="frames without depth (clients reproject by rotation only; the stream is ~10%% smaller)")
     return s
@@ -77,6 +79,7 @@ def config(a):
         raise SystemExit(f"encoder: {e}") from None
     return SessionConfig(token, rtoken, a.eye_width, a.fps, a.mode, a.deadline_frames, a.preset, a.crf,
                          not a.mono, a.overlay, start, renderers_expected=a.renderers_expected,
+                         renderers_expected_file=a.renderers_expected_file,
                          depth=not a.no_depth)
 
 

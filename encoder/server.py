@@ -69,6 +69,8 @@ class SessionConfig:
     send_timeout: float = 10.0  # one write stuck this long: the peer's transport is dead, abort it
     first_frame_s: float = 20.0  # how long a frame may take before any has come back (a cold renderer)
     renderers_expected: int = 0  # how many renderers the session is meant to have, for the page (0: not known)
+    renderers_expected_file: str | None = None  # ...or a file saying so, re-read (a mounted ConfigMap under k8s)
+    expected_poll_s: float = 2.0  # how often that file is read
     depth: bool = True  # frames carry depth (encoder/depth.py) when the viewer shaping the stream asks for it
 
 
@@ -115,7 +117,9 @@ class Session:
         self.viewers_joined = 0  # ever: `up` tells joins from it, however brief
         self.waiting = 0  # sockets not yet past hello
         self.renderers: dict[str, Outbox] = {}
-        self.renderers_text = p.renderers_message(0, cfg.renderers_expected)  # made once per join or leave
+        self.expected = cfg.renderers_expected
+        self._expected_error: str | None = None  # the last complaint about the count's file, said once
+        self.renderers_text = p.renderers_message(0, self.expected)  # made once per join or leave
         self.scheduler: Scheduler | None = None
         self.reorder = ReorderBuffer()
         self.video = None
@@ -232,9 +236,34 @@ class Session:
             v.renderers_told = text
 
     def announce_renderers(self) -> None:
-        self.renderers_text = p.renderers_message(len(self.renderers), self.cfg.renderers_expected)
+        self.renderers_text = p.renderers_message(len(self.renderers), self.expected)
         for v in list(self.viewers.values()):
             self.tell_renderers(v)
+
+    def read_expected(self) -> None:
+        """The renderer count from --renderers-expected-file, when it changed: a number 0..1024, or the last
+        good one stays with a one-line log (kubelet swaps a mounted ConfigMap's files in one rename)."""
+        path = self.cfg.renderers_expected_file
+        try:
+            text = Path(path).read_text(encoding="ascii")[:32].strip()
+            n = int(text)
+            if not 0 <= n <= 1024:
+                raise ValueError(f"{n} is outside 0..1024")
+        except (OSError, UnicodeDecodeError, ValueError) as e:
+            if self._expected_error != str(e):
+                self._expected_error = str(e)
+                print(f"encoder: {path}: {e.__class__.__name__}: {e}; the renderer count stays {self.expected}",
+                      file=sys.stderr, flush=True)
+            return
+        self._expected_error = None
+        if n != self.expected:
+            self.expected = n
+            self.announce_renderers()
+
+    async def watch_expected(self) -> None:
+        while True:
+            self.read_expected()
+            await asyncio.sleep(self.cfg.expected_poll_s)
 
     def leave(self, ws) -> None:
         self.viewers.pop(ws, None)
@@ -618,6 +647,8 @@ def make_app(cfg: SessionConfig) -> web.Application:
     async def loops(app):
         s = app[SESSION]
         tasks = [asyncio.create_task(s.tick()), asyncio.create_task(s.stream())]
+        if s.cfg.renderers_expected_file:
+            tasks.append(asyncio.create_task(s.watch_expected()))
         for t in tasks:
             t.add_done_callback(_fatal)
         yield

@@ -171,8 +171,9 @@ def test_thumbsticks_glide_and_snap_turn_and_the_trigger_teleports(synthetic):
     forward along its heading at the configured speed (1.5 m/s) for the time it was held; the right stick
     flicked turns by one 30-degree snap about the head, held or not; the right trigger held aims a ring at
     the floor and, released, stands the head over it. The pose the page sends is the head's pose in the
-    scene after each. The HUD is off until squeezed for, and then stands in the scene.
-    Before, there was no way to move but to walk, and the HUD was on and head-locked."""
+    scene after each. The HUD is off until squeezed for, and then stands in the scene. Both controllers are
+    drawn with their profile's model, fetched from the page's own origin.
+    Before, there was no way to move but to walk, the HUD was on and head-locked, and no controller was drawn."""
     r = drive(synthetic, "locomotion")
     start, glided, stepped, turned = (np.array(r[k]["head"]) for k in ("start", "glided", "stepped", "turned"))
     fwd = -start[8:11][[0, 2]] / np.linalg.norm(start[8:11][[0, 2]])
@@ -191,6 +192,11 @@ def test_thumbsticks_glide_and_snap_turn_and_the_trigger_teleports(synthetic):
     after = np.array(r["teleported"]["head"])
     assert r["teleported"]["teleports"] == 1 and r["teleported"]["ring"] is None
     assert np.hypot(after[12] - ring[0], after[14] - ring[2]) < 0.02, "the head stands over the ring"
+    # the controllers drawn, with the profiles' models this page serves itself: nothing from elsewhere
+    assert [m["profile"] for m in r["models"]] == ["meta-quest-touch-plus"] * 2, r["models"]
+    origin = re.match(r"https?://[^/]+/", synthetic.url).group(0)
+    assert r["requests"] and all(u.startswith(origin) or u.startswith(("data:", "blob:")) for u in r["requests"]), \
+        [u for u in r["requests"] if not u.startswith(origin)]
     # the HUD: off in VR until squeezed for, then standing in the scene 0.7 m ahead, left behind by a glide
     assert not r["hudOff"]["visible"] and r["hudShown"]["visible"]
     head, at = np.array(r["hudShown"]["head"]), np.array(r["hudShown"]["at"])

@@ -145,3 +145,29 @@ def test_a_key_frame_asked_for_within_a_second_of_the_last_comes_when_the_second
     now[0] += 5.0
     s.grant_keys()
     assert not s.want_key, "once"
+
+
+def test_the_renderer_count_follows_its_file_and_a_bad_one_changes_nothing(port, tmp_path):  # noqa: F811
+    """Under Kubernetes the operator writes spec.renderers into a mounted ConfigMap; the encoder re-reads it,
+    so "N of M" follows a scaled session without the restart an argument would need. A file that is not a
+    count (half-written, garbage) leaves the last count, and the stream goes on."""
+    count = tmp_path / "renderers-expected"
+    count.write_text("2\n")
+
+    async def run():
+        async with Stack(port, renderers=1, renderers_expected_file=str(count), expected_poll_s=0.05), \
+                ClientSession() as http, http.ws_connect(f"ws://127.0.0.1:{port}/session") as ws:
+            await ws.send_str(hello(1))
+            seen = []
+            for text in ("3", "many", "-1", "5"):
+                _, texts = await collect(ws, 0.5, seq0=100 * len(seen))
+                seen.append([t["expected"] for t in texts if t["type"] == "renderers"])
+                count.write_text(text)
+            packets, texts = await collect(ws, 0.5, seq0=1000)
+            seen.append([t["expected"] for t in texts if t["type"] == "renderers"])
+            return seen, packets
+
+    seen, packets = asyncio.run(run())
+    assert seen[0] and seen[0][-1] == 2 and seen[1][-1] == 3, seen
+    assert not seen[2] and not seen[3], f"a file that is not a count 0..1024 changes nothing: {seen}"
+    assert seen[4] == [5] and packets, seen

@@ -821,6 +821,7 @@ rules:
   - apiGroups:
     - ""
     resources:
+    - configmaps
     - persistentvolumeclaims
     - secrets
     verbs:

@@ -330,7 +330,10 @@ def check_browser(url: str, service: str) -> None:
     if not got or not np.allclose(got["position"], want["position"], atol=1e-3) or \
             not np.allclose(camera, want["position"], atol=1e-3):
         raise Failed(f"e2e: the page did not start at the scene's first camera {want}: config {got}, camera {camera}")
-    print(f"e2e: browser through port-forward: {res['summary']}", file=sys.stderr)
+    # "N of M renderers": M comes to the encoder from the session's mounted ConfigMap (spec.renderers)
+    if (res.get("renderers") or {}).get("expected") != 2:
+        raise Failed(f"e2e: the page was not told the session has 2 renderers: {res.get('renderers')}")
+    print(f"e2e: browser through port-forward: {res['summary']}, renderers {res['renderers']}", file=sys.stderr)
 
 
 def helm(*args: str, check: bool = True) -> subprocess.CompletedProcess:

@@ -3,6 +3,7 @@
 // back -> the display, which places each frame by the pose it was rendered for. window.instantxr exposes
 // the state to tests and the benchmark.
 
+import { addControllers } from './controllers.js';
 import { Display } from './display.js';
 import { Hud, Stats } from './hud.js';
 import { floorHit, Locomotion, sticks } from './locomotion.js';
@@ -17,10 +18,11 @@ const hud = new Hud(display.scene);
 const stats = new Stats();
 const rig = new Locomotion();
 const worker = new Worker(new URL('./session-worker.js', import.meta.url), { type: 'module' });
+const grips = addControllers(display.renderer, display.scene);
 
 const app = { stats, display, state: 'starting', error: null, config: null, renderers: null, firstFrame: false,
   posesSent: 0, keyRequests: 0, decoded: [],
-  presenting: false, helloEyes: null, renderEyes: new Map(), rig, hud, teleports: 0,
+  presenting: false, helloEyes: null, renderEyes: new Map(), rig, hud, teleports: 0, grips,
   freeze: (on) => worker.postMessage({ type: 'freeze', on }) };
 window.instantxr = app;
 

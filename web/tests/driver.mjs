@@ -46,7 +46,8 @@ async function until(page, predicate, arg, timeoutMs, what) {
 const snapshot = (page) => page.evaluate(() => {
   const a = window.instantxr;
   const last = a.stats.records.at(-1);
-  return { state: a.state, error: a.error, config: a.config, presenting: a.presenting, posesSent: a.posesSent,
+  return { state: a.state, error: a.error, config: a.config, renderers: a.renderers, presenting: a.presenting,
+    posesSent: a.posesSent,
     keyRequests: a.keyRequests, summary: a.stats.summary(), records: a.stats.records,
     lastShown: last ? { ...last, eyes: a.renderEyes.get(last.poseSeq) ?? null } : null,
     camera: Array.from(a.display.camera.matrixWorld.elements),
@@ -196,6 +197,13 @@ const scenarios = {
     const stick = (hand, x, y) => page.evaluate(([h, sx, sy]) => window.__xrDevice.controllers[h]
       .updateAxes('thumbstick', sx, sy), [hand, x, y]);
     const start = await head();
+    await until(page, () => window.instantxr.grips.every((g) => { // each hand's model, from this origin
+      let meshes = 0;
+      g.traverse((o) => { meshes += o.isMesh ? 1 : 0; });
+      return meshes > 0;
+    }), null, 30000, 'the controller models');
+    const models = await page.evaluate(() => window.instantxr.grips.map((g) => ({
+      profile: g.children[0]?.motionController?.id ?? null, visible: g.visible })));
     const held = await page.evaluate(() => performance.now());
     await stick('left', 0, -1); // pushed away: forward, for a second
     await sleep(1000);
@@ -239,7 +247,7 @@ const scenarios = {
     await frames(page, 3);
     await sleep(400);
     const hudLeftBehind = await hud();
-    return { start, glided, stepped, turned, aiming, teleported, hudOff, hudShown, hudLeftBehind,
+    return { start, glided, stepped, turned, aiming, teleported, hudOff, hudShown, hudLeftBehind, models,
       ...(await snapshot(page)) };
   },
 
@@ -291,10 +299,12 @@ const out = args.out;
 mkdirSync(out, { recursive: true });
 const browser = await chromium.launch({ executablePath: process.env.CHROMIUM ?? '/usr/bin/chromium', args: FLAGS });
 const console_ = [];
+const requests = []; // every URL the page asked for: all must be the page's own origin
 let result;
 try {
   const page = await browser.newPage({ viewport: { width: +args.width, height: +args.height } });
   page.on('console', (m) => console_.push(`${m.type()}: ${m.text()}`));
+  page.on('request', (r) => requests.push(r.url()));
   page.on('pageerror', (e) => console_.push(`pageerror: ${e.message}`));
   if (args.scenario === 'nocodec') { // as a Chromium built without H.264 answers
     await page.addInitScript(() => {
@@ -320,6 +330,7 @@ try {
   result = { ok: false, failure: String(e.stack ?? e) };
 } finally {
   result.console = console_;
+  result.requests = requests;
   writeFileSync(join(out, 'result.json'), JSON.stringify(result, null, 1));
   await browser.close();
 }

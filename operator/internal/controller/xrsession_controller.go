@@ -45,6 +45,7 @@ type XRSessionReconciler struct {
 // +kubebuilder:rbac:groups=instantxr.dev,resources=xrsessions,verbs=get;list;watch
 // +kubebuilder:rbac:groups=instantxr.dev,resources=xrsessions/status,verbs=get;update;patch
 // +kubebuilder:rbac:groups=instantxr.dev,resources=scenes,verbs=get;list;watch
+// +kubebuilder:rbac:groups="",resources=configmaps,verbs=get;list;watch;create;patch
 // +kubebuilder:rbac:groups=apps,resources=deployments,verbs=get;list;watch;create;patch;delete
 // +kubebuilder:rbac:groups="",resources=services,verbs=get;list;watch;create;patch;delete
 // Secrets: no delete (the garbage collector removes a session's with it), and the cache holds only the
@@ -101,7 +102,8 @@ func (r *XRSessionReconciler) Reconcile(ctx context.Context, req ctrl.Request) (
 	if err := r.ensureSecret(ctx, &x); err != nil {
 		return ctrl.Result{}, err
 	}
-	for _, obj := range []client.Object{objects.EncoderDeployment(&x, r.Config), objects.EncoderService(&x)} {
+	for _, obj := range []client.Object{objects.ShapeConfigMap(&x), objects.EncoderDeployment(&x, r.Config),
+		objects.EncoderService(&x)} {
 		if err := apply(ctx, r.Client, r.Scheme, &x, obj); err != nil {
 			return ctrl.Result{}, err
 		}

@@ -152,9 +152,29 @@ func TestASessionWaitsForItsSceneThenRunsScalesAndIsCleanedUp(t *testing.T) {
 	}
 
 	// Scale live: more renderers, through the spec (or kubectl scale, through the scale subresource).
+	var encBefore appsv1.Deployment
+	must(t, k8s.Get(context.Background(), types.NamespacedName{Namespace: ns, Name: "demo-encoder"}, &encBefore))
 	x.Spec.Renderers = 4
 	must(t, k8s.Update(context.Background(), x))
 	replicas(t, ns, "demo-renderer", 4)
+	// The page's "N of 4": the count reaches the encoder through its mounted ConfigMap, and its pod is not
+	// touched (an argument would have restarted it, ending the session for every viewer).
+	eventually(t, 15*time.Second, "the renderer count in the shape ConfigMap", func() error {
+		var cm corev1.ConfigMap
+		if err := k8s.Get(context.Background(), types.NamespacedName{Namespace: ns, Name: "demo-shape"}, &cm); err != nil {
+			return err
+		}
+		if cm.Data["renderers-expected"] != "4" {
+			return fmt.Errorf("renderers-expected %q", cm.Data["renderers-expected"])
+		}
+		return nil
+	})
+	var encAfter appsv1.Deployment
+	must(t, k8s.Get(context.Background(), types.NamespacedName{Namespace: ns, Name: "demo-encoder"}, &encAfter))
+	if encAfter.Generation != encBefore.Generation {
+		t.Errorf("scaling changed the encoder's Deployment (generation %d -> %d): its pod restarts", encBefore.Generation,
+			encAfter.Generation)
+	}
 	waitSession(t, ns, "demo", "Starting while the new renderers come up", func(x *v1.XRSession) bool {
 		return x.Status.Phase == v1.PhaseStarting && x.Status.ObservedGeneration == x.Generation
 	})

@@ -1,6 +1,7 @@
 package objects
 
 import (
+	"reflect"
 	"strings"
 	"testing"
 	"time"
@@ -130,11 +131,22 @@ func TestSessionObjects(t *testing.T) {
 		t.Error("the encoder's CPU request comes from the configuration")
 	}
 	a := strings.Join(enc.Spec.Template.Spec.Containers[0].Args, " ")
-	if !strings.Contains(a, "--eye-width 800 --fps 72 --mode tiles --mono") || *enc.Spec.Replicas != 1 {
+	if !strings.Contains(a, "--eye-width 800 --fps 72 --mode tiles") || !strings.HasSuffix(a, " --mono") || *enc.Spec.Replicas != 1 {
 		t.Errorf("encoder %q", a)
 	}
 	if live, ready := enc.Spec.Template.Spec.Containers[0].LivenessProbe, enc.Spec.Template.Spec.Containers[0].ReadinessProbe; live.PeriodSeconds*live.FailureThreshold < 60 || live.TimeoutSeconds < ready.TimeoutSeconds {
 		t.Errorf("a liveness probe restarts the encoder, ending the session: it must wait out a busy node (%+v)", live)
+	}
+	// "N of M renderers": M from a mounted ConfigMap the encoder re-reads, so scaling never restarts it
+	if !strings.Contains(a, "--renderers-expected-file /etc/instantxr/shape/renderers-expected") ||
+		enc.Spec.Template.Spec.Volumes[1].ConfigMap.Name != "s-shape" ||
+		ShapeConfigMap(x).Data[KeyRenderersExpected] != "3" {
+		t.Errorf("the encoder reads the renderer count from the shape ConfigMap: %q", a)
+	}
+	x2 := x.DeepCopy()
+	x2.Spec.Renderers = 7
+	if !reflect.DeepEqual(EncoderDeployment(x2, cfg).Spec, enc.Spec) {
+		t.Error("a new renderer count changes the encoder's pod: it would restart, ending the session")
 	}
 	if env := enc.Spec.Template.Spec.Containers[0].Env[0]; env.ValueFrom.SecretKeyRef.Name != "s-token" {
 		t.Error("the token comes from the session's secret, never the pod spec")

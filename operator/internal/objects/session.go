@@ -17,6 +17,23 @@ import (
 func EncoderName(x *v1.XRSession) string  { return name(x.Name, "encoder") }
 func RendererName(x *v1.XRSession) string { return name(x.Name, "renderer") }
 func TokenSecret(x *v1.XRSession) string  { return name(x.Name, "token") }
+func ShapeConfig(x *v1.XRSession) string  { return name(x.Name, "shape") }
+
+// What the encoder reads of its session's shape, from a mounted ConfigMap: it changes with spec.renderers,
+// and a mounted file changes in the running pod (an argument would restart it, ending the session).
+const (
+	KeyRenderersExpected = "renderers-expected"
+	shapeDir             = "/etc/instantxr/shape"
+)
+
+// ShapeConfigMap holds what the page says of the session ("N of M renderers joined").
+func ShapeConfigMap(x *v1.XRSession) *corev1.ConfigMap {
+	return &corev1.ConfigMap{
+		ObjectMeta: metav1.ObjectMeta{Name: ShapeConfig(x), Namespace: x.Namespace,
+			Labels: labels("encoder", map[string]string{LabelSession: x.Name})},
+		Data: map[string]string{KeyRenderersExpected: strconv.Itoa(int(x.Spec.Renderers))},
+	}
+}
 
 // Keys of the token Secret.
 const (
@@ -91,7 +108,7 @@ func EncoderDeployment(x *v1.XRSession, cfg Config) *appsv1.Deployment {
 	// The tokens reach the encoder in its environment, never its arguments (which any process may read).
 	args := []string{"--host", "0.0.0.0", "--port", strconv.Itoa(EncoderPort),
 		"--eye-width", strconv.Itoa(int(x.Spec.EyeWidth)), "--fps", strconv.Itoa(int(x.Spec.FPS)),
-		"--mode", x.Spec.Mode}
+		"--mode", x.Spec.Mode, "--renderers-expected-file", shapeDir + "/" + KeyRenderersExpected}
 	if x.Spec.Stereo != nil && !*x.Spec.Stereo {
 		args = append(args, "--mono")
 	}
@@ -106,10 +123,13 @@ func EncoderDeployment(x *v1.XRSession, cfg Config) *appsv1.Deployment {
 			{Name: "HOME", Value: "/tmp"}},
 		Ports:          []corev1.ContainerPort{{Name: "http", ContainerPort: EncoderPort}},
 		ReadinessProbe: ready, LivenessProbe: live, Resources: cfg.EncoderResources,
-		VolumeMounts:    []corev1.VolumeMount{{Name: "tmp", MountPath: "/tmp"}},
+		VolumeMounts: []corev1.VolumeMount{{Name: "tmp", MountPath: "/tmp"},
+			{Name: "shape", MountPath: shapeDir, ReadOnly: true}},
 		SecurityContext: containerSecurity(true),
 	}
-	vols := []corev1.Volume{{Name: "tmp", VolumeSource: corev1.VolumeSource{EmptyDir: &corev1.EmptyDirVolumeSource{}}}}
+	vols := []corev1.Volume{{Name: "tmp", VolumeSource: corev1.VolumeSource{EmptyDir: &corev1.EmptyDirVolumeSource{}}},
+		{Name: "shape", VolumeSource: corev1.VolumeSource{ConfigMap: &corev1.ConfigMapVolumeSource{
+			LocalObjectReference: corev1.LocalObjectReference{Name: ShapeConfig(x)}}}}}
 	return &appsv1.Deployment{
 		ObjectMeta: metav1.ObjectMeta{Name: EncoderName(x), Namespace: x.Namespace, Labels: labels("encoder", sel)},
 		Spec: appsv1.DeploymentSpec{

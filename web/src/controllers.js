@@ -1,0 +1,22 @@
+// The controllers, drawn where they are: three's XRControllerModelFactory with the WebXR input profiles'
+// models served by this page's own origin (web/node_modules/@webxr-input-profiles/assets, pinned), never
+// the CDN the factory defaults to. A headset whose profile is not among those served gets no model, and
+// says so on the console; locomotion does not need one.
+
+import * as THREE from 'three';
+import { XRControllerModelFactory } from 'three/addons/webxr/XRControllerModelFactory.js';
+
+export const PROFILES = new URL('../node_modules/@webxr-input-profiles/assets/dist/profiles', import.meta.url).href;
+
+/** A grip per hand, each with its model once the input source says which it is. Returns the grips. */
+export function addControllers(renderer, scene) {
+  const factory = new XRControllerModelFactory();
+  factory.setPath(PROFILES);
+  scene.add(new THREE.HemisphereLight(0xffffff, 0x444444, 2.5)); // the models are lit; the stream is not
+  return [0, 1].map((i) => {
+    const grip = renderer.xr.getControllerGrip(i);
+    grip.add(factory.createControllerModel(grip));
+    scene.add(grip);
+    return grip;
+  });
+}
