@@ -4,6 +4,7 @@ Screenshots are kept in test-out/web/."""
 
 from __future__ import annotations
 
+import base64
 import collections
 import json
 import math
@@ -91,12 +92,14 @@ def synthetic():
     up.stop()
 
 
-def drive(url: str | Up, scenario: str, *extra: str, timeout: float = 120) -> dict:
+def drive(url: str | Up, scenario: str, *extra: str, timeout: float = 120, netns: str | None = None) -> dict:
     out = OUT / scenario
     out.mkdir(parents=True, exist_ok=True)
     target = url.url if isinstance(url, Up) else url
-    r = subprocess.run(["node", str(DRIVER), "--url", target, "--scenario", scenario, "--out", str(out), *extra],
-                       capture_output=True, text=True, timeout=timeout, cwd=ROOT / "web")
+    cmd = ["node", str(DRIVER), "--url", target, "--scenario", scenario, "--out", str(out), *extra]
+    if netns:
+        cmd = ["nsenter", f"--net=/run/netns/{netns}", *cmd]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT / "web")
     result = json.loads((out / "result.json").read_text())
     if r.returncode != 0 or not result["ok"]:
         session = url.diagnose() if isinstance(url, Up) else ""
@@ -399,3 +402,66 @@ def test_end_to_end_the_built_in_scene_in_the_browser(trained_scene):
     shot = Image.open(OUT / "still" / "still.png").convert("RGB").resize((w, h), Image.BOX)
     err = np.abs(np.asarray(shot, np.float32) - truth).mean()
     assert err < 14, f"the page does not show the scene (mean error {err:.1f} of 255)"
+
+
+def sh(*cmd: str) -> None:
+    subprocess.run(cmd, check=True, capture_output=True, text=True)
+
+
+@pytest.fixture
+def two_hosts():
+    """Two network namespaces joined by a veth pair, as a machine and a headset on one network: addresses
+    10.231.0.1 (the machine) and 10.231.0.2 (the headset), nothing else reachable from either."""
+    if os.geteuid() != 0 or not shutil.which("ip") or not shutil.which("nsenter"):
+        pytest.skip("needs root, ip and nsenter to make network namespaces")
+    tag = f"{os.getpid() % 100000}"
+    machine, headset = f"ixr-m{tag}", f"ixr-h{tag}"
+    try:
+        for ns in (machine, headset):
+            sh("ip", "netns", "add", ns)
+            sh("ip", "-n", ns, "link", "set", "lo", "up")
+        sh("ip", "link", "add", f"ixm{tag}", "netns", machine, "type", "veth", "peer", "name", f"ixh{tag}", "netns",
+           headset)
+        for ns, dev, addr in ((machine, f"ixm{tag}", "10.231.0.1/30"), (headset, f"ixh{tag}", "10.231.0.2/30")):
+            sh("ip", "-n", ns, "addr", "add", addr, "dev", dev)
+            sh("ip", "-n", ns, "link", "set", dev, "up")
+        yield machine, headset
+    finally:
+        for ns in (machine, headset):
+            subprocess.run(["ip", "netns", "delete", ns], capture_output=True)
+
+
+def test_a_headset_on_the_network_opens_up_lan_over_https(two_hosts, tmp_path):
+    """`up --lan` on one host, Chromium on another (network namespaces the test made): the page loads over
+    HTTPS from the machine's LAN address with the certificate up made (accepted by its key alone, as a person
+    accepts the warning on a Quest), it is a secure context, and the stream decodes and shows with depth."""
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+
+    machine, headset = two_hosts
+    env = {**os.environ, "INSTANTXR_TOKEN": "lan-token", "INSTANTXR_TLS_DIR": str(tmp_path / "tls")}
+    cmd = ["nsenter", f"--net=/run/netns/{machine}", *cli("up", "--synthetic", "20", "--renderers", "1", "--lan",
+                                                           "--host", "10.231.0.1", "--port", "8443",
+                                                           "--eye-width", "160", "--stop-after", "120")]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        line = ""
+        while "session ready" not in line:
+            line = proc.stdout.readline()
+            assert line or proc.poll() is None, proc.stderr.read()
+        url = re.search(r"(https://\S+)", line).group(1)
+        assert url.startswith("https://10.231.0.1:8443/?token=")
+        for pipe in (proc.stdout, proc.stderr):  # kept empty: a full pipe would stall up
+            threading.Thread(target=lambda p=pipe: [None for _ in p], daemon=True).start()
+        cert = x509.load_pem_x509_certificate((tmp_path / "tls" / "cert.pem").read_bytes())
+        spki = cert.public_key().public_bytes(serialization.Encoding.DER,
+                                              serialization.PublicFormat.SubjectPublicKeyInfo)
+        h = hashes.Hash(hashes.SHA256())
+        h.update(spki)
+        r = drive(url, "still", "--frames", "5", "--seconds", "60", "--trust-spki",
+                  base64.b64encode(h.finalize()).decode(), netns=headset)
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+    assert r["error"] is None and r["message"] == "", r["message"]
+    assert r["summary"]["shown"] >= 5 and r["config"]["depth"], r["summary"]

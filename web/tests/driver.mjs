@@ -3,6 +3,7 @@
 // The assertions live with the servers they need, in tests/test_web_client.py and the e2e benchmark.
 //
 //   node web/tests/driver.mjs --url URL --scenario NAME --out DIR [--seconds S] [--frames N] [--no-hud]
+//                             [--trust-spki BASE64]
 //
 // Scenarios: desktop, still (desktop, no input), xr, reproject, lifecycle (prints each phase on stdout for
 // the test that stops and restarts the encoder), waiting (for the test that starts a renderer late), refused (waits for a final error), nocodec (a browser
@@ -19,6 +20,7 @@ const { values: args } = parseArgs({ options: {
   seconds: { type: 'string', default: '10' }, width: { type: 'string', default: '640' },
   height: { type: 'string', default: '360' }, frames: { type: 'string', default: '8' },
   'no-hud': { type: 'boolean', default: false },
+  'trust-spki': { type: 'string' }, // base64 SHA-256 of a certificate's public key to accept (up --lan's own)
 } });
 const phase = (name) => console.log(`phase: ${name}`);
 const require = createRequire(import.meta.url);
@@ -297,7 +299,10 @@ const scenarios = {
 
 const out = args.out;
 mkdirSync(out, { recursive: true });
-const browser = await chromium.launch({ executablePath: process.env.CHROMIUM ?? '/usr/bin/chromium', args: FLAGS });
+// As a person does on a headset's certificate warning: this one certificate accepted, no other.
+const trust = args['trust-spki'] ? [`--ignore-certificate-errors-spki-list=${args['trust-spki']}`] : [];
+const browser = await chromium.launch({ executablePath: process.env.CHROMIUM ?? '/usr/bin/chromium',
+  args: [...FLAGS, ...trust] });
 const console_ = [];
 const requests = []; // every URL the page asked for: all must be the page's own origin
 let result;
