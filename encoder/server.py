@@ -145,9 +145,9 @@ class Session:
 
     # -- clients ----------------------------------------------------------------------------------------
     def eye_size(self, e: p.Eye) -> tuple[int, int]:
-        """The stream's size for one eye: the session's width, the viewport's aspect, the height (even) at
-        most twice the width, so one viewer's odd window cannot make every frame cost many times more."""
-        w = self.cfg.eye_width
+        """The stream's size for one eye: the session's width (made even), the viewport's aspect, the height
+        (even) at most twice the width, so one viewer's odd window cannot make every frame cost many times more."""
+        w = self.cfg.eye_width + self.cfg.eye_width % 2  # even: the page splits the coded width evenly
         h = int(round(w * e.viewport[3] / e.viewport[2] / 2)) * 2
         return w, min(max(h, 16), 2 * w)
 
@@ -245,8 +245,13 @@ class Session:
         good one stays with a one-line log (kubelet swaps a mounted ConfigMap's files in one rename)."""
         path = self.cfg.renderers_expected_file
         try:
-            text = Path(path).read_text(encoding="ascii")[:32].strip()
-            n = int(text)
+            if not Path(path).is_file():  # a FIFO would block the loop, a device never end
+                raise ValueError("not a regular file")
+            with open(path, "rb") as f:
+                text = f.read(33)
+            if len(text) > 32:
+                raise ValueError("longer than a count")
+            n = int(text.decode("ascii").strip())
             if not 0 <= n <= 1024:
                 raise ValueError(f"{n} is outside 0..1024")
         except (OSError, UnicodeDecodeError, ValueError) as e:
@@ -436,9 +441,10 @@ class Session:
             t0 = time.perf_counter()
             # The picture is made here, not in the encoder's thread: a hello may re-shape the stream meanwhile
             # (a page entering VR), and the frame must be laid out by the views it was rendered for.
-            data, is_key = await loop.run_in_executor(self._pool, self.video.encode, self.picture(frame), key)
-            if frame.rgb.shape[:2] != self.shape:
-                self.want_key |= key  # re-shaped while this frame encoded: its packet is the old stream's
+            video = self.video
+            data, is_key = await loop.run_in_executor(self._pool, video.encode, self.picture(frame), key)
+            if video is not self.video:  # re-shaped while this frame encoded (a new size, or depth on or off)
+                self.want_key |= key  # its packet is the old stream's
                 continue
             enc_ms = (time.perf_counter() - t0) * 1e3
             now, epoch = self.clock(), time.time()

@@ -45,7 +45,7 @@ def render(k: Intrinsics, c2w: np.ndarray, tile: Tile, eye: int) -> tuple[np.nda
     with np.errstate(divide="ignore", invalid="ignore"):
         t_board = np.where(d[..., 2] < -1e-9, (-BOARD_Z - o[2]) / d[..., 2], np.inf)
     hit_y = o[1] + t_board * d[..., 1]
-    board = np.isfinite(t_board) & (t_board < t_far) & (hit_y >= BOARD_Y[0]) & (hit_y <= BOARD_Y[1])
+    board = np.isfinite(t_board) & (t_board > 0) & (t_board < t_far) & (hit_y >= BOARD_Y[0]) & (hit_y <= BOARD_Y[1])
     x_board = o[0] + t_board * d[..., 0]
     with np.errstate(divide="ignore", invalid="ignore"):
         t_post = np.where(d[..., 2] < -1e-9, (-POST_Z - o[2]) / d[..., 2], np.inf)

@@ -434,12 +434,27 @@ def two_hosts():
 def test_a_headset_on_the_network_opens_up_lan_over_https(two_hosts, tmp_path):
     """`up --lan` on one host, Chromium on another (network namespaces the test made): the page loads over
     HTTPS from the machine's LAN address with the certificate up made (accepted by its key alone, as a person
-    accepts the warning on a Quest), it is a secure context, and the stream decodes and shows with depth."""
+    accepts the warning on a Quest), is a secure context, enters VR and shows the stream with depth. The next
+    run keeps the certificate: the headset, which accepted it once, opens the page again."""
+    machine, headset = two_hosts
+    tls = tmp_path / "tls"
+    first = lan_session(machine, headset, tls, "xr")
+    cert = (tls / "cert.pem").read_bytes()
+    again = lan_session(machine, headset, tls, "still")
+    assert (tls / "cert.pem").read_bytes() == cert, "the certificate is kept across runs"
+    for r in (first, again):
+        assert r["error"] is None and r["message"] == "", r["message"]
+        assert r["summary"]["shown"] >= 5 and r["config"]["depth"], r["summary"]
+    assert first["presenting"] and first["config"]["eyes"] == 2
+
+
+def lan_session(machine: str, headset: str, tls: Path, scenario: str) -> dict:
+    """One `up --lan` in the machine's namespace, and the driver's scenario in the headset's, trusting the
+    certificate's key as it is when up is ready."""
     from cryptography import x509
     from cryptography.hazmat.primitives import hashes, serialization
 
-    machine, headset = two_hosts
-    env = {**os.environ, "INSTANTXR_TOKEN": "lan-token", "INSTANTXR_TLS_DIR": str(tmp_path / "tls")}
+    env = {**os.environ, "INSTANTXR_TOKEN": "lan-token", "INSTANTXR_TLS_DIR": str(tls)}
     cmd = ["nsenter", f"--net=/run/netns/{machine}", *cli("up", "--synthetic", "20", "--renderers", "1", "--lan",
                                                            "--host", "10.231.0.1", "--port", "8443",
                                                            "--eye-width", "160", "--stop-after", "120")]
@@ -453,15 +468,11 @@ def test_a_headset_on_the_network_opens_up_lan_over_https(two_hosts, tmp_path):
         assert url.startswith("https://10.231.0.1:8443/?token=")
         for pipe in (proc.stdout, proc.stderr):  # kept empty: a full pipe would stall up
             threading.Thread(target=lambda p=pipe: [None for _ in p], daemon=True).start()
-        cert = x509.load_pem_x509_certificate((tmp_path / "tls" / "cert.pem").read_bytes())
-        spki = cert.public_key().public_bytes(serialization.Encoding.DER,
-                                              serialization.PublicFormat.SubjectPublicKeyInfo)
+        key = x509.load_pem_x509_certificate((tls / "cert.pem").read_bytes()).public_key()
         h = hashes.Hash(hashes.SHA256())
-        h.update(spki)
-        r = drive(url, "still", "--frames", "5", "--seconds", "60", "--trust-spki",
-                  base64.b64encode(h.finalize()).decode(), netns=headset)
+        h.update(key.public_bytes(serialization.Encoding.DER, serialization.PublicFormat.SubjectPublicKeyInfo))
+        return drive(url, scenario, "--frames", "5", "--seconds", "60", "--trust-spki",
+                     base64.b64encode(h.finalize()).decode(), netns=headset)
     finally:
         proc.terminate()
         proc.wait(timeout=30)
-    assert r["error"] is None and r["message"] == "", r["message"]
-    assert r["summary"]["shown"] >= 5 and r["config"]["depth"], r["summary"]

@@ -159,7 +159,7 @@ def test_the_renderer_count_follows_its_file_and_a_bad_one_changes_nothing(port,
                 ClientSession() as http, http.ws_connect(f"ws://127.0.0.1:{port}/session") as ws:
             await ws.send_str(hello(1))
             seen = []
-            for text in ("3", "many", "-1", "5"):
+            for text in ("3", "many", "-1", "9" * 40, "5"):
                 _, texts = await collect(ws, 0.5, seq0=100 * len(seen))
                 seen.append([t["expected"] for t in texts if t["type"] == "renderers"])
                 count.write_text(text)
@@ -169,5 +169,5 @@ def test_the_renderer_count_follows_its_file_and_a_bad_one_changes_nothing(port,
 
     seen, packets = asyncio.run(run())
     assert seen[0] and seen[0][-1] == 2 and seen[1][-1] == 3, seen
-    assert not seen[2] and not seen[3], f"a file that is not a count 0..1024 changes nothing: {seen}"
-    assert seen[4] == [5] and packets, seen
+    assert not seen[2] and not seen[3] and not seen[4], f"a file that is not a count 0..1024 changes nothing: {seen}"
+    assert seen[5] == [5] and packets, seen

@@ -1,7 +1,9 @@
 """Motion-to-photon on loopback, through the whole product: the web client in Debian's Chromium (IWER as the
 headset, head turning) -> poses up -> encoder -> N renderers -> H.264 -> WebCodecs -> drawn. The client
 measures from the clock its pose carried to the frame drawn for it; the encoder's per-frame timing splits
-the way into stages (one machine, so client and encoder epoch clocks agree).
+the way into stages (one machine, so client and encoder epoch clocks agree). With reprojection the picture of
+each display frame is also corrected for the head pose read at that frame's start: "corrected" is the time
+from that pose to the frame's draw submitted (headless Chromium shows no photon: compositing is not in it).
 
     python -m instantxr.renderer.bench.e2e --out bench-out/e2e [--renderers 1,2,4] [--render-ms 25]
 """
@@ -76,6 +78,8 @@ def run_one(n: int, render_ms: float, eye_width: int, fps: float, seconds: float
         "fps_target": fps, "frames": len(recs), "shown_fps": round(len(r["records"]) / seconds, 2),  # in the window
         "dropped": r["summary"]["dropped"], "client_drops": r["summary"]["clientDrops"],
         "m2p_ms_p50": float(np.percentile(m2p, 50)), "m2p_ms_p99": float(np.percentile(m2p, 99)),
+        # with reprojection each display frame is corrected for the head pose read at its start: pose to draw
+        "corrected_ms_p50": r["summary"]["correctedMs"],
         "stages_ms_p50": {k: float(np.percentile(v, 50)) for k, v in stages.items()},
         "stages_ms_p99": {k: float(np.percentile(v, 99)) for k, v in stages.items()},
         "stages_sum_ms_p50": float(np.percentile(sum(stages.values()), 50)),
@@ -127,13 +131,14 @@ def main(argv=None) -> None:
         r = run_one(n, a.render_ms, a.eye_width, a.fps, a.seconds, out, mode=mode)
         results["runs"].append(r)
         print(f"  {mode} N={n}: {r['shown_fps']:.1f} fps shown, motion-to-photon p50 {r['m2p_ms_p50']:.0f} ms, "
-              f"p99 {r['m2p_ms_p99']:.0f} ms; " +
+              f"p99 {r['m2p_ms_p99']:.0f} ms, corrected by reprojection {r['corrected_ms_p50']:.1f} ms; " +
               ", ".join(f"{k} {v:.1f}" for k, v in r["stages_ms_p50"].items()), flush=True)
         (out / "results.json").write_text(json.dumps(results, indent=1))
     if a.scene:
         r = run_one(1, 0, 96, 5, a.seconds * 2, out, scene=a.scene)
         results["scene_runs"].append(r)
-        print(f"  scene N=1 at 96 px per eye: motion-to-photon p50 {r['m2p_ms_p50']:.0f} ms", flush=True)
+        print(f"  scene N=1 at 96 px per eye: motion-to-photon p50 {r['m2p_ms_p50']:.0f} ms, corrected by "
+              f"reprojection {r['corrected_ms_p50']:.1f} ms", flush=True)
     (out / "results.json").write_text(json.dumps(results, indent=1))
     plot(results, out / "e2e.png")
     print(f"wrote {out / 'results.json'} and {out / 'e2e.png'}")

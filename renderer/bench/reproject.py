@@ -124,15 +124,15 @@ def analyse(lumas: list[np.ndarray], depth: dict) -> list[dict]:
               "const b = Buffer.concat(chunks); const [nx, ny] = process.argv.slice(1).map(Number);\n"
               "for (let o = 0; o < b.length; o += nx * ny) { const a = analyse(b.subarray(o, o + nx * ny), nx, ny);\n"
               "  process.stdout.write(Buffer.concat([Buffer.from(a.edge), Buffer.from(a.far),\n"
-              "    Buffer.from(a.farAt.buffer)])); }\n")
+              "    Buffer.from(a.farAt.buffer), Buffer.from([a.corrupt ? 1 : 0])])); }\n")
     out = subprocess.run(["node", "--input-type=module", "-e", script, str(nx), str(ny)],
                          input=b"".join(x.tobytes() for x in levels), capture_output=True, check=True).stdout
     n, rows = nx * ny, []
     for f, lv in enumerate(levels):
-        o = f * 6 * n
+        o = f * (6 * n + 1)
         rows.append({"levels": lv.reshape(-1), "edge": np.frombuffer(out, np.uint8, n, o),
                      "far": np.frombuffer(out, np.uint8, n, o + n),
-                     "farAt": np.frombuffer(out, np.int32, n, o + 2 * n)})
+                     "farAt": np.frombuffer(out, np.int32, n, o + 2 * n), "corrupt": bool(out[o + 6 * n])})
     return rows
 
 
@@ -268,14 +268,17 @@ def evaluate(fps: float, stream_hz: float, pictures: list, analyses: list, strea
     step = round(stream_hz / fps)
     issued = list(range(0, len(pictures) * step, step))  # indices into the stream-rate path
     out = {m: [] for m in METHODS}
-    ages, uncovered = [], []
+    ages, uncovered, corrupt = [], [], 0
     for t_disp, (truth_rgb, now) in truth.items():
         arrived = [i for i in issued if i / stream_hz + 1 / fps + TRANSPORT_S <= t_disp]
         if not arrived:
             continue
         n = len(arrived) - 1
         render, pic = stream_path[arrived[-1]], pictures[n][0]
-        rot, dep = rep.rotation(pic, render, now), rep.with_depth(pic, analyses[n], render, now)
+        rot = rep.rotation(pic, render, now)
+        # display.js: a frame whose depth reads as noise is drawn by rotation
+        dep = rot if analyses[n]["corrupt"] else rep.with_depth(pic, analyses[n], render, now)
+        corrupt += analyses[n]["corrupt"]
         # Compared where both reprojections cover the display: what a turn brings into view that the frame
         # never had is the same for both and is counted apart (a wider render would cover it).
         both = (rot[..., 3] > 0) & (dep[..., 3] > 0)
@@ -287,6 +290,7 @@ def evaluate(fps: float, stream_hz: float, pictures: list, analyses: list, strea
     return {"fps": fps, **{f"psnr_{m}": float(np.mean(v)) for m, v in out.items()},
             **{f"psnr_{m}_p10": float(np.percentile(v, 10)) for m, v in out.items()},
             "uncovered": float(np.mean(uncovered)), "frames_shown_age_s": float(np.mean(ages)),
+            "depth_read_as_noise": corrupt,
             "display_frames": len(ages)}
 
 
@@ -312,14 +316,10 @@ def main(argv=None) -> None:
     start = start_view(scene, render.field)
     path = head_path(start, a.seconds, DISPLAY_HZ)
     at = lambda t: path[min(int(round(t * DISPLAY_HZ)), len(path) - 1)]  # noqa: E731
-    t0 = time.perf_counter()
     stream_path = [at(i / stream_hz) for i in range(int(a.seconds * stream_hz))]
-    frames = render(k, stream_path)
     shown_at = list(range(a.every // 2, len(path), a.every))
-    truth = {j / DISPLAY_HZ: (f[0], path[j]) for j, f in zip(shown_at, render(k, [path[j] for j in shown_at]),
-                                                              strict=True)}
-    print(f"rendered {len(frames)} stream frames and {len(truth)} truths in {time.perf_counter() - t0:.0f} s",
-          flush=True)
+    frames, truths = rendered(out, render, k, stream_path, [path[j] for j in shown_at])
+    truth = {j / DISPLAY_HZ: (t, path[j]) for j, t in zip(shown_at, truths, strict=True)}
     rows = []
     for fps in rates:
         sub = frames[:: round(stream_hz / fps)]
@@ -340,6 +340,28 @@ def main(argv=None) -> None:
     (out / "results.json").write_text(json.dumps(results, indent=1))
     plot(results, out / "reproject.png")
     print(f"wrote {out / 'results.json'} and {out / 'reproject.png'}")
+
+
+def rendered(out: Path, render, k: Intrinsics, stream_poses: list, truth_poses: list) -> tuple[list, list]:
+    """The stream's frames and the truths, rendered once and kept (bench-out/.../renders.npz, for the same
+    poses, size and scene): evaluating a change to the reprojection then takes seconds, not a NeRF's minutes."""
+    cache = out / "renders.npz"
+    key = np.concatenate([np.stack(stream_poses + truth_poses).reshape(-1), [k.w, k.h, k.fl_x]])
+    model = getattr(render, "manifest", None) and (Path(render.hybrid.scene) / "model.pt")
+    stamp = model.stat().st_mtime if model else 0.0
+    if cache.exists():
+        c = np.load(cache)
+        if c["key"].shape == key.shape and np.allclose(c["key"], key) and float(c["stamp"]) == stamp:
+            print(f"renders from {cache}", flush=True)
+            return list(zip(c["rgb"], c["depth"], strict=True)), list(c["truth"])
+    t0 = time.perf_counter()
+    frames = render(k, stream_poses)
+    truths = [rgb for rgb, _ in render(k, truth_poses)]
+    print(f"rendered {len(frames)} stream frames and {len(truths)} truths in {time.perf_counter() - t0:.0f} s",
+          flush=True)
+    np.savez(cache, key=key, stamp=stamp, rgb=np.stack([f[0] for f in frames]), depth=np.stack([f[1] for f in frames]),
+             truth=np.stack(truths))
+    return frames, truths
 
 
 def trained_room(out: Path, seconds: float) -> Path:

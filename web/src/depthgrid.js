@@ -3,6 +3,7 @@
 // the head's move changes. Pure functions over typed arrays: tested in Node, and run by the benchmark.
 
 export const BEND = 6; // levels: a bend or jump in inverse depth beyond H.264's noise (a level or two)
+export const CORRUPT = 0.3; // a depth map with edges at more than this share of its samples is noise, not depth
 export const RADIUS = 6; // samples: how far under a near object the background layer reaches (a wider gap stretches)
 
 /** Levels of one eye's samples (nx x ny, rows first) from the strip's luma rows: limited-range video puts
@@ -19,6 +20,8 @@ export function levelsFromLuma(luma, nx, ny, x0) {
  * Per sample: its level, whether it is an edge's (inverse depth bends, as a plane's never does however
  * slanted, or jumps by a third, as a ramp that video blurred from a step does), and the farthest level
  * RADIUS samples around along 8 directions with where it is (the background layer's depth and colour).
+ * `corrupt`: edges nearly everywhere, as a strip of garbage (a broken renderer, a corrupt picture) has,
+ * where a real scene's depth breaks along lines: such a frame is drawn by rotation, never as a torn mesh.
  */
 export function analyse(levels, nx, ny, bend = BEND, radius = RADIUS) {
   const n = nx * ny;
@@ -54,8 +57,10 @@ export function analyse(levels, nx, ny, bend = BEND, radius = RADIUS) {
       farAt[k] = loAt;
     }
   }
-  return { levels, edge, far, farAt };
+  return { levels, edge, far, farAt, corrupt: edges(edge) > CORRUPT * n };
 }
+
+const edges = (edge) => edge.reduce((a, b) => a + b, 0);
 
 /** The stream's depth description, if it is one this client can use (else null: rotational reprojection). */
 export function usableDepth(config) {
@@ -63,8 +68,11 @@ export function usableDepth(config) {
   const int = (v, lo, hi) => Number.isInteger(v) && v >= lo && v <= hi;
   if (!d || typeof d !== 'object' || !Array.isArray(d.samples) || d.samples.length !== 2) return null;
   const eyeWidth = config.width / config.eyes;
-  const ok = int(d.scale, 1, 64) && int(d.levels, 1, 255) && Number.isFinite(d.near) && d.near > 0 &&
-    int(d.top, 1, config.height) && int(d.rows, 1, config.height - d.top) &&
+  // levels: this page reads limited-range luma, 219 steps; top and rows even, as 4:2:0 planes copy whole;
+  // at most a million samples (a grid of that many vertices is already more than a headset should draw)
+  const ok = int(d.scale, 1, 64) && d.levels === 219 && Number.isFinite(d.near) && d.near > 0 &&
+    int(d.top, 1, config.height) && int(d.rows, 1, config.height - d.top) && d.top % 2 === 0 && d.rows % 2 === 0 &&
+    int(d.samples[0] * d.samples[1], 1, 1 << 20) &&
     int(d.samples[0], 1, Math.ceil(eyeWidth / d.scale)) && int(d.samples[1], 1, Math.min(d.rows, d.top)) &&
     d.samples[0] * config.eyes <= config.width;
   return ok ? d : null;

@@ -121,7 +121,7 @@ export class Display {
     this.renderEyes = renderEyes;
     this.fresh = meta;
     this.showing = true;
-    this.frameDepth = !!depth && depth.length === this.grids.length;
+    this.frameDepth = !!depth && depth.length === this.grids.length && !depth.some((a) => a.corrupt);
     if (this.frameDepth) this.grids.forEach(([bg], i) => fillGrid(bg.geometry, depth[i], this.depth, this.eyeWidth));
   }
 

@@ -16,6 +16,13 @@ export class Stats {
     this.dropped = 0; // frames issued but never shown here: skipped by the encoder, dropped or overtaken
     this.shown = 0;
     this.clientDrops = 0;
+    this.corrected = []; // per display frame: ms from the head pose it was corrected for to its draw submitted
+  }
+
+  /** A display frame drew the newest frame reprojected for the head pose read `ms` earlier in that frame. */
+  onDrawn(ms) {
+    this.corrected.push(ms);
+    if (this.corrected.length > 600) this.corrected.shift();
   }
 
   onTiming(m) {
@@ -47,7 +54,7 @@ export class Stats {
     const recent = this.records.slice(-120);
     return { fps: this.shownAt.length, shown: this.shown, dropped: this.dropped, clientDrops: this.clientDrops,
       decodeMs: median(recent.map((r) => r.decode)), m2pMs: median(recent.map((r) => r.m2p)),
-      m2pP99Ms: p99(recent.map((r) => r.m2p)) };
+      m2pP99Ms: p99(recent.map((r) => r.m2p)), correctedMs: median(this.corrected.slice(-120)) };
   }
 }
 

@@ -120,6 +120,7 @@ function setHelloEyes(eyes) {
 let lastTime = 0;
 let hudAt = 0;
 display.renderer.setAnimationLoop((time, xrFrame) => {
+  const posed = clock(); // the head pose below is this display frame's: what the picture is corrected for
   const dt = lastTime ? (time - lastTime) / 1000 : 0;
   lastTime = time;
   const xr = display.renderer.xr;
@@ -148,6 +149,7 @@ display.renderer.setAnimationLoop((time, xrFrame) => {
     display.place(eyes, xr.isPresenting);
   }
   const shown = display.draw();
+  if (display.showing && eyes) stats.onDrawn(clock() - posed);
   if (shown) stats.onShown(shown, clock());
   if (time - hudAt > 250) {
     hudAt = time;

@@ -4,6 +4,7 @@
 export const VERSION = 1;
 export const CLOSE_BAD_TOKEN = 4401; // the encoder refused the token (or no hello came first)
 export const CLOSE_SESSION_ENDED = 4410; // the session is over: do not reconnect
+export const MAX_SIDE = 8192; // pixels of an eye, as the encoder bounds them
 export const VIDEO_HEADER_BYTES = 32; // "IXRV" u8 flags, 3 pad, u32 index, u64 pose_seq, f64 client ms, u32 length
 
 /** Matrices go up as 16 numbers, column-major, as WebXR and three.js keep them. */
@@ -60,8 +61,10 @@ export function parseServer(text) {
     throw new ProtocolError('encoder message has no type');
   }
   if (m.type === 'config') {
-    const ok = typeof m.codec === 'string' && Number.isInteger(m.width) && Number.isInteger(m.height) &&
-      m.width > 0 && m.height > 0 && Number.isInteger(m.eyes) && (m.eyes === 1 || m.eyes === 2) &&
+    // bounded before anything is sized by it: two eyes of 8192 at most (encoder/protocol.py's MAX_SIDE)
+    const side = (v) => Number.isInteger(v) && v > 0 && v <= 2 * MAX_SIDE;
+    const ok = typeof m.codec === 'string' && side(m.width) && side(m.height) &&
+      Number.isInteger(m.eyes) && (m.eyes === 1 || m.eyes === 2) &&
       m.layout === 'side-by-side' && Array.isArray(m.projections) && m.projections.length === m.eyes &&
       m.projections.every((p) => Array.isArray(p) && p.length === 16 && p.every(Number.isFinite));
     if (!ok) throw new ProtocolError('malformed stream config');

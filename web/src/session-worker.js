@@ -2,8 +2,10 @@
 // so a busy XR frame loop delays neither the poses going up nor the packets coming in. The main thread
 // posts its newest eye poses and gets back decoded frames with the poses they were rendered for.
 //
-// A stream with depth: each frame's depth strip is read here (the Y plane of the strip's rows) and analysed
-// per eye (depthgrid.js), once per frame, before the frame goes to the page.
+// A stream with depth: each frame's depth strip is read here (strip.js) and analysed per eye, once per frame,
+// in a worker of its own (depth-worker.js: the analysis must not hold up the pose timer), before the frame
+// goes to the page. One frame is analysed at a time and one more waits; a newer frame replaces the waiting
+// one (which is closed, and counted as dropped), so a slow analysis costs frames, never latency.
 //
 // main -> worker: {type: 'open', url, hello} | {type: 'hello', hello} | {type: 'pose', eyes, t} | {type: 'freeze', on}
 // worker -> main: {type: 'config' | 'timing' | 'error', m} | {type: 'state', name, detail}
@@ -12,9 +14,10 @@
 
 import { Connection } from './connection.js';
 import { Decoder } from './decoder.js';
-import { analyse, levelsFromLuma, usableDepth } from './depthgrid.js';
+import { usableDepth } from './depthgrid.js';
 import { clock, POSE_INTERVAL_MS, PoseHistory } from './poses.js';
 import * as protocol from './protocol.js';
+import { readLevels } from './strip.js';
 
 const post = (m, transfer) => self.postMessage(m, transfer ?? []);
 const history = new PoseHistory();
@@ -25,7 +28,10 @@ let configured = false;
 let frozen = false; // tests: keep the picture on screen still while the head moves
 let seq = 0;
 let stream = null; // the config: its depth, when usable, is read from each frame
-let strips = Promise.resolve(); // frames wait here for their strip, in order
+let generation = 0; // bumps with every config: a frame analysed for an older stream is not shown
+let waiting = null; // the newest decoded frame waiting for the analyser: {frame, meta, eyes, gen}
+let analysing = false;
+const analyser = new Worker(new URL('./depth-worker.js', import.meta.url), { type: 'module' });
 
 function requestKey() {
   counters.keyRequests++;
@@ -41,11 +47,16 @@ const decoder = new Decoder({
     }
     // Placed by the pose it was rendered for, when that pose was ours (else shown as it is).
     const eyes = meta.own ? history.get(meta.poseSeq) : null;
-    const config = stream;
-    strips = strips.then(() => readDepth(frame, config)).then((depth) => {
-      const transfer = depth ? depth.flatMap((a) => [a.levels.buffer, a.edge.buffer, a.far.buffer, a.farAt.buffer]) : [];
-      post({ type: 'frame', frame, meta, eyes, depth }, [frame, ...transfer]);
-    });
+    if (!usableDepth(stream)) {
+      post({ type: 'frame', frame, meta, eyes, depth: null }, [frame]);
+      return;
+    }
+    if (waiting) { // overtaken before its turn
+      waiting.frame.close();
+      counters.clientDrops++;
+    }
+    waiting = { frame, meta, eyes, gen: generation };
+    analyseNext();
   },
   needKey: requestKey,
   dropped: () => counters.clientDrops++,
@@ -53,41 +64,36 @@ const decoder = new Decoder({
   error: (text) => console.warn('instantxr: decoder error:', text),
 });
 
-/** Each eye's depth analysis from the frame's strip, or null (no depth in this stream, or unreadable here:
- * the page then reprojects this frame by rotation). */
-async function readDepth(frame, config) {
-  const d = usableDepth(config);
-  if (!d) return null;
+/** The waiting frame's strip, read here and analysed by the analyser; then the frame goes to the page, if its
+ * stream is still the one shown (the page reprojects a frame whose strip cannot be read by rotation). */
+async function analyseNext() {
+  if (analysing || !waiting) return;
+  analysing = true;
+  const job = waiting;
+  waiting = null;
+  let depth = null;
   try {
-    const luma = await stripLuma(frame, config.width, d);
-    const [nx, ny] = d.samples;
-    return Array.from({ length: config.eyes }, (_, e) => analyse(levelsFromLuma(luma, nx, ny, e * nx), nx, ny));
+    const d = usableDepth(stream);
+    const levels = await readLevels(job.frame, stream, d);
+    depth = await new Promise((resolve) => {
+      analyser.onmessage = ({ data }) => resolve(data);
+      analyser.onerror = (e) => { // a failed analysis shows the frame by rotation, and the next one is tried
+        e.preventDefault();
+        resolve(null);
+      };
+      analyser.postMessage({ levels, nx: d.samples[0], ny: d.samples[1] }, levels.map((l) => l.buffer));
+    });
   } catch (e) {
     console.warn('instantxr: the depth strip could not be read:', String(e?.message ?? e));
-    return null;
   }
-}
-
-/** luma(x, y) of the strip's rows, as limited-range video carries it (16 + level). */
-async function stripLuma(frame, width, d) {
-  const rect = { x: 0, y: d.top, width, height: d.rows };
-  const rgb = (px, offset, stride, order) => (x, y) => {
-    const p = offset + y * stride + 4 * x;
-    const [r, g, b] = order.map((c) => px[p + c]);
-    return 16 + Math.round((0.299 * r + 0.587 * g + 0.114 * b) * 219 / 255);
-  };
-  if (frame.format) {
-    const px = new Uint8Array(frame.allocationSize({ rect }));
-    const [plane] = await frame.copyTo(px, { rect });
-    if (/^(I4|NV12)/.test(frame.format)) return (x, y) => px[plane.offset + y * plane.stride + x];
-    if (/^(RGB|BGR)/.test(frame.format)) {
-      return rgb(px, plane.offset, plane.stride, frame.format.startsWith('RGB') ? [0, 1, 2] : [2, 1, 0]);
-    }
+  if (job.gen === generation) {
+    const transfer = depth ? depth.flatMap((a) => [a.levels.buffer, a.edge.buffer, a.far.buffer, a.farAt.buffer]) : [];
+    post({ type: 'frame', frame: job.frame, meta: job.meta, eyes: job.eyes, depth }, [job.frame, ...transfer]);
+  } else {
+    job.frame.close(); // analysed for the stream before the newest config
   }
-  const canvas = new OffscreenCanvas(width, d.rows); // a frame with no readable planes (GPU-only): draw it
-  const ctx = canvas.getContext('2d');
-  ctx.drawImage(frame, 0, d.top, width, d.rows, 0, 0, width, d.rows);
-  return rgb(ctx.getImageData(0, 0, width, d.rows).data, 0, 4 * width, [0, 1, 2]);
+  analysing = false;
+  analyseNext();
 }
 
 let conn = null;
@@ -98,6 +104,9 @@ function open(url) {
       if (m.type === 'config') {
         configured = true;
         stream = m;
+        generation++;
+        waiting?.frame.close();
+        waiting = null;
         decoder.configure(m);
       }
       post({ type: m.type, m });

@@ -60,3 +60,9 @@ test('reconnect backoff doubles from 0.25 s to at most 8 s, with jitter', () => 
   assert.deepEqual([0, 1, 2, 5, 6, 12].map((a) => backoffMs(a, () => 1)), [250, 500, 1000, 8000, 8000, 8000]);
   assert.equal(backoffMs(0, () => 0), 125);
 });
+
+test('a config larger than two eyes of 8192 is refused before anything is sized by it', () => {
+  const big = { type: 'config', codec: 'avc1.42C01F', width: 1e9, height: 360, layout: 'side-by-side', eyes: 1,
+    projections: [Array(16).fill(0)] };
+  assert.throws(() => p.parseServer(JSON.stringify(big)), p.ProtocolError);
+});

@@ -52,3 +52,19 @@ test('levels come from limited-range luma, clamped, and fill the grid per vertex
   assert.deepEqual(Array.from(d.slice(0, 3)), [10, 10, 0], 'the corner vertex reads sample 0');
   assert.deepEqual(Array.from(g.getAttribute('around').array.slice(4 * 5, 4 * 6)), [10, 12, 10, 14]);
 });
+
+test('a depth description that would size a huge grid, or that this page cannot read, is not used', () => {
+  assert.equal(usableDepth({ ...config, depth: { ...depth, levels: 255 } }), null, 'the page reads 219 levels');
+  assert.equal(usableDepth({ ...config, depth: { ...depth, top: 239 } }), null, 'odd rows cannot be copied whole');
+  const huge = { width: 16384, height: 16384, eyes: 1,
+    depth: { top: 8192, rows: 8192, scale: 1, near: 0.25, levels: 219, samples: [16384, 8192] } };
+  assert.equal(usableDepth(huge), null, 'a hundred million vertices');
+});
+
+test('a strip of garbage is corrupt depth (drawn by rotation); a scene with edges is not', () => {
+  let seed = 7;
+  const noise = new Uint8Array(80 * 60).map(() => (seed = (seed * 1103515245 + 12345) % 2 ** 31) % 220);
+  assert.equal(analyse(noise, 80, 60).corrupt, true);
+  const scene = new Uint8Array(80 * 60).map((_, k) => ((k % 80) > 30 && (k % 80) < 50 ? 68 : 9));
+  assert.equal(analyse(scene, 80, 60).corrupt, false);
+});

@@ -45,7 +45,7 @@ type XRSessionReconciler struct {
 // +kubebuilder:rbac:groups=instantxr.dev,resources=xrsessions,verbs=get;list;watch
 // +kubebuilder:rbac:groups=instantxr.dev,resources=xrsessions/status,verbs=get;update;patch
 // +kubebuilder:rbac:groups=instantxr.dev,resources=scenes,verbs=get;list;watch
-// +kubebuilder:rbac:groups="",resources=configmaps,verbs=get;list;watch;create;patch
+// +kubebuilder:rbac:groups="",resources=configmaps,verbs=create;patch
 // +kubebuilder:rbac:groups=apps,resources=deployments,verbs=get;list;watch;create;patch;delete
 // +kubebuilder:rbac:groups="",resources=services,verbs=get;list;watch;create;patch;delete
 // Secrets: no delete (the garbage collector removes a session's with it), and the cache holds only the

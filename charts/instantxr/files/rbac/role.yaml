@@ -8,6 +8,12 @@ rules:
   - ""
   resources:
   - configmaps
+  verbs:
+  - create
+  - patch
+- apiGroups:
+  - ""
+  resources:
   - persistentvolumeclaims
   - secrets
   verbs:
