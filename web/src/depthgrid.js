@@ -3,7 +3,8 @@
 // the head's move changes. Pure functions over typed arrays: tested in Node, and run by the benchmark.
 
 export const BEND = 6; // levels: a bend or jump in inverse depth beyond H.264's noise (a level or two)
-export const CORRUPT = 0.3; // a depth map with edges at more than this share of its samples is noise, not depth
+export const CORRUPT = 0.95; // edges at more than this share of the samples: noise (uniform noise: 0.99-1.0), not depth
+// (the room trained for 2 minutes, floaters and all: 0.46-0.89 over 40 of its frames, renderer/bench/reproject.py)
 export const RADIUS = 6; // samples: how far under a near object the background layer reaches (a wider gap stretches)
 
 /** Levels of one eye's samples (nx x ny, rows first) from the strip's luma rows: limited-range video puts
