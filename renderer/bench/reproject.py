@@ -262,7 +262,7 @@ def psnr(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> float:
 
 
 def evaluate(fps: float, stream_hz: float, pictures: list, analyses: list, stream_path: list, truth: dict,
-             k: Intrinsics, rep: Reprojector) -> dict:
+             k: Intrinsics, rep: Reprojector, first_truth: np.ndarray) -> dict:
     """Each evaluated display frame (truth: its time -> (fresh render, true pose)): the newest frame that has
     arrived, shown three ways, against the fresh render."""
     step = round(stream_hz / fps)
@@ -287,7 +287,13 @@ def evaluate(fps: float, stream_hz: float, pictures: list, analyses: list, strea
             out[m].append(psnr(shown[m], truth_rgb, both))
         uncovered.append(1 - both.mean())
         ages.append(t_disp - arrived[-1] / stream_hz)
+    # a still head: the first frame from its own pose, against its own render (what H.264 alone costs)
+    pic, own = pictures[0][0], stream_path[0]
+    still = {m: psnr(img[..., :3], first_truth, np.ones((k.h, k.w), bool)) for m, img in
+             (("decoded", pic[: k.h, : k.w]), ("rotation", rep.rotation(pic, own, own)),
+              ("depth", rep.with_depth(pic, analyses[0], own, own)))}
     return {"fps": fps, **{f"psnr_{m}": float(np.mean(v)) for m, v in out.items()},
+            "still_head_psnr": still, "edge_share": float(np.mean([a["edge"].mean() for a in analyses])),
             **{f"psnr_{m}_p10": float(np.percentile(v, 10)) for m, v in out.items()},
             "uncovered": float(np.mean(uncovered)), "frames_shown_age_s": float(np.mean(ages)),
             "depth_read_as_noise": corrupt,
@@ -328,13 +334,15 @@ def main(argv=None) -> None:
         layout = strip.describe(k.h, k.w)
         rep = Reprojector(k, pictures[0][0].shape[0], layout)
         row = evaluate(fps, stream_hz, pictures, analyse([y for _, y in pictures], layout), stream_path, truth, k,
-                       rep)
+                       rep, frames[0][0])
         row.update(bytes_per_frame=float(np.mean(plain_bytes)), bytes_per_frame_depth=float(np.mean(depth_bytes)))
         rows.append(row)
         print(f"{fps:g} fps: PSNR none {row['psnr_none']:.2f}, rotation {row['psnr_rotation']:.2f}, depth "
               f"{row['psnr_depth']:.2f} dB over {row['display_frames']} display frames "
               f"({100 * row['uncovered']:.1f}% of the view uncovered); "
-              f"{row['bytes_per_frame']:.0f} B/frame, {row['bytes_per_frame_depth']:.0f} with depth", flush=True)
+              f"{row['bytes_per_frame']:.0f} B/frame, {row['bytes_per_frame_depth']:.0f} with depth; "
+              f"{100 * row['edge_share']:.0f}% of depth samples edges; a still head: "
+              + ", ".join(f"{m} {v:.2f}" for m, v in row["still_head_psnr"].items()) + " dB", flush=True)
     results = {"machine": machine.describe(), "source": a.source, "side": a.side, "seconds": a.seconds,
                "every": a.every, "transport_s": TRANSPORT_S, "rows": rows, "path": [m.round(5).tolist() for m in path]}
     (out / "results.json").write_text(json.dumps(results, indent=1))
