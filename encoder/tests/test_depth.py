@@ -101,7 +101,8 @@ def test_a_viewer_that_asks_gets_depth_garbage_arrives_as_none_and_others_stream
     ny, nx = got.shape
     assert np.all(np.isinf(got[:, : nx // 2 - 1])) and np.all(np.isinf(got[ny // 2 + 1 :])), "garbage is no depth"
     good = got[4 : ny // 2 - 1, nx // 2 + 1 :]  # below the top eighth, which has no depth
-    assert np.isfinite(good).mean() > 0.9 and np.all((good > 1.0) & (good < 7.0)), "the rest is the world's depth"
+    post, bars = (good > 0.7) & (good < 0.9), (good > 15) & (good < 25)  # the post 0.8 m away, the bars 20 m
+    assert np.all(post | bars) and post.any() and bars.any(), "the rest is the world's depth"
     cfg2 = next(t for t in texts2 if t["type"] == "config")
     assert "depth" not in cfg2 and cfg2["height"] == 120
     (_, texts3), _ = asyncio.run(run(PatternBackend(5.0), depth=False))

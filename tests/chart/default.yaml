@@ -822,6 +822,12 @@ rules:
     - ""
     resources:
     - configmaps
+    verbs:
+    - create
+    - patch
+  - apiGroups:
+    - ""
+    resources:
     - persistentvolumeclaims
     - secrets
     verbs:

@@ -8,11 +8,23 @@ import { XRControllerModelFactory } from 'three/addons/webxr/XRControllerModelFa
 
 export const PROFILES = new URL('../node_modules/@webxr-input-profiles/assets/dist/profiles', import.meta.url).href;
 
+/** The models' physically based materials as unlit ones (their textures and colours kept): a controller needs
+ * no lighting, and a headset's GPU has better to do (a software one, headless Chromium's, fell below 10 fps
+ * drawing them lit, PBR or Lambert). */
+function unlit(model) {
+  model.traverse((o) => {
+    if (!o.isMesh) return;
+    const m = o.material;
+    o.material = new THREE.MeshBasicMaterial({ color: m.color, map: m.map, transparent: m.transparent,
+      opacity: m.opacity });
+    m.dispose();
+  });
+}
+
 /** A grip per hand, each with its model once the input source says which it is. Returns the grips. */
 export function addControllers(renderer, scene) {
-  const factory = new XRControllerModelFactory();
+  const factory = new XRControllerModelFactory(null, unlit);
   factory.setPath(PROFILES);
-  scene.add(new THREE.HemisphereLight(0xffffff, 0x444444, 2.5)); // the models are lit; the stream is not
   return [0, 1].map((i) => {
     const grip = renderer.xr.getControllerGrip(i);
     grip.add(factory.createControllerModel(grip));

@@ -4,6 +4,7 @@
 // sends is the head's pose in the scene after the move.
 
 const DEAD_ZONE = 0.2; // thumbstick travel ignored (sticks rest a little off centre)
+const MAX_FRAME_S = 0.25; // a frame's share of the glide at most: a stall (a page in the background) is no leap
 const SNAP_AT = 0.7; // a turn snaps when the stick passes this, and again only after it has come back
 
 export class Locomotion {
@@ -22,15 +23,17 @@ export class Locomotion {
     Object.assign(this, { x, z, yaw });
   }
 
-  /** Apply one frame's sticks. head: [x, z, yaw] of the head in the scene. -> whether the rig moved. */
+  /** Apply one frame's sticks (a frame counts for MAX_FRAME_S at most: after a stall, no leap).
+   * head: [x, z, yaw] of the head in the scene. -> whether the rig moved. */
   update(sticks, head, dt) {
     let moved = false;
     const [lx, ly] = sticks.left ?? [0, 0];
     const mag = Math.hypot(lx, ly);
     if (mag > DEAD_ZONE && Number.isFinite(head[2])) { // forward: the stick pushed away, along the heading
       const share = Math.min(1, (mag - DEAD_ZONE) / (1 - DEAD_ZONE)); // of full speed
-      this.glided += Math.min(dt, 0.1) * share;
-      const step = (this.speed * Math.min(dt, 0.1) * share) / mag;
+      const t = Math.min(dt, MAX_FRAME_S);
+      this.glided += t * share;
+      const step = (this.speed * t * share) / mag;
       const s = Math.sin(head[2]), c = Math.cos(head[2]);
       this.x += step * (-s * -ly + c * lx);
       this.z += step * (-c * -ly - s * lx);
