@@ -86,8 +86,10 @@ class Up:
 
 @pytest.fixture(scope="module")
 def synthetic():
-    """Synthetic renderers (a test pattern after 20 ms), 320 pixels per eye at 30 fps."""
-    up = Up("--synthetic", "20", "--renderers", "2", "--eye-width", "320", "--fps", "30")
+    """Synthetic renderers (renderer/pattern.py's world after 20 ms), 320 pixels per eye at 15 fps: each
+    ray-casts its frames with numpy, and at 30 fps two of them took a core from Chromium and the encoder on a
+    2-core machine (poses then arrived in bursts past the rate limit)."""
+    up = Up("--synthetic", "20", "--renderers", "2", "--eye-width", "320", "--fps", "15")
     yield up
     up.stop()
 

@@ -49,11 +49,12 @@ def free_port() -> int:
 
 
 def run_one(n: int, render_ms: float, eye_width: int, fps: float, seconds: float, out: Path,
-            scene: str | None = None, mode: str = "frames") -> dict:
+            scene: str | None = None, mode: str = "frames", depth: bool = True) -> dict:
     port = free_port()
     src = [scene] if scene else ["--synthetic", str(render_ms)]
     up = subprocess.Popen([sys.executable, "-m", "instantxr.renderer.cli", "up", *src, "--renderers", str(n),
-                           "--eye-width", str(eye_width), "--fps", str(fps), "--port", str(port), "--mode", mode],
+                           "--eye-width", str(eye_width), "--fps", str(fps), "--port", str(port), "--mode", mode,
+                           *([] if depth else ["--no-depth"])],
                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
                           env={**os.environ, "INSTANTXR_TOKEN": "bench"})
     try:
@@ -74,7 +75,8 @@ def run_one(n: int, render_ms: float, eye_width: int, fps: float, seconds: float
     m2p = np.array([x["m2p"] for x in recs])
     stages = {name: np.array([f(x) for x in recs]) for name, f in STAGES}
     return {
-        "renderers": n, "mode": mode, "render_ms": None if scene else render_ms, "scene": scene, "eye_width": eye_width,
+        "renderers": n, "mode": mode, "depth": depth, "render_ms": None if scene else render_ms, "scene": scene,
+        "eye_width": eye_width,
         "fps_target": fps, "frames": len(recs), "shown_fps": round(len(r["records"]) / seconds, 2),  # in the window
         "dropped": r["summary"]["dropped"], "client_drops": r["summary"]["clientDrops"],
         "m2p_ms_p50": float(np.percentile(m2p, 50)), "m2p_ms_p99": float(np.percentile(m2p, 99)),
@@ -121,16 +123,19 @@ def main(argv=None) -> None:
     ap.add_argument("--fps", type=float, default=30.0)
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--scene", help="also run N=1 with this trained scene's real renderers")
+    ap.add_argument("--depth", default="on", help="on, off or on,off: frames with depth (reprojected with it) or not")
     a = ap.parse_args(argv)
     out = Path(a.out).resolve()  # the driver runs in web/
     out.mkdir(parents=True, exist_ok=True)
     results = {"machine": machine.describe(), "runs": [], "scene_runs": [], "when": time.strftime("%F %T")}
-    for mode, n in ((m, int(v)) for m in a.modes.split(",") for v in a.renderers.split(",")):
+    cases = [(m, int(v), d) for m in a.modes.split(",") for v in a.renderers.split(",") for d in a.depth.split(",")]
+    for mode, n, depth in cases:
         if mode == "tiles" and n == 1:
             continue  # the same as frames with one renderer
-        r = run_one(n, a.render_ms, a.eye_width, a.fps, a.seconds, out, mode=mode)
+        r = run_one(n, a.render_ms, a.eye_width, a.fps, a.seconds, out, mode=mode, depth=depth == "on")
         results["runs"].append(r)
-        print(f"  {mode} N={n}: {r['shown_fps']:.1f} fps shown, motion-to-photon p50 {r['m2p_ms_p50']:.0f} ms, "
+        print(f"  {mode} N={n} depth {depth}: {r['shown_fps']:.1f} fps shown, "
+              f"motion-to-photon p50 {r['m2p_ms_p50']:.0f} ms, "
               f"p99 {r['m2p_ms_p99']:.0f} ms, corrected by reprojection {r['corrected_ms_p50']:.1f} ms; " +
               ", ".join(f"{k} {v:.1f}" for k, v in r["stages_ms_p50"].items()), flush=True)
         (out / "results.json").write_text(json.dumps(results, indent=1))
