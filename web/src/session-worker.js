@@ -27,7 +27,8 @@ let latest = null; // { eyes, t } from the main thread's last frame
 let configured = false;
 let frozen = false; // tests: keep the picture on screen still while the head moves
 let seq = 0;
-let stream = null; // the config: its depth, when usable, is read from each frame
+let stream = null; // the config
+let layout = null; // its depth description, when usable (read from each frame): checked once per config
 let generation = 0; // bumps with every config: a frame analysed for an older stream is not shown
 let waiting = null; // the newest decoded frame waiting for the analyser: {frame, meta, eyes, gen}
 let analysing = false;
@@ -47,7 +48,7 @@ const decoder = new Decoder({
     }
     // Placed by the pose it was rendered for, when that pose was ours (else shown as it is).
     const eyes = meta.own ? history.get(meta.poseSeq) : null;
-    if (!usableDepth(stream)) {
+    if (!layout) {
       post({ type: 'frame', frame, meta, eyes, depth: null }, [frame]);
       return;
     }
@@ -73,7 +74,7 @@ async function analyseNext() {
   waiting = null;
   let depth = null;
   try {
-    const d = usableDepth(stream);
+    const d = layout;
     const levels = await readLevels(job.frame, stream, d);
     depth = await new Promise((resolve) => {
       analyser.onmessage = ({ data }) => resolve(data);
@@ -104,6 +105,7 @@ function open(url) {
       if (m.type === 'config') {
         configured = true;
         stream = m;
+        layout = usableDepth(m);
         generation++;
         waiting?.frame.close();
         waiting = null;
