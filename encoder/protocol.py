@@ -8,13 +8,16 @@ Renderer protocol (encoder <-> renderer, binary WebSocket messages, little-endia
 "Authorization: Bearer <renderer token>" and, when it has a scene, "X-InstantXR-Start: x,y,z,yaw,pitch" (where
 a desktop viewer should begin: the scene's first camera, XR metres and radians; the encoder has no scene):
 
-    request  = "IXRQ" u16 version u16 reserved  u64 index  u64 pose_seq  u8 eye u8[3] pad
+    request  = "IXRQ" u16 version u16 reserved  u64 index  u64 pose_seq  u8 eye  u8 flags (1: the renderer may
+               reuse its last frame, renderer/reuse.py)  u8[2] pad
                u32 tile x, y, w, h   u32 width, height   f64 fl_x, fl_y, cx, cy
                f64[16] camera-to-world (row-major, XR local-floor metres, OpenGL camera axes)
                f64 scene_time (s)   f64 budget_ms (drop the request if it cannot start within this)
+               f32 fovea x, y (pixels of the eye image), f32 inset radius (pixels, 0: none), f32 stride (the
+               surround's pixels per ray a side, 1..MAX_STRIDE: 1 renders every pixel; renderer/foveation.py)
     response = "IXRF" u16 version u16 status (0 ok, 1 dropped: past its budget, 2 error)
                u64 index  u64 pose_seq  u8 eye u8[3] pad  u32 tile x, y, w, h
-               f32 queue_ms, gl_ms, nerf_ms   u32 rgb_len  u32 depth_len
+               f32 queue_ms, gl_ms, nerf_ms   u32 rays (rendered for this tile)  u32 rgb_len  u32 depth_len
                rgb_len bytes RGB8 (tile rows top first), depth_len bytes float16 depth in metres
                along the camera axis (inf where nothing); an error carries a UTF-8 reason as rgb.
 
@@ -61,7 +64,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-VERSION = 1
+VERSION = 1  # the client protocol's
+RENDERER_VERSION = 2  # the renderer protocol's (2: foveation, reuse, rays rendered)
 MAX_CLIENT_MESSAGE = 16 * 1024
 MAX_SIDE = 8192  # pixels: larger images are refused, not allocated
 MAX_ASPECT = 4.0  # a viewport more than this much taller than wide (or wider than tall) is not a display
@@ -74,9 +78,11 @@ class ProtocolError(ValueError):
 
 # -- renderer protocol ---------------------------------------------------------------------------------
 
-_REQ = struct.Struct("<4sHHQQB3x4I2I4d16ddd")
-_RESP = struct.Struct("<4sHHQQB3x4I3fII")
+_REQ = struct.Struct("<4sHHQQBB2x4I2I4d16ddd4f")
+_RESP = struct.Struct("<4sHHQQB3x4I3fIII")
 OK, DROPPED, ERROR = 0, 1, 2
+REUSE = 1  # request flag
+MAX_STRIDE = 8.0  # a surround coarser than one ray per 8x8 pixels is mush
 
 
 @dataclass
@@ -91,6 +97,8 @@ class FrameRequest:
     scene_time: float = 0.0
     budget_ms: float = 1e9
     pose_seq: int = 0
+    fovea: tuple = (0.0, 0.0, 0.0, 1.0)  # (x, y, radius, stride): the default renders every pixel
+    flags: int = 0
 
 
 @dataclass
@@ -105,6 +113,7 @@ class FrameResponse:
     gl_ms: float = 0.0
     nerf_ms: float = 0.0
     pose_seq: int = 0
+    rays: int = 0  # rays rendered (the rest reused or interpolated)
 
     @property
     def error(self) -> str:
@@ -136,8 +145,8 @@ def rigid(m, where: str, tol: float = 1e-3) -> np.ndarray:
 
 def encode_request(r: FrameRequest) -> bytes:
     c2w = np.asarray(r.c2w, np.float64).reshape(16)
-    return _REQ.pack(b"IXRQ", VERSION, 0, r.index, r.pose_seq, r.eye, *r.tile, r.width, r.height, *r.intrinsics,
-                     *c2w, r.scene_time, r.budget_ms)
+    return _REQ.pack(b"IXRQ", RENDERER_VERSION, 0, r.index, r.pose_seq, r.eye, r.flags, *r.tile, r.width, r.height,
+                     *r.intrinsics, *c2w, r.scene_time, r.budget_ms, *r.fovea)
 
 
 def _check_tile(tile, width: int, height: int) -> None:
@@ -155,8 +164,8 @@ def _unpack_header(layout: struct.Struct, data: bytes, magic: bytes, what: str) 
     f = layout.unpack_from(data)
     if f[0] != magic:
         raise ProtocolError(f"not a {what}")
-    if f[1] != VERSION:
-        raise ProtocolError(f"{what}: protocol version {f[1]}, this side speaks {VERSION}")
+    if f[1] != RENDERER_VERSION:
+        raise ProtocolError(f"{what}: protocol version {f[1]}, this side speaks {RENDERER_VERSION}")
     return f
 
 
@@ -164,16 +173,28 @@ def decode_request(data: bytes) -> FrameRequest:
     f = _unpack_header(_REQ, data, b"IXRQ", "frame request")
     if len(data) != _REQ.size:
         raise ProtocolError(f"frame request is {len(data)} bytes, expected {_REQ.size}")
-    index, seq, eye = f[3:6]
-    tile, (width, height), intr = f[6:10], f[10:12], f[12:16]
+    index, seq, eye, flags = f[3:7]
+    tile, (width, height), intr = f[7:11], f[11:13], f[13:17]
     _check_tile(tile, width, height)
     if not all(math.isfinite(v) for v in intr) or intr[0] <= 0 or intr[1] <= 0:
         raise ProtocolError(f"invalid intrinsics {intr}")
-    c2w = rigid(f[16:32], "camera-to-world")
-    scene_time, budget = f[32], f[33]
+    c2w = rigid(f[17:33], "camera-to-world")
+    scene_time, budget = f[33], f[34]
     if not (math.isfinite(scene_time) and budget > 0):
         raise ProtocolError("scene time must be finite and the budget positive")
-    return FrameRequest(index, eye, tuple(tile), width, height, tuple(intr), c2w, scene_time, budget, seq)
+    return FrameRequest(index, eye, tuple(tile), width, height, tuple(intr), c2w, scene_time, budget, seq,
+                        _fovea(f[35:39], width, height), flags & REUSE)
+
+
+def _fovea(f, width: int, height: int) -> tuple:
+    x, y, radius, stride = f
+    if not all(math.isfinite(v) for v in f):
+        raise ProtocolError("fovea: NaN or inf")
+    if not (-width <= x <= 2 * width and -height <= y <= 2 * height and 0 <= radius <= 2 * max(width, height)):
+        raise ProtocolError(f"fovea ({x:g}, {y:g}) radius {radius:g} is not near the {width}x{height} image")
+    if not 1.0 <= stride <= MAX_STRIDE:
+        raise ProtocolError(f"foveation stride {stride:g} outside 1..{MAX_STRIDE:g}")
+    return (x, y, radius, stride)
 
 
 def response_limit(pixels: int) -> int:
@@ -182,15 +203,15 @@ def response_limit(pixels: int) -> int:
 
 
 def encode_response(r: FrameResponse) -> bytes:
-    head = _RESP.pack(b"IXRF", VERSION, r.status, r.index, r.pose_seq, r.eye, *r.tile, r.queue_ms, r.gl_ms,
-                      r.nerf_ms, len(r.rgb), len(r.depth))
+    head = _RESP.pack(b"IXRF", RENDERER_VERSION, r.status, r.index, r.pose_seq, r.eye, *r.tile, r.queue_ms, r.gl_ms,
+                      r.nerf_ms, r.rays, len(r.rgb), len(r.depth))
     return head + r.rgb + r.depth
 
 
 def decode_response(data: bytes) -> FrameResponse:
     f = _unpack_header(_RESP, data, b"IXRF", "frame response")
     status, index, seq, eye = f[2:6]
-    tile, (q, g, n), (n_rgb, n_depth) = tuple(f[6:10]), f[10:13], f[13:15]
+    tile, (q, g, n), (rays, n_rgb, n_depth) = tuple(f[6:10]), f[10:13], f[13:16]
     if len(data) != _RESP.size + n_rgb + n_depth:
         raise ProtocolError(f"frame response is {len(data)} bytes, its header says {_RESP.size + n_rgb + n_depth}")
     rgb = data[_RESP.size : _RESP.size + n_rgb]
@@ -201,7 +222,7 @@ def decode_response(data: bytes) -> FrameResponse:
             raise ProtocolError(f"frame response for a {w}x{h} tile carries {n_rgb} RGB and {n_depth} depth bytes")
     elif status not in (DROPPED, ERROR):
         raise ProtocolError(f"unknown status {status}")
-    return FrameResponse(index, eye, tile, status, rgb, depth, q, g, n, seq)
+    return FrameResponse(index, eye, tile, status, rgb, depth, q, g, n, seq, rays)
 
 
 # -- client protocol -----------------------------------------------------------------------------------

@@ -152,14 +152,30 @@ class HybridScene:
                mode: str = "transmittance", white_bg: bool = False) -> dict:
         """rgb [h, w, 3] float in [0, 1], depth [h, w] along the axis (scene units), opacity [h, w],
         asset_weight [h, w] (how much of each pixel the assets make up) and timings/sample counts."""
-        if mode not in MODES:
-            raise ArtifactError(f"composite mode {mode!r}: expected one of {', '.join(MODES)}")
         t = tile or Tile.full(k)
         t0 = time.perf_counter()
         layer = self.draw_assets(k, c2w, scene_time, tile)
         t1 = time.perf_counter()
+        out = self.composite(k, c2w, layer, tile, mode=mode, white_bg=white_bg)
+        t2 = time.perf_counter()
+        shape = (t.h, t.w)
+        asset_depth = layer.depth if layer is not None else np.full(shape, np.inf, np.float32)
+        return {"rgb": out["rgb"].reshape(*shape, 3), "depth": out["depth"].reshape(shape),
+                "opacity": out["opacity"].reshape(shape), "asset_weight": out["asset_weight"].reshape(shape),
+                "asset_depth": torch.from_numpy(asset_depth), "samples": out["samples"], "gl_pass": layer is not None,
+                "gl_ms": (t1 - t0) * 1e3, "nerf_ms": (t2 - t1) * 1e3}
 
+    @torch.no_grad()
+    def composite(self, k: Intrinsics, c2w: np.ndarray, layer, tile: Tile | None = None, pixels=None,
+                  mode: str = "transmittance", white_bg: bool = False) -> dict:
+        """The NeRF through the pixels `pixels` (flat indices into the tile, None: all of it), composited with
+        the assets' layer (draw_assets; None: no asset in view): rgb [m, 3], axis depth [m], opacity [m],
+        asset_weight [m] and the samples spent."""
+        if mode not in MODES:
+            raise ArtifactError(f"composite mode {mode!r}: expected one of {', '.join(MODES)}")
         o, d, axis = tile_rays(k, torch.as_tensor(np.asarray(c2w), dtype=torch.float32, device=self.dev), tile)
+        if pixels is not None:
+            o, d, axis = o[pixels], d[pixels], axis[pixels]
         n = o.shape[0]
         bg = torch.full((1, 3), 1.0 if white_bg else 0.0, device=self.dev)
         self.field.eval()
@@ -167,9 +183,10 @@ class HybridScene:
             out = render_infer(self.field, self.grid, o, d, self.rcfg, bg)
             rgb, depth, opacity, weight = out.rgb, out.depth * axis, out.opacity, torch.zeros(n, device=self.dev)
         else:
-            cov = torch.from_numpy(layer.alpha.reshape(-1) > 0).to(self.dev)
-            a_rgb = torch.from_numpy(layer.rgb.reshape(-1, 3)).to(self.dev)
-            a_depth = torch.from_numpy(layer.depth.reshape(-1)).to(self.dev)  # axis depth, inf uncovered
+            pick = (lambda a: a) if pixels is None else (lambda a: a[pixels])  # noqa: E731
+            cov = pick(torch.from_numpy(layer.alpha.reshape(-1) > 0).to(self.dev))
+            a_rgb = pick(torch.from_numpy(layer.rgb.reshape(-1, 3)).to(self.dev))
+            a_depth = pick(torch.from_numpy(layer.depth.reshape(-1)).to(self.dev))  # axis depth, inf uncovered
             if mode == "transmittance":
                 t_asset = a_depth / axis  # along the ray; inf where no asset, so those rays run their full length
                 out = render_infer(self.field, self.grid, o, d, self.rcfg, torch.where(cov[:, None], a_rgb, bg),
@@ -187,16 +204,8 @@ class HybridScene:
                 rgb = torch.where(show[:, None], a_rgb, out.rgb)
                 depth = torch.where(show, a_depth, out.depth * axis)
                 opacity = torch.where(show, 1.0, out.opacity)
-        t2 = time.perf_counter()
-        shape = (t.h, t.w)
-        asset_depth = layer.depth if layer is not None else np.full(shape, np.inf, np.float32)
-        return {
-            "rgb": rgb.clamp(0, 1).reshape(*shape, 3).cpu(), "depth": depth.reshape(shape).cpu(),
-            "opacity": opacity.reshape(shape).cpu(), "asset_weight": weight.reshape(shape).cpu(),
-            "asset_depth": torch.from_numpy(asset_depth),
-            "samples": out.n_samples, "gl_pass": layer is not None,
-            "gl_ms": (t1 - t0) * 1e3, "nerf_ms": (t2 - t1) * 1e3,
-        }
+        return {"rgb": rgb.clamp(0, 1).cpu(), "depth": depth.cpu(), "opacity": opacity.cpu(),
+                "asset_weight": weight.cpu(), "samples": out.n_samples}
 
 
 def wrong_occluder_fraction(frame: dict, true_depth: np.ndarray) -> float:

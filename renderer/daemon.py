@@ -77,8 +77,13 @@ class SceneBackend:
 
     REFRESH_S = 1.0  # how often a frame looks whether scene.json or the asset list was rewritten
 
-    def __init__(self, scene: Path, device: str = "cpu", clock=time.monotonic):
+    def __init__(self, scene: Path, device: str = "cpu", clock=time.monotonic, reuse: bool = True):
+        from .planner import Planner
+        from .reuse import ReuseConfig
+
         self.scene, self.device, self.clock = scene, device, clock
+        self.planner = Planner(ReuseConfig() if reuse else None)
+        self.fresh = Planner(None)  # for requests that do not allow reuse
         self.hybrid = None
         self.start = None  # told to the encoder on joining (the encoder has no scene); known once loaded
         self.looked = 0.0
@@ -90,20 +95,33 @@ class SceneBackend:
         h = self.hybrid
         self.start = start_view(self.scene, h.field)
 
-    def render(self, r: p.FrameRequest) -> tuple[bytes, bytes, float, float]:
+    def render(self, r: p.FrameRequest) -> tuple[bytes, bytes, float, float, int]:
+        """RGB8, float16 metres (inf: nothing), GL ms, NeRF ms and the rays rendered: only those the last
+        frame cannot supply (when the request allows reuse) of the foveation's inset and lattice."""
+        import torch
+
         from .camera import Intrinsics, Tile
+        from .foveation import Fovea
 
         h = self.hybrid
         if self.clock() - self.looked >= self.REFRESH_S:
             self.looked = self.clock()
-            h.refresh()
+            if "scene.json" in h.refresh():
+                self.planner.forget()  # a new alignment moves the whole scene under the eye
         k = Intrinsics(*r.intrinsics, r.width, r.height)
+        tile = Tile(*r.tile)
         c2w = scene_pose(r.c2w, h.manifest.scene_from_xr)
-        out = h.render(k, c2w, r.scene_time, Tile(*r.tile))
-        rgb = (out["rgb"].numpy() * 255 + 0.5).astype(np.uint8)
-        depth = out["depth"].numpy() / h.manifest.metres_to_scene
-        depth = np.where(out["opacity"].numpy() > 0.5, depth, np.inf).astype(np.float16)
-        return rgb.tobytes(), depth.tobytes(), out["gl_ms"], out["nerf_ms"]
+        t0 = time.perf_counter()
+        layer = h.draw_assets(k, c2w, r.scene_time, tile)
+        t1 = time.perf_counter()
+        covered = None if layer is None else torch.from_numpy(np.ascontiguousarray(layer.alpha > 0))
+        planner = self.planner if r.flags & p.REUSE else self.fresh
+        out = planner.frame((r.eye, r.tile), k, tile, c2w, Fovea(*r.fovea),
+                            lambda idx: h.composite(k, c2w, layer, tile, idx), covered)
+        rgb = (out.rgb.numpy() * 255 + 0.5).astype(np.uint8)
+        depth = out.depth.numpy() / h.manifest.metres_to_scene
+        depth = np.where(out.opacity.numpy() > 0.5, depth, np.inf).astype(np.float16)
+        return rgb.tobytes(), depth.tobytes(), (t1 - t0) * 1e3, (time.perf_counter() - t1) * 1e3, out.rays
 
     def move(self, m: p.Move) -> None:
         if m.asset in self.hybrid.assets:
@@ -121,7 +139,7 @@ class PatternBackend:
     def load(self) -> None:
         pass
 
-    def render(self, r: p.FrameRequest) -> tuple[bytes, bytes, float, float]:
+    def render(self, r: p.FrameRequest) -> tuple[bytes, bytes, float, float, int]:
         from . import pattern
         from .camera import Intrinsics, Tile
 
@@ -133,7 +151,7 @@ class PatternBackend:
         jitter = float(self.rng.lognormal(0.0, self.sigma)) if self.sigma else 1.0
         wait = self.median_ms * share * jitter / 1e3
         time.sleep(max(0.0, wait - (time.perf_counter() - t0)))
-        return img.tobytes(), depth.astype(np.float16).tobytes(), 0.0, (time.perf_counter() - t0) * 1e3
+        return img.tobytes(), depth.astype(np.float16).tobytes(), 0.0, (time.perf_counter() - t0) * 1e3, w * h
 
     def move(self, m) -> None:
         pass
@@ -167,8 +185,9 @@ class Daemon:
                 resp = p.FrameResponse(status=p.DROPPED, **base)
             else:
                 try:
-                    rgb, depth, gl_ms, nerf_ms = self.backend.render(r)
-                    resp = p.FrameResponse(status=p.OK, rgb=rgb, depth=depth, gl_ms=gl_ms, nerf_ms=nerf_ms, **base)
+                    rgb, depth, gl_ms, nerf_ms, rays = self.backend.render(r)
+                    resp = p.FrameResponse(status=p.OK, rgb=rgb, depth=depth, gl_ms=gl_ms, nerf_ms=nerf_ms, rays=rays,
+                                           **base)
                     self.metrics.rendered += 1
                     self.metrics.render_ms_sum += gl_ms + nerf_ms
                 except Exception as e:  # one bad frame must not take the renderer down

@@ -32,8 +32,10 @@ def _cylinder(o: np.ndarray, d: np.ndarray) -> np.ndarray:
     return (-b + np.sqrt(disc)) / np.maximum(2 * a, 1e-12)
 
 
-def render(k: Intrinsics, c2w: np.ndarray, tile: Tile, eye: int) -> tuple[np.ndarray, np.ndarray]:
-    """RGB8 [h, w, 3] and axis depth [h, w] (float32 metres, inf where nothing) of one tile."""
+def render(k: Intrinsics, c2w: np.ndarray, tile: Tile, eye: int,
+           flag_top: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """RGB8 [h, w, 3] and axis depth [h, w] (float32 metres, inf where nothing) of one tile; flag_top False:
+    the world alone, without the head-locked top band."""
     # camera.camera_directions' rays (z = -1: a distance t along one is axis depth t), in float32 rows and
     # columns: the synthetic renderer must cost little next to the render times it is told to take
     u = ((np.arange(tile.x, tile.x + tile.w, dtype=np.float32) + 0.5 - k.cx) / k.fl_x)[None, :, None]
@@ -60,7 +62,7 @@ def render(k: Intrinsics, c2w: np.ndarray, tile: Tile, eye: int) -> tuple[np.nda
     bright = BRIGHT[np.nan_to_num(number).astype(np.int64) % len(BRIGHT)]
     red = np.where(post, 230, bright * 200 + 30).astype(np.uint8)
     depth = np.where(post, t_post, np.where(board, t_board, t_far)).astype(np.float32)
-    top = (np.arange(tile.y, tile.y + tile.h) < k.h // 8)[:, None]
+    top = (np.arange(tile.y, tile.y + tile.h) < (k.h // 8 if flag_top else 0))[:, None]
     red, depth = np.where(top, 128, red).astype(np.uint8), np.where(top, np.inf, depth).astype(np.float32)
     green = np.full_like(red, 60 + 150 * eye)
     blue = np.where((board | post) & ~top, 200, 20).astype(np.uint8)

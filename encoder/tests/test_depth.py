@@ -63,11 +63,11 @@ class GarbageDepth(PatternBackend):
     """A renderer whose depth is NaN in its left half and -inf below (a broken model, a bad driver)."""
 
     def render(self, r):
-        rgb, d, gl, nerf = super().render(r)
+        rgb, d, gl, nerf, rays = super().render(r)
         d = np.frombuffer(d, np.float16).reshape(r.tile[3], r.tile[2]).copy()
         d[:, : r.tile[2] // 2] = np.nan
         d[r.tile[3] // 2 :] = -np.inf
-        return rgb, d.tobytes(), gl, nerf
+        return rgb, d.tobytes(), gl, nerf, rays
 
 
 def test_a_viewer_that_asks_gets_depth_garbage_arrives_as_none_and_others_stream_as_before(port):  # noqa: F811

@@ -24,8 +24,8 @@ class NoiseBackend(PatternBackend):
     second or two instead of minutes."""
 
     def render(self, r):
-        rgb, depth, gl, nerf = super().render(r)
-        return self.rng.integers(0, 256, len(rgb), np.uint8).tobytes(), depth, gl, nerf
+        rgb, depth, gl, nerf, rays = super().render(r)
+        return self.rng.integers(0, 256, len(rgb), np.uint8).tobytes(), depth, gl, nerf, rays
 
 
 async def until(check, what: str, steps: int = 400, dt: float = 0.05):

@@ -130,7 +130,8 @@ def test_the_encoder_never_imports_torch():
 
 _u32, _f64 = st.integers(0, 2**32 - 1), st.floats(allow_nan=True, allow_infinity=True, width=64)
 _REQ_FIELDS = [  # (format character of protocol._REQ after the header, strategy)
-    *[("Q", st.integers(0, 2**64 - 1))] * 2, ("B", st.integers(0, 255)), *[("I", _u32)] * 6, *[("d", _f64)] * 22]
+    *[("Q", st.integers(0, 2**64 - 1))] * 2, *[("B", st.integers(0, 255))] * 2, *[("I", _u32)] * 6,
+    *[("d", _f64)] * 22, *[("f", st.floats(allow_nan=True, allow_infinity=True, width=32))] * 4]
 
 
 @settings(max_examples=400, deadline=None)
@@ -148,6 +149,7 @@ def test_a_request_with_any_field_mutated_decodes_or_is_refused(data):
     x, y, w, h = r.tile
     assert 0 < r.width <= p.MAX_SIDE and 0 < r.height <= p.MAX_SIDE and x + w <= r.width and y + h <= r.height
     assert np.isfinite(r.c2w).all() and r.budget_ms > 0 and all(math.isfinite(v) for v in r.intrinsics)
+    assert all(math.isfinite(v) for v in r.fovea) and 1 <= r.fovea[3] <= p.MAX_STRIDE and r.fovea[2] >= 0
 
 
 @settings(max_examples=400, deadline=None)
@@ -157,8 +159,8 @@ def test_a_request_with_any_field_mutated_decodes_or_is_refused(data):
 def test_a_response_with_mutated_fields_never_breaks_the_scheduler(status, tile, n_rgb, n_depth, eye, index, extra):
     """A response header with its tile, lengths, status and eye mutated (and a body of about the size it says)
     is refused, or it reaches the scheduler, which takes it or ignores it but never raises."""
-    head = struct.pack("<4sHHQQB3x4I3fII", b"IXRF", p.VERSION, status, index, 0, eye, *tile, 1.0, 2.0, 3.0,
-                       n_rgb, n_depth)
+    head = struct.pack("<4sHHQQB3x4I3fIII", b"IXRF", p.RENDERER_VERSION, status, index, 0, eye, *tile, 1.0, 2.0, 3.0,
+                       0, n_rgb, n_depth)
     body = bytes(max(0, n_rgb + n_depth + (extra if extra < 0 or n_rgb == 0 else 0)))
     try:
         r = p.decode_response(head + body)

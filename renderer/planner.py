@@ -1,0 +1,107 @@
+"""Which rays of a frame are rendered, and the frame put together from them.
+
+Per eye and tile, the planner keeps the last frame (reuse.py). For a new request it reprojects that frame to
+the new pose, asks the renderer for the rays nothing vouches for (only those of the foveation's inset and
+lattice: foveation.py), interpolates the surround's other pixels from the lattice, and keeps the result for next
+time. With several renderers per session each has its own planner, so each keeps the history of the frames or
+bands it renders.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from . import foveation, reuse
+from .camera import Intrinsics, Tile
+
+Render = Callable[[Tensor], dict]  # flat pixel indices [m] -> {"rgb" [m, 3], "depth" [m], "opacity" [m],
+#                                     "asset_weight" [m]}
+MAX_HISTORIES = 16  # eyes x tiles one renderer keeps a frame for (a re-shaped stream leaves old keys behind)
+
+
+@dataclass
+class Planned:
+    rgb: Tensor  # [h, w, 3] float
+    depth: Tensor  # [h, w] axis depth (scene units), inf where empty
+    opacity: Tensor  # [h, w]
+    rays: int  # rays rendered for this frame
+    reused: int  # pixels taken from the last frame
+    filled: int  # pixels interpolated from the foveation lattice
+
+
+@dataclass
+class Planner:
+    cfg: reuse.ReuseConfig | None = field(default_factory=reuse.ReuseConfig)  # None: no reuse
+    histories: dict = field(default_factory=dict)
+
+    def forget(self) -> None:
+        """The scene changed (its alignment): nothing drawn before may be reused."""
+        self.histories.clear()
+
+    def _previous(self, key, k: Intrinsics, tile: Tile, c2w: np.ndarray) -> reuse.Frame | None:
+        old = self.histories.get(key) if self.cfg is not None else None
+        if old is None or old.k != k or old.tile != tile or reuse.moved_too_far(old.c2w, c2w, self.cfg):
+            return None
+        return old
+
+    def frame(self, key, k: Intrinsics, tile: Tile, c2w: np.ndarray, fovea: foveation.Fovea, render: Render,
+              asset_mask: Tensor | None = None) -> Planned:
+        """One frame of an eye's tile. asset_mask [h, w]: pixels an asset covers now (never reused)."""
+        h, w = tile.h, tile.w
+        old = self._previous(key, k, tile, c2w)
+        ok = torch.zeros(h, w, dtype=torch.bool)
+        if old is not None:
+            warped = reuse.warp(old, k, tile, c2w, self.cfg)
+            ok = warped.ok & ~reuse.refresh_due(tile, old.number + 1, self.cfg)
+        if asset_mask is not None:
+            ok &= ~asset_mask
+        rays, rows, cols = foveation.ray_mask(tile, fovea)
+        need = rays & ~ok
+        idx = need.reshape(-1).nonzero()[:, 0]
+        out = render(idx) if idx.numel() else None
+
+        rgb, depth = torch.zeros(h * w, 3), torch.full((h * w,), torch.inf)
+        opacity, reusable = torch.zeros(h * w), torch.zeros(h * w, dtype=torch.bool)
+        age = torch.zeros(h * w, dtype=torch.long)
+        okf = ok.reshape(-1)
+        if old is not None:
+            rgb[okf], depth[okf] = warped.rgb.reshape(-1, 3)[okf], warped.depth.reshape(-1)[okf]
+            opacity[okf] = torch.isfinite(depth[okf]).float()
+            reusable[okf], age[okf] = True, warped.age.reshape(-1)[okf]
+        if out is not None:
+            op = out["opacity"].float()
+            cfg = self.cfg or reuse.ReuseConfig()
+            solid, empty = op >= cfg.surface, op <= cfg.empty
+            rgb[idx], opacity[idx] = out["rgb"].float(), op
+            depth[idx] = torch.where(empty, torch.inf, out["depth"].float())
+            reusable[idx] = (solid | empty) & (out["asset_weight"] <= 0)
+        filled = ~(okf | need.reshape(-1))
+        if filled.any():
+            self._fill(rgb, depth, opacity, filled, rows, cols, h, w)
+        self._keep(key, k, tile, c2w, rgb, depth, reusable, age, old)
+        return Planned(rgb.reshape(h, w, 3), depth.reshape(h, w), opacity.reshape(h, w), int(idx.numel()),
+                       int(okf.sum()), int(filled.sum()))
+
+    @staticmethod
+    def _fill(rgb, depth, opacity, filled, rows, cols, h, w) -> None:
+        """The surround's pixels that are not rays, from the lattice's (inverse depth: linear in the image)."""
+        inv = torch.where(torch.isfinite(depth), 1 / depth.clamp(min=1e-9), 0.0)
+        stack = torch.cat([rgb, inv[:, None], opacity[:, None]], 1).reshape(h, w, 5)
+        f = foveation.fill(stack, rows, cols).reshape(-1, 5)[filled]
+        rgb[filled], opacity[filled] = f[:, :3], f[:, 4]
+        depth[filled] = torch.where(f[:, 3] > 1e-9, 1 / f[:, 3].clamp(min=1e-9), torch.inf)
+
+    def _keep(self, key, k, tile, c2w, rgb, depth, reusable, age, old) -> None:
+        if self.cfg is None:
+            return
+        if key not in self.histories and len(self.histories) >= MAX_HISTORIES:
+            self.histories.pop(next(iter(self.histories)))
+        h, w = tile.h, tile.w
+        self.histories[key] = reuse.Frame(k, tile, np.asarray(c2w, np.float64).copy(), rgb.reshape(h, w, 3),
+                                          depth.reshape(h, w), reusable.reshape(h, w), age.reshape(h, w),
+                                          (old.number + 1) if old is not None else 0)

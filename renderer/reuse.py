@@ -1,0 +1,239 @@
+"""Frame-to-frame reuse: the last frame a renderer drew for an eye's tile, reprojected to the new pose, supplies
+every pixel it can vouch for, and only the rest is rendered.
+
+Nearly every pixel of a frame was rendered a moment ago from almost the same pose. For the new pose:
+
+1. The old frame's pixels with a depth are splatted into the new view (2x2 footprint, nearest wins): each new
+   pixel's depth estimate.
+2. Each new pixel is taken back to the old frame at that depth. It is reused when its four bilinear neighbours
+   there are all reusable (a real ray's result, a surface or empty, no asset in it) and the depth it arrives at
+   agrees, within `tolerance` (relative), with the surface between them (interpolated in inverse depth, which is
+   linear across a plane's image: a slanted floor agrees); a neighbour beside a depth edge must agree on its
+   own. An edge, a surface seen at a new angle past the tolerance or a disocclusion fails. A pixel where nothing
+   landed is reused only as empty space, when its ray points into empty old pixels (the sky behind lego).
+3. Only what nothing could hide in front of is vouched for: the new ray, from `min_depth` to the surface, must
+   have been seen empty by the old frame (every stretch of it inside the old view and in front of the old
+   surfaces around where it lands; seen_empty). So nothing out of the old view, behind an old surface, or on a
+   face the old view saw edge-on (a box's side that a step sideways turns into view) stands unseen in front of
+   a reused pixel. What the test cannot know is a thing nearer than `min_depth` that the old view never saw,
+   or one thinner than a pixel; the rolling refresh bounds their life.
+4. A rolling refresh renders 1/`refresh` of the pixels each frame by a fixed pattern, and any pixel whose
+   sources are `2 * refresh` frames old, so resampling blur and missed changes do not live on.
+
+A pose that moved or turned more than the limits, a different image or tile, or a scene that changed (the
+alignment) renders a full frame. Asset pixels are never reused: an asset may move or animate, so its pixels are
+rendered where it is now, and where it was there is no history (its old pixels are not sources).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from .camera import Intrinsics, Tile, camera_directions
+
+
+ON_SAMPLE = 0.9  # bilinear weight of a corner a ray lands on (within 0.05 px of its centre in each axis)
+
+
+@dataclass
+class ReuseConfig:
+    tolerance: float = 0.05  # relative depth agreement for a reused pixel (a NeRF's depth is noisy by a few %)
+    refresh: int = 16  # 1/refresh of the pixels is rendered every frame; sources older than 2*refresh never reused
+    max_move: float = 0.25  # scene units of translation beyond which a full frame is rendered
+    max_turn_deg: float = 30.0  # rotation beyond which a full frame is rendered
+    min_depth: float = 0.3  # scene units: nothing unseen stands nearer than this to the eye (the frustum test)
+    surface: float = 0.5  # a ray at least this opaque is reusable as a surface at its expected depth. A room trained
+    # for 2 minutes has a fifth of its rays under 0.5 opaque (fog): at 0.05 they are reused too, 2.2x fewer rays
+    # instead of 1.7x, but 1.6 dB worse (their expected depth is a guess; bench-render-less --reuse surface=0.05)
+    empty: float = 0.02  # at most this opaque: reusable as empty space (lego's sky); between the two: never
+
+
+@dataclass
+class Frame:
+    """What is kept of a frame: the pose, colour, axis depth (inf: empty), whether each pixel may be a source,
+    and the age of each pixel's content in frames."""
+
+    k: Intrinsics
+    tile: Tile
+    c2w: np.ndarray  # [4, 4] scene units
+    rgb: Tensor  # [h, w, 3] float
+    depth: Tensor  # [h, w] axis depth, inf where the ray is empty
+    reusable: Tensor  # [h, w] bool
+    age: Tensor  # [h, w] int
+    number: int = 0  # frames of this history so far (the refresh pattern's phase)
+
+
+@dataclass
+class Warp:
+    """The old frame at the new pose: colour and depth where `ok`, and each pixel's age."""
+
+    rgb: Tensor
+    depth: Tensor
+    ok: Tensor
+    age: Tensor
+
+
+def moved_too_far(old: np.ndarray, new: np.ndarray, cfg: ReuseConfig) -> bool:
+    move = float(np.linalg.norm(new[:3, 3] - old[:3, 3]))
+    r = old[:3, :3].T @ new[:3, :3]
+    turn = np.degrees(np.arccos(np.clip((np.trace(r) - 1) / 2, -1.0, 1.0)))
+    return move > cfg.max_move or turn > cfg.max_turn_deg
+
+
+def _project(k: Intrinsics, tile: Tile, w2c: Tensor, x: Tensor):
+    """World points [n, 3] -> tile pixel coordinates (u, v, pixel centres at integers) and axis depth z."""
+    c = x @ w2c[:3, :3].T + w2c[:3, 3]
+    z = -c[:, 2]
+    zs = torch.where(z > 1e-9, z, torch.full_like(z, 1e-9))
+    u = k.fl_x * c[:, 0] / zs + k.cx - 0.5 - tile.x
+    v = -k.fl_y * c[:, 1] / zs + k.cy - 0.5 - tile.y
+    return u, v, z
+
+
+def _rays(k: Intrinsics, tile: Tile, c2w: Tensor) -> tuple[Tensor, Tensor]:
+    """World origin [3] and per-pixel directions with unit axis depth [h*w, 3]."""
+    d = torch.from_numpy(camera_directions(k, tile).reshape(-1, 3)).to(c2w)
+    return c2w[:3, 3], d @ c2w[:3, :3].T
+
+
+def splat_depth(old: Frame, k: Intrinsics, tile: Tile, c2w: Tensor) -> Tensor:
+    """The nearest old surface landing on each new pixel (2x2 footprint), inf where none.  -> [h*w]"""
+    o, d = _rays(old.k, old.tile, torch.from_numpy(old.c2w).to(c2w))
+    src = old.reusable.reshape(-1) & torch.isfinite(old.depth.reshape(-1))
+    x = o + d[src] * old.depth.reshape(-1)[src, None].to(c2w)
+    u, v, z = _project(k, tile, torch.linalg.inv(c2w), x)
+    zbuf = torch.full((tile.h * tile.w,), torch.inf, dtype=c2w.dtype)
+    front = z > 1e-6
+    u0, v0, z = u[front].floor().long(), v[front].floor().long(), z[front]
+    for du in (0, 1):
+        for dv in (0, 1):
+            uu, vv = u0 + du, v0 + dv
+            inside = (uu >= 0) & (uu < tile.w) & (vv >= 0) & (vv < tile.h)
+            zbuf.scatter_reduce_(0, (vv * tile.w + uu)[inside], z[inside], "amin")
+    return zbuf
+
+
+def _bilinear(img: Tensor, u: Tensor, v: Tensor):
+    """Corner indices and weights of bilinear lookups at (u, v) in an [h, w, ...] image (clamped)."""
+    h, w = img.shape[:2]
+    u0, v0 = u.floor(), v.floor()
+    fu, fv = u - u0, v - v0
+    u0, v0 = u0.long().clamp(0, w - 1), v0.long().clamp(0, h - 1)
+    u1, v1 = (u0 + 1).clamp(max=w - 1), (v0 + 1).clamp(max=h - 1)
+    idx = torch.stack([v0 * w + u0, v0 * w + u1, v1 * w + u0, v1 * w + u1], -1)
+    wts = torch.stack([(1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv], -1)
+    return idx, wts
+
+
+def warp(old: Frame, k: Intrinsics, tile: Tile, c2w_np: np.ndarray, cfg: ReuseConfig) -> Warp:
+    """The old frame reprojected to a new pose, with the pixels it vouches for (the module's steps 1-3)."""
+    c2w = torch.from_numpy(np.asarray(c2w_np, np.float64))
+    z_new = splat_depth(old, k, tile, c2w)
+    o, d = _rays(k, tile, c2w)
+    old_w2c = torch.linalg.inv(torch.from_numpy(old.c2w))
+    hit = torch.isfinite(z_new)
+    # Surfaces: the new ray at its estimated depth, back in the old frame.
+    u, v, z = _project(old.k, old.tile, old_w2c, o + d * torch.where(hit, z_new, 1.0)[:, None])
+    # Empty space: the new ray's direction (a point at infinity) in the old frame.
+    ue, ve, ze = _project(old.k, old.tile, old_w2c, o + d * 1e8)
+    u, v, z = torch.where(hit, u, ue), torch.where(hit, v, ve), torch.where(hit, z, ze)
+    oh, ow = old.tile.h, old.tile.w
+    inside = (u >= 0) & (u <= ow - 1) & (v >= 0) & (v <= oh - 1) & (z > 0)
+    idx, wts = _bilinear(old.depth, u, v)
+    corner_depth = old.depth.reshape(-1)[idx].to(c2w)  # [n, 4]
+    inv = torch.where(torch.isfinite(corner_depth), 1 / corner_depth, 0.0)
+    counts = wts > 1e-6  # a corner of no weight does not count
+    # A surface: the ray's depth agrees with the surface between the corners (inverse depth is linear across a
+    # plane's image, so a slanted floor agrees). Beside a depth edge nothing between samples is known (the ray
+    # may pass the silhouette and hit what is behind): such a corner serves only a ray landing on it (a still
+    # head), at its own depth.
+    edge = discontinuous(old.depth, cfg.tolerance).reshape(-1)[idx]
+    own = ((corner_depth - z[:, None]).abs() <= cfg.tolerance * z[:, None]) & (wts >= ON_SAMPLE)
+    corner_ok = old.reusable.reshape(-1)[idx] & (~edge | own | ~hit[:, None])
+    surface = (torch.isfinite(corner_depth) | ~counts).all(-1) & (
+        (1 / z - (inv * wts).sum(1)).abs() <= cfg.tolerance / z)
+    empty = (torch.isinf(corner_depth) | ~counts).all(-1)
+    ok = inside & (corner_ok | ~counts).all(-1) & torch.where(hit, surface, empty)
+    ok &= seen_empty(old, o, d, torch.where(hit, z_new, torch.inf), ok, cfg)
+    rgb = (old.rgb.reshape(-1, 3)[idx] * wts[..., None].to(old.rgb)).sum(1)
+    age = old.age.reshape(-1)[idx].amax(1) + 1
+    ok &= age < 2 * cfg.refresh
+    # Depth at the new pose: the old surface (bilinear) carried over, so error does not build up frame on frame.
+    d_old = (corner_depth * wts).sum(1)
+    x_cam = torch.stack([(u + 0.5 + old.tile.x - old.k.cx) / old.k.fl_x * d_old,
+                         -(v + 0.5 + old.tile.y - old.k.cy) / old.k.fl_y * d_old, -d_old], -1)
+    x = x_cam @ torch.from_numpy(old.c2w[:3, :3]).T + torch.from_numpy(old.c2w[:3, 3])
+    depth = torch.where(hit, -((x - o) @ c2w[:3, 2]), torch.inf)
+    return Warp(rgb.reshape(tile.h, tile.w, 3), depth.reshape(tile.h, tile.w).float(), ok.reshape(tile.h, tile.w),
+                age.reshape(tile.h, tile.w))
+
+
+def discontinuous(depth: Tensor, tolerance: float) -> Tensor:
+    """[h, w] bool: pixels beside a depth edge. On a plane inverse depth is linear in the image, so its second
+    difference along rows or columns is zero; more than the tolerance marks both sides of a jump (borders
+    extrapolate linearly, so they are judged by their one inner neighbour). A NeRF's depth noise marks some
+    pixels of smooth surfaces too: they are rendered again, never wrongly reused. (Marking only jumps past
+    twice the tolerance, which noise rarely makes, reused 1.7x the trained room's pixels but let a ray past a
+    silhouette's grazing face be reused 10% off its depth: the property test found it.)"""
+    inv = torch.where(torch.isfinite(depth), 1 / depth.double().clamp(min=1e-12), 0.0)
+    edge = torch.zeros(depth.shape, dtype=torch.bool)
+    for dim in (0, 1):
+        n = inv.shape[dim]
+        if n < 3:
+            continue
+        first, last = inv.narrow(dim, 0, 1), inv.narrow(dim, n - 1, 1)
+        padded = torch.cat([2 * first - inv.narrow(dim, 1, 1), inv, 2 * last - inv.narrow(dim, n - 2, 1)], dim)
+        second = padded.narrow(dim, 0, n) - 2 * inv + padded.narrow(dim, 2, n)
+        edge |= second.abs() > tolerance * inv.abs().clamp(min=1e-12)
+    return edge
+
+
+def seen_empty(old: Frame, o: Tensor, d: Tensor, z: Tensor, candidates: Tensor, cfg: ReuseConfig,
+               chunk: int = 1 << 14) -> Tensor:
+    """[n] bool: the new ray from min_depth to depth z [n] (inf: to infinity) was seen empty by the old frame.
+
+    Points along the ray, no farther apart in the old image than about a pixel, must each lie inside the old
+    tile and in front of the nearest old surface around where they land (the four pixels about it). Anything
+    that could stand on the ray unseen (out of the old view, behind an old surface, a face the old view saw
+    edge-on) fails it. Only `candidates` are checked; the rest are False."""
+    out = torch.zeros_like(candidates)
+    idx = candidates.nonzero()[:, 0]
+    if not idx.numel():
+        return out
+    w2c = torch.linalg.inv(torch.from_numpy(old.c2w))
+    ends = [_project(old.k, old.tile, w2c, o + d[idx] * t[:, None])
+            for t in (torch.full_like(z[idx], cfg.min_depth), torch.where(torch.isfinite(z[idx]), z[idx], 1e8))]
+    span = torch.hypot(ends[0][0] - ends[1][0], ends[0][1] - ends[1][1])
+    m = int(torch.nan_to_num(span, nan=64.0).clamp(max=63.0).max().ceil()) + 2
+    s = torch.linspace(0, 1, m, dtype=z.dtype)
+    depth = old.depth.reshape(-1).to(z.dtype)
+    oh, ow = old.tile.h, old.tile.w
+    for i in range(0, len(idx), chunk):
+        j = idx[i : i + chunk]
+        inv = 1 / cfg.min_depth + s[None, :] * (1 / z[j, None] - 1 / cfg.min_depth)  # uniform in disparity
+        t = 1 / inv.clamp(min=1e-8)
+        pts = o + d[j, None, :] * t[..., None]
+        u, v, zp = _project(old.k, old.tile, w2c, pts.reshape(-1, 3))
+        inside = (u >= -0.5) & (u <= ow - 0.5) & (v >= -0.5) & (v <= oh - 0.5) & (zp > 0)
+        corners, wts = _bilinear(old.depth, u.clamp(0, ow - 1), v.clamp(0, oh - 1))
+        nearest = torch.where(wts > 1e-6, depth[corners], torch.inf).amin(-1).reshape(len(j), m)
+        zp, inside = zp.reshape(len(j), m), inside.reshape(len(j), m)
+        # Each stretch between two samples (within about a pixel of the old image) must lie in front of every
+        # old surface about either end: a ray that pierces a surface between samples, on its way past an edge,
+        # is caught. Only the stretch reaching the ray's end may touch a surface (within tolerance): its own.
+        slack = torch.where(t[:, 1:] >= z[j, None] * (1 - cfg.tolerance), cfg.tolerance, 0.0)
+        front = torch.minimum(nearest[:, :-1], nearest[:, 1:]) >= torch.maximum(zp[:, :-1], zp[:, 1:]) * (1 - slack)
+        out[j] = inside.all(-1) & front.all(-1)
+    return out
+
+
+def refresh_due(tile: Tile, number: int, cfg: ReuseConfig) -> Tensor:
+    """The pixels the rolling refresh renders this frame: a fixed scattered 1/refresh of them, a new set each
+    frame (a hash of the pixel, in image coordinates so bands of one image agree)."""
+    v, u = torch.meshgrid(torch.arange(tile.h) + tile.y, torch.arange(tile.w) + tile.x, indexing="ij")
+    phase = (u * 73856093 ^ v * 19349663) % cfg.refresh
+    return phase == number % cfg.refresh

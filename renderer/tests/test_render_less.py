@@ -1,0 +1,280 @@
+"""Rendering less: frame-to-frame reuse (renderer/reuse.py), foveation (renderer/foveation.py) and the planner
+that combines them (renderer/planner.py), against worlds whose truth is known and against the trained room."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from instantxr.renderer import foveation, reuse
+from instantxr.renderer.camera import Intrinsics, Tile, look_at, tile_rays
+from instantxr.renderer.foveation import Fovea
+from instantxr.renderer.planner import Planner
+
+K = Intrinsics(60.0, 60.0, 40.0, 32.0, 80, 64)
+
+
+# -- a world of boxes, ray-cast exactly ------------------------------------------------------------------------
+
+def cast(boxes: np.ndarray, k: Intrinsics, c2w: np.ndarray, tile: Tile | None = None):
+    """Axis depth [h, w] (inf: nothing) and colour [h, w, 3] of boxes [b, 2, 3] (min, max corners): each box
+    a colour that varies smoothly over it, so a resampled pixel is near but not exactly its truth."""
+    t = tile or Tile.full(k)
+    o, d, axis = tile_rays(k, torch.from_numpy(c2w), t)
+    o, d, axis = o.numpy(), d.numpy(), axis.numpy()
+    safe = np.where(np.abs(d) < 1e-12, 1e-12, d)
+    t0 = (boxes[None, :, 0] - o[:, None]) / safe[:, None]
+    t1 = (boxes[None, :, 1] - o[:, None]) / safe[:, None]
+    near = np.minimum(t0, t1).max(-1)
+    far = np.maximum(t0, t1).min(-1)
+    hit = (far >= near) & (near > 0)
+    tt = np.where(hit, near, np.inf)
+    which = tt.argmin(1)
+    dist = tt.min(1)
+    x = o + d * np.where(np.isfinite(dist), dist, 0)[:, None]
+    rgb = 0.5 + 0.4 * np.sin(x * 3.0 + which[:, None])
+    rgb = np.where(np.isfinite(dist)[:, None], rgb, [0.1, 0.2, 0.3])
+    depth = dist * axis
+    return depth.reshape(t.h, t.w), rgb.reshape(t.h, t.w, 3)
+
+
+def frame_of(boxes, k, c2w) -> reuse.Frame:
+    depth, rgb = cast(boxes, k, c2w)
+    h, w = depth.shape
+    return reuse.Frame(k, Tile.full(k), c2w, torch.from_numpy(rgb).float(), torch.from_numpy(depth).float(),
+                       torch.ones(h, w, dtype=torch.bool), torch.zeros(h, w, dtype=torch.long))
+
+
+def room_with_boxes(seed: int) -> np.ndarray:
+    """A closed room 8 x 4 x 8 and a few boxes in it, none nearer the cameras (at the origin) than 0.6."""
+    rng = np.random.default_rng(seed)
+    walls = [[[-4, -0.1, -4], [4, 0, 4]], [[-4, 4, -4], [4, 4.1, 4]], [[-4.1, 0, -4], [-4, 4, 4]],
+             [[4, 0, -4], [4.1, 4, 4]], [[-4, 0, -4.1], [4, 4, -4]], [[-4, 0, 4], [4, 4, 4.1]]]
+    boxes = []
+    while len(boxes) < 5:
+        c = rng.uniform([-3, 0.3, -3.5], [3, 3.5, -0.8])
+        s = rng.uniform(0.1, 0.8, 3)
+        if np.linalg.norm(c - [0, 1.6, 0]) - np.linalg.norm(s) > 0.6:
+            boxes.append([c - s / 2, c + s / 2])
+    return np.array(walls + boxes, np.float64)
+
+
+def pose(x, y, z, yaw, pitch=0.0) -> np.ndarray:
+    cy, sy, cp, sp = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch)
+    m = np.eye(4)
+    m[:3, :3] = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]]) @ np.array([[1, 0, 0], [0, cp, -sp], [0, sp, cp]])
+    m[:3, 3] = [x, y, z]
+    return m
+
+
+# -- the depth test -------------------------------------------------------------------------------------------
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 10_000), move=st.tuples(*[st.floats(-0.12, 0.12)] * 3),
+       turn=st.tuples(st.floats(-0.3, 0.3), st.floats(-0.2, 0.2)))
+def test_the_depth_test_never_accepts_a_pixel_whose_true_depth_differs(seed, move, turn):
+    """Random rooms of boxes, random head moves within the reuse limits: every pixel the reprojection vouches
+    for has the true depth of the new view (ray-cast) within the tolerance, and most of a small move's pixels
+    are vouched for (the test is not trivially refusing everything)."""
+    cfg = reuse.ReuseConfig()
+    boxes = room_with_boxes(seed)
+    old = pose(0, 1.6, 0, 0.0)
+    new = pose(move[0], 1.6 + move[1], move[2], turn[0], turn[1])
+    w = reuse.warp(frame_of(boxes, K, old), K, Tile.full(K), new, cfg)
+    truth, _ = cast(boxes, K, new)
+    ok = w.ok.numpy()
+    got = w.depth.numpy()[ok]
+    want = truth[ok]
+    assert np.isfinite(want).all()  # a closed room: every ray ends on a wall
+    rel = np.abs(got - want) / want
+    assert rel.max(initial=0) <= cfg.tolerance, f"accepted a pixel {rel.max():.3f} off its true depth"
+    if np.abs(move).max() < 0.02 and np.abs(turn).max() < 0.05:
+        assert ok.mean() > 0.6
+
+
+def test_the_frustum_test_renders_what_a_translation_brings_in_from_outside_the_old_view():
+    """A box just outside the old view, near the eye: a step sideways puts it in front of wall pixels the old
+    frame saw. Those pixels are not vouched for (the new ray from min_depth on leaves the old frustum)."""
+    cfg = reuse.ReuseConfig()
+    walls = room_with_boxes(0)[:6]
+    fov_edge = np.arctan(K.cx / K.fl_x)  # half the horizontal field of view
+    x = 1.0 * np.tan(fov_edge) + 0.12  # 1 m ahead, just right of the old view's edge
+    boxes = np.concatenate([walls, [[[x, 1.4, -1.1], [x + 0.1, 1.8, -1.0]]]])
+    old, new = pose(0, 1.6, 0, 0.0), pose(0.2, 1.6, 0, 0.0)
+    w = reuse.warp(frame_of(boxes, K, old), K, Tile.full(K), new, cfg)
+    truth, _ = cast(boxes, K, new)
+    box_pixels = truth < 1.2
+    assert box_pixels.sum() > 20
+    assert not w.ok.numpy()[box_pixels].any()
+    wall_truth, _ = cast(walls, K, new)
+    rel = np.abs(w.depth.numpy() - truth) / truth
+    assert (rel[w.ok.numpy()] <= cfg.tolerance).all()
+    assert w.ok.numpy()[~box_pixels].mean() > 0.3 and np.isfinite(wall_truth).all()
+
+
+# -- the planner ------------------------------------------------------------------------------------------------
+
+def box_renderer(boxes, k, c2w, calls):
+    depth, rgb = cast(boxes, k, c2w)
+    d, c = torch.from_numpy(depth).float().reshape(-1), torch.from_numpy(rgb).float().reshape(-1, 3)
+
+    def render(idx):
+        calls.append(idx.clone())
+        return {"rgb": c[idx], "depth": d[idx], "opacity": torch.isfinite(d[idx]).float(),
+                "asset_weight": torch.zeros(len(idx))}
+    return render
+
+
+def test_a_still_head_costs_only_the_rolling_refresh_and_every_pixel_is_refreshed():
+    boxes = room_with_boxes(3)
+    planner, c2w, full = Planner(), pose(0, 1.6, 0, 0.2), Fovea(K.cx, K.cy, 0.0, 1.0)
+    seen = torch.zeros(K.h * K.w, dtype=torch.bool)
+    first = planner.frame(0, K, Tile.full(K), c2w, full, box_renderer(boxes, K, c2w, []))
+    assert first.rays == K.w * K.h
+    cfg = planner.cfg
+    for _ in range(cfg.refresh):
+        calls = []
+        out = planner.frame(0, K, Tile.full(K), c2w, full, box_renderer(boxes, K, c2w, calls))
+        assert out.rays <= 2 * K.w * K.h / cfg.refresh
+        seen[calls[0]] = True
+    assert seen.all()  # within `refresh` frames of a still head every pixel was rendered again
+    depth, rgb = cast(boxes, K, c2w)
+    np.testing.assert_allclose(out.rgb.numpy(), rgb, atol=1e-6)
+
+
+def test_a_pose_jump_beyond_the_reuse_limit_renders_a_full_frame():
+    boxes = room_with_boxes(4)
+    planner, full = Planner(), Fovea(K.cx, K.cy, 0.0, 1.0)
+    a, b = pose(0, 1.6, 0, 0.0), pose(0, 1.6, 0, np.radians(planner.cfg.max_turn_deg + 1))
+    planner.frame(0, K, Tile.full(K), a, full, box_renderer(boxes, K, a, []))
+    assert planner.frame(0, K, Tile.full(K), b, full, box_renderer(boxes, K, b, [])).rays == K.w * K.h
+    c = pose(planner.cfg.max_move + 0.01, 1.6, 0, np.radians(planner.cfg.max_turn_deg + 1))
+    assert planner.frame(0, K, Tile.full(K), c, full, box_renderer(boxes, K, c, [])).rays == K.w * K.h
+
+
+def test_foveated_frame_inset_is_exact_and_the_surround_is_the_lattice_interpolated():
+    boxes = room_with_boxes(5)
+    c2w = pose(0, 1.6, 0, 0.3)
+    depth, rgb = cast(boxes, K, c2w)
+    f = Fovea(30.0, 36.0, 18.0, 3.0)
+    out = Planner(None).frame(0, K, Tile.full(K), c2w, f, box_renderer(boxes, K, c2w, []))
+    rays, rows, cols = foveation.ray_mask(Tile.full(K), f)
+    inset = foveation.inset_mask(Tile.full(K), f)
+    assert out.rays == int(rays.sum()) < K.w * K.h / 2
+    assert torch.equal(out.rgb[inset], torch.from_numpy(rgb).float()[inset])  # bit for bit
+    assert torch.equal(out.rgb[rays], torch.from_numpy(rgb).float()[rays])
+    # The rest is exactly the lattice's linear interpolation: no error but the resolution's.
+    lattice_only = foveation.fill(torch.from_numpy(rgb).float(), rows, cols)
+    np.testing.assert_allclose(out.rgb[~rays].numpy(), lattice_only[~rays].numpy(), atol=1e-6)
+
+
+def test_a_fractional_stride_lattice_covers_tile_edges_and_bands_agree():
+    for stride in (1.0, 1.5, 2.0, 2.7, 4.0):
+        full = foveation.lattice(0, 64, stride)
+        assert full[0] == 0 and full[-1] == 63 and (full.diff() > 0).all()
+        assert full.diff().max() <= int(np.ceil(stride))
+        top, bottom = foveation.lattice(0, 30, stride), foveation.lattice(30, 34, stride)
+        inner = set(full.tolist()) - {0, 63}
+        assert inner <= set(top.tolist()) | {30 + b for b in bottom.tolist()}
+
+
+# -- the renderer daemon's backend, with the trained room and an asset ----------------------------------------
+
+def request(k, c2w, scene_time=0.0, flags=None, fovea=None):
+    from instantxr.encoder import protocol as p
+
+    return p.FrameRequest(index=1, eye=0, tile=(0, 0, k.w, k.h), width=k.w, height=k.h,
+                          intrinsics=(k.fl_x, k.fl_y, k.cx, k.cy), c2w=c2w, scene_time=scene_time, budget_ms=1e9,
+                          fovea=fovea or (k.cx, k.cy, 0.0, 1.0), flags=p.REUSE if flags is None else flags)
+
+
+def image(resp_rgb: bytes, k) -> np.ndarray:
+    return np.frombuffer(resp_rgb, np.uint8).reshape(k.h, k.w, 3).astype(np.int16)
+
+
+@pytest.fixture
+def room_with_asset(trained_scene, dataset, tmp_path_factory):
+    """The trained room with glTF's BoxAnimated standing on the table."""
+    from instantxr.renderer.assets.placement import Placement, write_placements
+
+    scene = tmp_path_factory.mktemp("reuse") / "scene"
+    shutil.copytree(trained_scene, scene)
+    (scene / "assets").mkdir(exist_ok=True)
+    shutil.copy(dataset("gltf") / "BoxAnimated.glb", scene / "assets" / "box.glb")
+    write_placements(scene, [Placement("box", "assets/box.glb", translation=(0.0, 0.95, 0.0), scale=0.25)])
+    return scene
+
+
+def fresh_render(scene, req):
+    from instantxr.renderer.daemon import SceneBackend
+
+    b = SceneBackend(scene, reuse=False)
+    b.load()
+    return b.render(req)
+
+
+def test_reuse_never_shows_a_stale_asset_animated_or_moved(room_with_asset):
+    """BoxAnimated plays, then is moved aside mid-session, while the head stays still (reuse at its most
+    eager). Where the asset is and where it was, every frame equals a fresh render's; the rest of the frame
+    is reused (few rays)."""
+    from instantxr.encoder import protocol as p
+    from instantxr.renderer.daemon import SceneBackend
+
+    k = Intrinsics(48.0, 48.0, 32.0, 24.0, 64, 48)
+    c2w = look_at((0.0, 1.5, 1.2), (0.0, 0.9, 0.0))
+    backend = SceneBackend(room_with_asset)
+    backend.load()
+    prev_cover = None
+    for i, t in enumerate((0.0, 0.4, 0.8, 1.2, 1.6)):
+        if i == 3:
+            backend.move(p.Move("box", (0.5, 0.95, 0.0), None, None))
+        req = request(k, c2w, scene_time=t)
+        rgb, _, _, _, rays = backend.render(req)
+        layer = backend.hybrid.draw_assets(Intrinsics(*req.intrinsics, k.w, k.h), scene_pose_of(backend, c2w), t)
+        cover = layer.alpha > 0
+        truth_backend = SceneBackend(room_with_asset, reuse=False)
+        truth_backend.load()
+        if i >= 3:
+            truth_backend.move(p.Move("box", (0.5, 0.95, 0.0), None, None))
+        truth = image(truth_backend.render(req)[0], k)
+        got = image(rgb, k)
+        check = cover if prev_cover is None else cover | prev_cover
+        assert cover.sum() > 30
+        np.testing.assert_array_equal(got[check], truth[check])
+        if i:  # the rest reused: all but the third of this 400-step field's rays that are half see-through
+            assert rays < 0.6 * k.w * k.h
+        prev_cover = cover
+
+
+def scene_pose_of(backend, c2w):
+    from instantxr.renderer.daemon import scene_pose
+
+    return scene_pose(c2w, backend.hybrid.manifest.scene_from_xr)
+
+
+def test_reuse_in_the_trained_room_is_close_to_a_fresh_render(trained_scene):
+    """A small head move in the trained room: about half the pixels its last frame could vouch for (real
+    surfaces or empty space, not beside a depth edge) are reused, slanted floor and table included (the rest
+    land beside a pixel that depth noise marks as an edge, or are refreshed), and the frame is within a few grey
+    levels of a fresh render's (the colour is resampled, bilinear). This 400-step field is foggy: a third of its
+    rays are half see-through and never reused, so the share is of the rest."""
+    from instantxr.renderer.daemon import SceneBackend
+
+    k = Intrinsics(48.0, 48.0, 32.0, 24.0, 64, 48)
+    backend = SceneBackend(trained_scene)
+    backend.load()
+    a, b = look_at((0.0, 1.5, 1.2), (0.0, 0.9, 0.0)), look_at((0.02, 1.5, 1.19), (0.02, 0.9, 0.0))
+    backend.render(request(k, a))
+    old = next(iter(backend.planner.histories.values()))
+    vouchable = int((old.reusable & ~reuse.discontinuous(old.depth, backend.planner.cfg.tolerance)).sum())
+    rgb, _, _, _, rays = backend.render(request(k, b))
+    truth = image(fresh_render(trained_scene, request(k, b))[0], k)
+    err = np.abs(image(rgb, k) - truth)
+    assert vouchable > 0.3 * k.w * k.h
+    assert k.w * k.h - rays >= 0.45 * vouchable
+    assert np.median(err) <= 2 and np.percentile(err, 99) < 40
