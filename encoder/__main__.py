@@ -15,6 +15,7 @@ import ssl
 import sys
 
 from . import protocol as p
+from .resolution import LEVELS
 
 
 def positive(kind, upper: float):
@@ -62,6 +63,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a file holding that count, re-read every 2 s (a mounted ConfigMap: scaling needs no restart)")
     s.add_argument("--no-depth", action="store_true",
                    help="frames without depth (clients reproject by rotation only; the stream is ~10%% smaller)")
+    s.add_argument("--no-reuse", action="store_true",
+                   help="renderers render every frame afresh (by default they reuse what their last frame shows)")
+    s.add_argument("--foveation", default="off", choices=list(LEVELS),
+                   help="fixed foveated rendering: a full-resolution inset about each lens centre, a coarser surround")
+    s.add_argument("--dynamic-resolution", action="store_true",
+                   help="hold --fps by coarsening the surround (the whole image with --foveation off) when renderers "
+                   "fall behind, and refining it when they have time to spare")
     return s
 
 
@@ -80,7 +88,8 @@ def config(a):
     return SessionConfig(token, rtoken, a.eye_width, a.fps, a.mode, a.deadline_frames, a.preset, a.crf,
                          not a.mono, a.overlay, start, renderers_expected=a.renderers_expected,
                          renderers_expected_file=a.renderers_expected_file,
-                         depth=not a.no_depth)
+                         depth=not a.no_depth, reuse=not a.no_reuse, foveation=a.foveation,
+                         dynamic_resolution=a.dynamic_resolution)
 
 
 async def run(a, cfg, stop: asyncio.Event) -> None:

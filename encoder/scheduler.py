@@ -27,7 +27,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .protocol import OK, FrameRequest, FrameResponse
+from .protocol import OK, REUSE, FrameRequest, FrameResponse
+from .resolution import Resolution, ResolutionConfig
 
 
 @dataclass
@@ -48,6 +49,8 @@ class SchedulerConfig:
     pipeline_below_ms: float = 250.0  # a renderer slower than this per request gets one frame at a time:
     # pipelining hides the round trip, worth a few ms, but doubles the latency of a slow renderer
     first_frame_s: float = 20.0  # what "on time" means before any frame came back (a cold CPU renderer)
+    reuse: bool = True  # renderers may reuse their last frame (renderer/reuse.py)
+    resolution: ResolutionConfig = field(default_factory=ResolutionConfig)  # foveation, dynamic resolution
 
 
 @dataclass
@@ -62,6 +65,9 @@ class _Frame:
     requests: dict = field(default_factory=dict)  # (eye, tile) -> its FrameRequest, to reissue it
     render_ms: float = 0.0
     completed: float = 0.0
+    work_ms: float = 0.0  # every part's render time, summed
+    rays: int = 0  # rays rendered for it
+    stride: float = 1.0  # the surround's stride it was asked at
 
 
 @dataclass
@@ -82,12 +88,18 @@ class Scheduler:
     now: float = 0.0  # the latest clock the scheduler was given
     reissued: int = 0  # requests moved from a stalled renderer to another
     expired: int = 0  # frames given up at their deadline
+    resolution: Resolution | None = None  # from cfg.resolution unless given
+
+    def __post_init__(self):
+        if self.resolution is None:
+            self.resolution = Resolution(self.cfg.resolution)
 
     def carry_over(self, old: Scheduler) -> None:
         """A re-shaped stream keeps what it learnt of its renderers' pace (a cold start again would make
         every frame wait `first_frame_s`)."""
         self._latencies, self._render_ms = list(old._latencies), dict(old._render_ms)
         self._stalled, self._backoff = dict(old._stalled), dict(old._backoff)
+        self.resolution.stride = max(old.resolution.stride, self.resolution.base_stride)
 
     @property
     def interval(self) -> float:
@@ -156,12 +168,14 @@ class Scheduler:
         w = sum(v.width for v in self.views)
         rgb, depth = np.zeros((h, w, 3), np.uint8), np.zeros((h, w), np.float16)
         frame = self._frames[index] = _Frame(index, pose_seq, client_ms, now, set(parts), rgb, depth)
+        frame.stride = self.resolution.stride
         budget_ms = (self.typical_latency + self.cfg.deadline_frames * self.interval) * 1e3
         out = []
         for (eye, tile), rid in zip(parts, owners, strict=True):
             v = self.views[eye]
             req = FrameRequest(index, eye, tile, v.width, v.height, v.intrinsics,
-                               eyes_c2w[min(eye, len(eyes_c2w) - 1)], scene_time, budget_ms, pose_seq)
+                               eyes_c2w[min(eye, len(eyes_c2w) - 1)], scene_time, budget_ms, pose_seq,
+                               self.resolution.fovea(v.width, v.intrinsics), REUSE if self.cfg.reuse else 0)
             frame.requests[(eye, tile)] = req
             self._load[rid].add((index, eye, tile))
             out.append((rid, req))
@@ -233,11 +247,14 @@ class Scheduler:
         f.rgb[y : y + h, x0 + x : x0 + x + w] = r.image()
         f.depth[y : y + h, x0 + x : x0 + x + w] = np.frombuffer(r.depth, np.float16).reshape(h, w)
         f.render_ms = max(f.render_ms, r.gl_ms + r.nerf_ms)
+        f.work_ms += r.gl_ms + r.nerf_ms
+        f.rays += r.rays
         f.parts.discard((r.eye, tuple(r.tile)))
         if f.parts:
             return None
         self._latencies = self._latencies[-31:] + [now - f.issued]
         f.completed = now
+        self.resolution.observe(f.work_ms, len(self._order), self.interval)
         return self._frames.pop(r.index)
 
     def failed(self, index: int) -> bool:

@@ -40,6 +40,7 @@ from . import depth as depth_strip
 from . import protocol as p
 from .outbox import Outbox
 from .reorder import ReorderBuffer
+from .resolution import ResolutionConfig
 from .scheduler import Scheduler, SchedulerConfig, View
 from .video import H264Encoder
 
@@ -72,6 +73,9 @@ class SessionConfig:
     renderers_expected_file: str | None = None  # ...or a file saying so, re-read (a mounted ConfigMap under k8s)
     expected_poll_s: float = 2.0  # how often that file is read
     depth: bool = True  # frames carry depth (encoder/depth.py) when the viewer shaping the stream asks for it
+    reuse: bool = True  # renderers may reuse their last frame's pixels (renderer/reuse.py)
+    foveation: str = "off"  # encoder/resolution.py's LEVELS
+    dynamic_resolution: bool = False  # hold the frame rate by the surround's stride
 
 
 def token_ok(given: str | None, expected: str) -> bool:
@@ -127,7 +131,7 @@ class Session:
         self.want_key = True
         self.t0 = clock()
         self.last_client = clock()
-        self.sent: deque = deque(maxlen=512)  # (time sent, ms from pose arrival to packet sent, encoder ms)
+        self.sent: deque = deque(maxlen=512)  # (time sent, ms pose arrival to sent, x264 ms, ms release to sent, rays)
         self.pose_arrival: dict[tuple, tuple] = {}  # (seq, client ms) -> (monotonic, epoch, client) arrival
         self.last_seq: dict[object, int] = {}  # client -> its newest pose sequence (sequences are per client)
         self.pose_times: deque = deque(maxlen=256)  # monotonic arrival of recent poses (the pose rate)
@@ -171,7 +175,8 @@ class Session:
         old = self.scheduler
         start = old.next_index if old else 0
         cfg = SchedulerConfig(self.cfg.fps, self.cfg.mode, deadline_frames=self.cfg.deadline_frames,
-                              first_frame_s=self.cfg.first_frame_s)
+                              first_frame_s=self.cfg.first_frame_s, reuse=self.cfg.reuse,
+                              resolution=ResolutionConfig(self.cfg.foveation, self.cfg.dynamic_resolution))
         self.scheduler = Scheduler(cfg, views, next_index=start)
         if old is not None:
             self.scheduler.carry_over(old)
@@ -456,10 +461,10 @@ class Session:
                                       queue_ms=(frame.issued - arrival) * 1e3,
                                       render_ms=(frame.completed - frame.issued) * 1e3, renderer_ms=frame.render_ms,
                                       reorder_ms=(released - frame.completed) * 1e3, encode_ms=enc_ms,
-                                      sent=epoch * 1e3)
+                                      sent=epoch * 1e3, rays=frame.rays, stride=frame.stride)
             for ws, v in list(self.viewers.items()):
                 self._deliver(v, packets[ws is owner], is_key, timing)
-            self.sent.append((now, (now - arrival) * 1e3, enc_ms, (now - released) * 1e3))
+            self.sent.append((now, (now - arrival) * 1e3, enc_ms, (now - released) * 1e3, frame.rays))
 
     def health(self) -> dict:
         now = self.clock()
@@ -490,6 +495,9 @@ class Session:
                        "reissued": s.reissued if s else 0, "encoder_overrun": self.overrun},
             "viewers_dropped": sorted(v.dropped for v in self.viewers.values()),
             "renderers_stalled": sum(bool(s and s.stalled(r)) for r in self.renderers),
+            # rendering less: rays the renderers rendered per frame (reuse, foveation) and the surround's stride
+            "rays_per_frame": round(sum(x[4] for x in recent) / len(recent)) if recent else None,
+            "stride": round(s.resolution.stride, 3) if s else None,
         }
 
 

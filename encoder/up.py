@@ -110,11 +110,12 @@ def up(scene: Path | None, renderers: int, host: str = "127.0.0.1", port: int = 
        fps: float = 30.0, mode: str = "frames", synthetic_ms: float | None = None,
        device: str = "auto", ready_timeout: float = 120.0, on_ready=None, stop_after: float | None = None,
        start: str | None = None, tls: tuple[str, str] | None = None, url_host: str | None = None,
-       depth: bool = True) -> int:
+       session_flags: tuple[str, ...] = ()) -> int:
     """Run until interrupted (or for stop_after seconds); returns the exit status: 1 when a process died.
     The session token is $INSTANTXR_TOKEN or a new random one; both tokens reach the children through
     their environment (argv is visible to every user of the machine). With `tls` (cert, key) the page is
-    served over HTTPS on host:port, and the renderers join over plain HTTP on a loopback port of their own."""
+    served over HTTPS on host:port, and the renderers join over plain HTTP on a loopback port of their own.
+    session_flags: the encoder's options for how frames are made (--no-depth, --foveation LEVEL ...)."""
     token = os.environ.get(TOKEN_ENV) or secrets.token_urlsafe(18)
     env = {**os.environ, TOKEN_ENV: token, RENDERER_TOKEN_ENV: secrets.token_urlsafe(18)}
     sock = loopback_socket() if tls else None  # bound here and handed over: no one can take the port between
@@ -123,7 +124,7 @@ def up(scene: Path | None, renderers: int, host: str = "127.0.0.1", port: int = 
     enc = subprocess.Popen(_encoder("--host", host, "--port", str(port), "--eye-width", str(eye_width),
                                     "--fps", str(fps), "--mode", mode, *(["--start", start] if start else []),
                                     "--renderers-expected", str(renderers), *secure,
-                                    *([] if depth else ["--no-depth"])), env=env,
+                                    *session_flags), env=env,
                            pass_fds=(sock.fileno(),) if sock else ())
     if sock:
         sock.close()  # the encoder holds it now

@@ -385,9 +385,15 @@ def cmd_up(a) -> None:
     try:
         sys.exit(up(scene, a.renderers, host, a.port, a.eye_width, a.fps, a.mode, a.synthetic, a.device,
                     stop_after=a.stop_after, start=a.start, tls=tls, url_host=url_host, on_ready=on_ready,
-                    depth=not a.no_depth))
+                    session_flags=session_flags(a)))
     except (RuntimeError, TimeoutError) as e:  # a child that died at start (a port in use) said why already
         raise SystemExit(f"instantxr up: {e}") from None
+
+
+def session_flags(a) -> tuple[str, ...]:
+    """The encoder's options for how frames are made, from up's."""
+    return (*(["--no-depth"] if a.no_depth else []), *(["--no-reuse"] if a.no_reuse else []),
+            "--foveation", a.foveation, *(["--dynamic-resolution"] if a.dynamic_resolution else []))
 
 
 def where_to_serve(a):
@@ -430,6 +436,8 @@ REPORT_HELP = "write the result (or the error) as one line to this file, e.g. /d
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from instantxr.encoder.resolution import LEVELS  # pure: no torch, no network
+
     p = Parser(prog="instantxr", description=__doc__)  # its sub-command parsers are Parsers too
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -567,6 +575,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--mode", default="frames", choices=["frames", "tiles"])
     s.add_argument("--no-depth", action="store_true",
                    help="frames without depth: the headset corrects head rotation only, not parallax")
+    s.add_argument("--no-reuse", action="store_true",
+                   help="render every pixel of every frame (by default a renderer reuses what its last frame shows)")
+    s.add_argument("--foveation", default="off", choices=list(LEVELS),
+                   help="fixed foveated rendering: full resolution about each lens centre, a coarser surround")
+    s.add_argument("--dynamic-resolution", action="store_true",
+                   help="hold --fps by coarsening the surround when the renderers fall behind")
     s.add_argument("--device", type=device, default="auto", help="the renderers' device (default: a GPU if any)")
     s.add_argument("--synthetic", type=bounded(float, 0, 60000), metavar="MS",
                    help="synthetic renderers instead of a scene")

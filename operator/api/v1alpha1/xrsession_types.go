@@ -49,6 +49,20 @@ type XRSessionSpec struct {
 	// +kubebuilder:default=frames
 	// +optional
 	Mode string `json:"mode,omitempty"`
+	// Foveation: fixed foveated rendering, a full-resolution inset about each lens centre and a coarser
+	// surround (low: inset radius 0.45 of the eye's width, surround every 1.5 px; medium: 0.35, 2; high: 0.25, 3).
+	// +kubebuilder:validation:Enum=off;low;medium;high
+	// +kubebuilder:default=off
+	// +optional
+	Foveation string `json:"foveation,omitempty"`
+	// DynamicResolution holds fps by coarsening the surround (the whole image with foveation off) while the
+	// renderers fall behind, and refining it when they have time to spare.
+	// +optional
+	DynamicResolution bool `json:"dynamicResolution,omitempty"`
+	// Reuse lets each renderer reuse what its last frame shows where it still holds (default true).
+	// +kubebuilder:default=true
+	// +optional
+	Reuse *bool `json:"reuse,omitempty"`
 	// IdleTimeout: with no client for this long the session does what onIdle says.
 	// +kubebuilder:default="5m"
 	// +optional

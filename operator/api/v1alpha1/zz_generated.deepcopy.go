@@ -420,6 +420,11 @@ func (in *XRSessionSpec) DeepCopyInto(out *XRSessionSpec) {
 		*out = new(bool)
 		**out = **in
 	}
+	if in.Reuse != nil {
+		in, out := &in.Reuse, &out.Reuse
+		*out = new(bool)
+		**out = **in
+	}
 	if in.IdleTimeout != nil {
 		in, out := &in.IdleTimeout, &out.IdleTimeout
 		*out = new(v1.Duration)

@@ -134,6 +134,15 @@ func TestSessionObjects(t *testing.T) {
 	if !strings.Contains(a, "--eye-width 800 --fps 72 --mode tiles") || !strings.HasSuffix(a, " --mono") || *enc.Spec.Replicas != 1 {
 		t.Errorf("encoder %q", a)
 	}
+	if strings.Contains(a, "--foveation") || strings.Contains(a, "--dynamic-resolution") || strings.Contains(a, "--no-reuse") {
+		t.Errorf("rendering less is the encoder's default unless the spec says otherwise: %q", a)
+	}
+	x.Spec.Foveation, x.Spec.DynamicResolution, x.Spec.Reuse = "high", true, ptr(false)
+	a = strings.Join(EncoderDeployment(x, cfg).Spec.Template.Spec.Containers[0].Args, " ")
+	if !strings.Contains(a, "--foveation high") || !strings.Contains(a, "--dynamic-resolution") || !strings.Contains(a, "--no-reuse") {
+		t.Errorf("the session's foveation, dynamic resolution and reuse reach the encoder: %q", a)
+	}
+	x.Spec.Foveation, x.Spec.DynamicResolution, x.Spec.Reuse = "", false, nil
 	if live, ready := enc.Spec.Template.Spec.Containers[0].LivenessProbe, enc.Spec.Template.Spec.Containers[0].ReadinessProbe; live.PeriodSeconds*live.FailureThreshold < 60 || live.TimeoutSeconds < ready.TimeoutSeconds {
 		t.Errorf("a liveness probe restarts the encoder, ending the session: it must wait out a busy node (%+v)", live)
 	}

@@ -112,6 +112,15 @@ func EncoderDeployment(x *v1.XRSession, cfg Config) *appsv1.Deployment {
 	if x.Spec.Stereo != nil && !*x.Spec.Stereo {
 		args = append(args, "--mono")
 	}
+	if x.Spec.Foveation != "" {
+		args = append(args, "--foveation", x.Spec.Foveation)
+	}
+	if x.Spec.DynamicResolution {
+		args = append(args, "--dynamic-resolution")
+	}
+	if x.Spec.Reuse != nil && !*x.Spec.Reuse {
+		args = append(args, "--no-reuse")
+	}
 	// Readiness decides traffic and may be quick to fail; liveness restarts the pod (ending the session for
 	// every viewer), so it waits out a busy node: 6 misses of 5 s each.
 	ready := httpProbe("/healthz", EncoderPort, 5, 3, 3)
