@@ -46,6 +46,9 @@ class TrainConfig:
     grid_every: int = 16  # steps between occupancy updates
     grid_warmup: int = 256  # steps during which every cell is refreshed
     distortion_weight: float = 0.0  # weight of mip-NeRF 360's distortion loss (against fog and floaters)
+    sparsity_weight: float = 0.0  # weight of the mean opacity of one step at random points of the box (air)
+    grid_threshold: float = 0.01  # a cell is occupied when one step through it is this opaque (occupancy.py)
+    grid_decay: float = 0.95  # each refresh keeps this much of a cell's density estimate
     appearance: int = 0  # dimensions of each photo's learned appearance (exposure, white balance); 0: none
     val_every: float = 20.0  # seconds of training between validations
     val_views: int = 4  # held-out views validation draws its pixels from
@@ -89,7 +92,8 @@ class Trainer:
         self.field = RadianceField(aabb, field_cfg).to(self.dev)
         if cfg.compile:
             self.field.compile()
-        self.grid = OccupancyGrid(aabb, cfg.grid_res, contract=manifest.unbounded).to(self.dev)
+        self.grid = OccupancyGrid(aabb, cfg.grid_res, cfg.grid_threshold, cfg.grid_decay,
+                                  contract=manifest.unbounded).to(self.dev)
         self.look = Appearance(len(self.train_views), cfg.appearance, cfg.field.hidden).to(self.dev) \
             if cfg.appearance else None
         grid_params = [self.field.grid.table]
@@ -156,6 +160,8 @@ class Trainer:
         loss = F.smooth_l1_loss(out.rgb, target)
         if out.distortion is not None:
             loss = loss + cfg.distortion_weight * out.distortion.mean()
+        if cfg.sparsity_weight > 0:
+            loss = loss + cfg.sparsity_weight * self._air_opacity(o.shape[0])
         for g in self.opt.param_groups:
             g["lr"] = self._lr()
         self.opt.zero_grad(set_to_none=True)
@@ -169,6 +175,15 @@ class Trainer:
         self.step += 1
         mse = F.mse_loss(out.rgb.detach(), target).item()
         return {"loss": loss.item(), "psnr": -10 * math.log10(max(mse, 1e-10)), "rays": o.shape[0], "spr": spr}
+
+    def _air_opacity(self, n: int):
+        """The mean opacity of one marching step at n random points of the box: what fog costs. The photos pull
+        density up where they need it; this pulls it down everywhere else."""
+        from . import space
+
+        u = torch.rand(n, 3, device=self.dev, generator=self.gen)
+        sigma = self.field.density(space.from_unit(u, self.field.aabb, self.field.cfg.contract))
+        return (1 - torch.exp(-sigma.float() * step_size(self.field.aabb, self.cfg.render))).mean()
 
     def _val_rays(self):
         """A fixed random subset of held-out pixels: rays and their colours on white."""
@@ -281,6 +296,9 @@ def config_json(cfg: TrainConfig) -> str:
     # trained then is still "already trained" and its interrupted run still resumes. contract is the scene's
     # (the trainer takes it from the manifest), never a training option.
     d["field"].pop("contract", None)
+    for k, v in (("sparsity_weight", 0.0), ("grid_threshold", 0.01), ("grid_decay", 0.95)):
+        if d[k] == v:
+            d.pop(k)
     if d["render"].get("train_early_stop") is None:
         d["render"].pop("train_early_stop", None)
     return json.dumps({k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()})

@@ -1,0 +1,122 @@
+"""`make bench-occupancy`: what each regulariser does to the samples a ray costs, and to the picture.
+
+Fog and floaters near the cameras are what keep the room's occupancy grid loose: a ray marches through them,
+so it takes 36-70 samples where lego's take 6. For each variant (the baseline, mip-NeRF 360's distortion loss,
+an opacity penalty on the air, a higher grid threshold, a faster grid decay, and combinations) the same scene
+is trained for the same step budgets (steps, not seconds: the machine is shared) and the held-out views give
+samples per ray, PSNR and, for the room (whose true depth is known), the depth's median relative error.
+Writes bench-out/occupancy/results.json and occupancy.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..artifact import read_manifest
+from ..nerf.data import load_views
+from ..nerf.evaluate import evaluate_views
+from ..nerf.render import render_view
+from ..nerf.train import TrainConfig, Trainer
+from . import machine
+from .nerf import prepare
+
+VARIANTS = {
+    "baseline": {},
+    "distortion 1e-3": {"distortion_weight": 1e-3},
+    "distortion 1e-2": {"distortion_weight": 1e-2},
+    "sparsity 1e-3": {"sparsity_weight": 1e-3},
+    "sparsity 1e-2": {"sparsity_weight": 1e-2},
+    "threshold 0.05": {"grid_threshold": 0.05},
+    "decay 0.8": {"grid_decay": 0.8},
+    "distortion 1e-2 + sparsity 1e-2": {"distortion_weight": 1e-2, "sparsity_weight": 1e-2},
+}
+
+
+def depth_error(scene: Path, trainer: Trainer, depth_dir: Path, views) -> float:
+    """Median relative error of the axis depth against the room's truth, over pixels the field hits."""
+    scale = read_manifest(scene).metres_to_scene
+    errs = []
+    for i, name in enumerate(views.names):
+        out = render_view(trainer.field, trainer.grid, trainer.cfg.render, views.cameras[i], views.c2w[i])
+        gt = np.load(depth_dir / (name.rsplit("/", 1)[-1][:-4] + ".npy"))
+        hit = out["opacity"].numpy() > 0.9
+        errs.append(np.abs(out["depth"].numpy()[hit] / scale - gt[hit]) / gt[hit])
+    return float(np.median(np.concatenate(errs))) if errs else float("nan")
+
+
+def run_variant(name: str, scene: Path, overrides: dict, steps: list[int], views: int, depth_dir) -> dict:
+    torch.manual_seed(0)
+    t = Trainer(scene, dataclasses.replace(TrainConfig(max_steps=max(steps), val_every=1e9), **overrides))
+    test = load_views(scene, "test", None, views)
+    rows = []
+    for s in steps:
+        t.cfg.max_steps = s
+        t0 = time.perf_counter()
+        t.run(on_progress=lambda _: None)
+        r = evaluate_views(t.field, t.grid, t.cfg.render, test)
+        row = {"steps": s, "train_seconds": round(t.train_seconds, 1), "psnr": round(r["psnr"], 2),
+               "samples_per_ray": round(r["samples_per_ray"], 2), "ms_per_frame": round(r["ms_per_frame"], 1),
+               "occupied": round(float(t.grid.occupied.float().mean()), 4)}
+        if depth_dir is not None:
+            row["depth_median_rel_error"] = round(depth_error(scene, t, depth_dir, test), 4)
+        print(f"{name:34s} {s:5d} steps ({time.perf_counter() - t0:5.0f} s): {json.dumps(row)}", flush=True)
+        rows.append(row)
+        t.field.train()
+    return {"variant": name, "overrides": overrides, "evals": rows}
+
+
+def plot(results: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(results["runs"]), figsize=(6.5 * len(results["runs"]), 4.5), squeeze=False)
+    for ax, run in zip(axes[0], results["runs"], strict=True):
+        for v in run["variants"]:
+            e = v["evals"][-1]
+            ax.scatter(e["samples_per_ray"], e["psnr"])
+            label = v["variant"] + (f", depth {e['depth_median_rel_error']:.2f}" if "depth_median_rel_error" in e
+                                    else "")
+            ax.annotate(label, (e["samples_per_ray"], e["psnr"]), fontsize=7)
+        ax.set(xlabel="samples per ray (held-out views)", ylabel="PSNR (dB)", xscale="log",
+               title=f"{run['dataset']} after {run['steps'][-1]} steps")
+    machine.save_figure(fig, results, path)
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--out", default="bench-out/occupancy")
+    p.add_argument("--datasets", default="example,lego200,fox")
+    p.add_argument("--steps", default="400,1500", help="evaluate after these training steps")
+    p.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated names of VARIANTS")
+    p.add_argument("--views", type=int, default=4, help="first N test views")
+    p.add_argument("--max-side", type=int, default=400, help="real sets: longest photo side in the artifact")
+    a = p.parse_args(argv)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    steps = [int(s) for s in a.steps.split(",")]
+    results = {"machine": machine.describe(), "runs": []}
+    for ds in a.datasets.split(","):
+        scene = prepare(ds, out / "scenes", a.max_side)
+        if scene is None:
+            continue
+        depth_dir = out / "scenes" / "example-photos" / "depth" if ds == "example" else None
+        run = {"dataset": ds, "steps": steps, "variants": []}
+        results["runs"].append(run)
+        for name in a.variants.split(","):
+            run["variants"].append(run_variant(name, scene, VARIANTS[name], steps, a.views, depth_dir))
+            (out / "results.json").write_text(json.dumps(results, indent=1))
+            plot(results, out / "occupancy.png")
+    print(f"wrote {out / 'results.json'} and {out / 'occupancy.png'}")
+
+
+if __name__ == "__main__":
+    main()
