@@ -497,6 +497,11 @@ spec:
           spec:
             description: XRSessionSpec is one live stream of a Scene.
             properties:
+              dynamicResolution:
+                description: |-
+                  DynamicResolution holds fps by coarsening the surround (the whole image with foveation off) while the
+                  renderers fall behind, and refining it when they have time to spare.
+                type: boolean
               eyeWidth:
                 default: 640
                 description: EyeWidth is the rendered width of one eye in pixels;
@@ -505,6 +510,17 @@ spec:
                 maximum: 4096
                 minimum: 64
                 type: integer
+              foveation:
+                default: "off"
+                description: |-
+                  Foveation: fixed foveated rendering, a full-resolution inset about each lens centre and a coarser
+                  surround (low: inset radius 0.45 of the eye's width, surround every 1.5 px; medium: 0.35, 2; high: 0.25, 3).
+                enum:
+                - "off"
+                - low
+                - medium
+                - high
+                type: string
               fps:
                 default: 30
                 format: int32
@@ -616,6 +632,11 @@ spec:
                       More info: https://kubernetes.io/docs/concepts/configuration/manage-resources-containers/
                     type: object
                 type: object
+              reuse:
+                default: true
+                description: Reuse lets each renderer reuse what its last frame shows
+                  where it still holds (default true).
+                type: boolean
               sceneRef:
                 description: SceneRef names a Scene in the same namespace.
                 minLength: 1
