@@ -10,6 +10,11 @@ settings.load_profile("ci" if os.environ.get("CI") else "dev")
 
 DATASETS = Path(__file__).resolve().parent.parent / "shared" / "datasets"
 
+# Without a GPU the Triton kernels are tested in Triton's interpreter (renderer/tests/test_triton.py). The mode is
+# read when a kernel is defined and must be set before anything imports triton (torch.compile may), so: here.
+if not os.environ.get("TRITON_INTERPRET") and not os.path.exists("/dev/nvidia0"):
+    os.environ["TRITON_INTERPRET"] = "1"
+
 
 @pytest.fixture
 def dataset():

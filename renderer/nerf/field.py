@@ -15,7 +15,7 @@ from pathlib import Path
 import torch
 from torch import Tensor, nn
 
-from . import kernels, space
+from . import kernels, space, triton_kernels
 
 
 def seed_compile_cache() -> None:
@@ -83,6 +83,8 @@ class HashGrid(nn.Module):
         x = x.clamp(0.0, 1.0).contiguous()
         if kernels.fused_available(x):
             return kernels.HashEncode.apply(x, self.table, self.res, self.dense, 2**self.cfg.log2_table)
+        if x.is_cuda and triton_kernels.available(x):  # the encoding's forward and backward, for training too
+            return triton_kernels.hash_encode(x, self.table, self.res, self.dense, 2**self.cfg.log2_table)
         return self.reference(x)
 
     def reference(self, x: Tensor) -> Tensor:

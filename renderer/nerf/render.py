@@ -10,7 +10,7 @@ import torch
 from torch import Tensor
 
 from ..camera import Tile, tile_rays
-from . import kernels, space
+from . import kernels, space, triton_kernels
 from .field import RadianceField
 from .occupancy import OccupancyGrid
 from .volume import accumulate, distortion_loss, march, render_weight_from_density
@@ -23,6 +23,7 @@ class RenderConfig:
     min_transmittance: float = 1e-4  # inference: a ray this opaque is finished (early termination)
     near: float = 0.05  # no sample closer than this to the camera (scene units)
     chunk: int = 1 << 14  # inference: rays per batch (bounds memory)
+    triton: bool = True  # inference on CUDA: the fused Triton kernels (triton_kernels.py) where the field fits them
     train_early_stop: bool | None = None  # training: render only what light reaches (visible_samples); None:
     # when space is contracted (an unbounded scene's rays are long and mostly behind some surface)
 
@@ -95,7 +96,8 @@ def visible_samples(field: RadianceField, ray_idx, t0, t1, t_mid, x, min_transmi
 def render_infer(field: RadianceField, grid: OccupancyGrid | None, rays_o: Tensor, rays_d: Tensor,
                  cfg: RenderConfig, bg: Tensor, t_max: Tensor | None = None) -> RayBundle:
     """Render without gradients. On CPU one fused kernel marches, evaluates and composites
-    each ray until it is opaque; elsewhere in chunks of rays and rounds of samples.
+    each ray until it is opaque; on CUDA the fused Triton kernels do it in rounds of samples; elsewhere (and
+    for fields the kernels are not written for) torch in chunks of rays and rounds of samples.
 
     bg is one colour [1, 3] or one per ray [n, 3]. t_max [n] ends each ray there (an asset's
     surface): nothing behind it is sampled, and the ray's remaining transmittance shows bg.
@@ -106,6 +108,8 @@ def render_infer(field: RadianceField, grid: OccupancyGrid | None, rays_o: Tenso
     bg = bg.float().expand(rays_o.shape[0], 3)
     if kernels.fused_available(rays_o) and not torch.is_autocast_enabled("cpu"):
         return _render_fused(field, grid, rays_o, rays_d, near, far, cfg, bg)
+    if cfg.triton and rays_o.is_cuda and triton_kernels.available(rays_o) and triton_kernels.supported(field):
+        return _render_triton(field, grid, rays_o, rays_d, near, far, cfg, bg)
     c = cfg.chunk
     outs = [_render_chunk(field, grid, rays_o[i : i + c], rays_d[i : i + c], near[i : i + c], far[i : i + c],
                           cfg, bg[i : i + c]) for i in range(0, rays_o.shape[0], c)]
@@ -130,6 +134,14 @@ def _render_fused(field, grid, rays_o, rays_d, near, far, cfg: RenderConfig, bg)
         rays_o.contiguous(), rays_d.contiguous(), near.contiguous(), far.contiguous(), occupied.contiguous(),
         field.aabb, field.cfg.contract, step, space.grows(field.cfg.contract), g.table.detach().contiguous(),
         g.res, g.dense, 2**g.cfg.log2_table, mlp, torch.zeros(3), cfg.min_transmittance)
+    return RayBundle(rgb + (1 - opacity[:, None]) * bg, opacity, depth, int(samples.sum()))
+
+
+def _render_triton(field, grid, rays_o, rays_d, near, far, cfg: RenderConfig, bg) -> RayBundle:
+    occupied = occupied_cells(grid, field, rays_o.device)
+    rgb, opacity, depth, samples = triton_kernels.render_rays(
+        field, occupied, rays_o, rays_d, near, far, step_size(field.aabb, cfg), space.grows(field.cfg.contract),
+        cfg.min_transmittance)
     return RayBundle(rgb + (1 - opacity[:, None]) * bg, opacity, depth, int(samples.sum()))
 
 
