@@ -55,13 +55,23 @@ def renderer_args(synthetic_ms: float | None, sigma: float, scene: Path | None, 
     return [sys.executable, "-m", "instantxr.renderer.cli", "renderer", *src, "--port", "0", "--device", "cpu"]
 
 
+# The room's sessions, rendering less step by step: what each costs and what it delivers.
+SCENE_VARIANTS = {
+    "today": {"reuse": False},
+    "reuse": {},
+    "reuse+foveated": {"foveation": "high"},
+    "reuse+foveated+dynamic": {"foveation": "high", "dynamic_resolution": True},
+}
+
+
 async def session_run(n: int, args_for, eye: int, fps: float, seconds: float, stereo: bool = True,
-                      warmup: float = 2.0) -> dict:
-    """An encoder in this process, n renderer daemons as processes (as `instantxr up` runs them), one client."""
+                      warmup: float = 2.0, path: list | None = None, **session: object) -> dict:
+    """An encoder in this process, n renderer daemons as processes (as `instantxr up` runs them), one client
+    sending a pose every 10 ms: `path`'s (XR poses at 100 Hz) or a slow turn."""
     from aiohttp import web
 
     port = free_port()
-    app = make_app(SessionConfig("t", "r", eye_width=eye, fps=fps, stereo=stereo))
+    app = make_app(SessionConfig("t", "r", eye_width=eye, fps=fps, stereo=stereo, **session))
     runner = web.AppRunner(app)
     await runner.setup()
     await web.TCPSite(runner, "127.0.0.1", port).start()
@@ -84,7 +94,7 @@ async def session_run(n: int, args_for, eye: int, fps: float, seconds: float, st
                 nonlocal seq
                 while True:
                     a = 0.3 * np.sin(seq / 100)
-                    m = look_at((0.0, 1.4, 1.2), (np.sin(a), 1.0, 1.2 - np.cos(a)))
+                    m = path[seq % len(path)] if path else look_at((0.0, 1.4, 1.2), (np.sin(a), 1.0, 1.2 - np.cos(a)))
                     await ws.send_str(json.dumps({"type": "pose", "seq": seq, "t": time.monotonic() * 1e3,
                                                   "eyes": [col(m)] * len(eyes)}))
                     seq += 1
@@ -121,7 +131,22 @@ async def session_run(n: int, args_for, eye: int, fps: float, seconds: float, st
             "pose_to_packet_ms_p50": pct(m2p, 50), "pose_to_packet_ms_p99": pct(m2p, 99),
             "encoder_ms_p50": pct(enc_total, 50), "encoder_ms_p99": pct(enc_total, 99),
             "x264_ms_p50": pct(x264, 50), "x264_ms_p99": pct(x264, 99),
-            "overhead_beyond_x264_ms_p50": pct(overhead, 50), "overhead_beyond_x264_ms_p99": pct(overhead, 99)}
+            "overhead_beyond_x264_ms_p50": pct(overhead, 50), "overhead_beyond_x264_ms_p99": pct(overhead, 99),
+            "rays_per_frame": float(np.mean([s[4] for s in sent])) if sent else None,
+            "stride_last": round(session.scheduler.resolution.stride, 3)}
+
+
+def trained_room(out: Path) -> Path:
+    from .nerf import prepare
+
+    scene = prepare("example", out / "scenes")
+    if not (scene / "model.pt").exists():
+        from ..nerf.train import TrainConfig, Trainer
+
+        t = Trainer(scene, TrainConfig(max_seconds=120, val_every=1e9))
+        t.run(on_progress=lambda s: None)
+        t.save()
+    return scene
 
 
 def encoding_sweep(sizes, presets, frames: int = 30) -> list[dict]:
@@ -191,8 +216,12 @@ def main(argv=None) -> None:
     ap.add_argument("--sigma", type=float, default=0.25, help="synthetic lognormal sigma")
     ap.add_argument("--seconds", type=float, default=8.0)
     ap.add_argument("--scene-renderers", default="1,2,4")
+    ap.add_argument("--scene-variants", default=",".join(SCENE_VARIANTS))
+    ap.add_argument("--scene-fps", type=float, default=10.0, help="the room's sessions' target frame rate")
     ap.add_argument("--presets", default="ultrafast,superfast,veryfast,medium")
+    ap.add_argument("--parts", default="synthetic,large,scene,encoding")
     a = ap.parse_args(argv)
+    parts = a.parts.split(",")
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     results = {"machine": machine.describe(), "synthetic": [], "large": [], "scene": [], "encoding": []}
@@ -202,7 +231,7 @@ def main(argv=None) -> None:
         results["peak_rss_mb"] = machine.peak_rss_mb()
         (out / "results.json").write_text(json.dumps(results, indent=1))
 
-    for n in (int(x) for x in a.renderers.split(",")):
+    for n in (int(x) for x in a.renderers.split(",")) if "synthetic" in parts else ():
         r = asyncio.run(session_run(n, lambda i: renderer_args(a.render_ms / 2, a.sigma, None, i), 160, n * rate,
                                     a.seconds))
         print(f"  synthetic N={n}: {r['delivered_fps']:.1f} of {n * rate:.0f} fps, drops {100 * r['drop_rate']:.1f}%,"
@@ -210,31 +239,35 @@ def main(argv=None) -> None:
               f"{r['overhead_beyond_x264_ms_p99'] or float('nan'):.2f} ms", flush=True)
         results["synthetic"].append(r)
         save()
-    # One renderer at 1300x1300 mono, at its own rate: x264 must keep up on this CPU for the overhead to mean much.
-    r = asyncio.run(session_run(1, lambda i: renderer_args(a.render_ms, a.sigma, None, i), 1300, rate,
-                                a.seconds, stereo=False))
-    print(f"  1300x1300: x264 p99 {r['x264_ms_p99']:.1f} ms, encoder beyond x264 p99 "
-          f"{r['overhead_beyond_x264_ms_p99']:.2f} ms", flush=True)
-    results["large"].append(r)
-    save()
-    from .nerf import prepare
-
-    scene = prepare("example", out / "scenes")
-    if not (scene / "model.pt").exists():
-        from ..nerf.train import TrainConfig, Trainer
-
-        t = Trainer(scene, TrainConfig(max_seconds=120, val_every=1e9))
-        t.run(on_progress=lambda s: None)
-        t.save()
-    for n in (int(x) for x in a.scene_renderers.split(",")):
-        r = asyncio.run(session_run(n, lambda i: renderer_args(None, 0.0, scene, i), 256, 30.0, 2 * a.seconds,
-                                    warmup=10.0))
-        print(f"  room 256x256 stereo N={n}: {r['delivered_fps']:.2f} fps, pose to packet p50 "
-              f"{r['pose_to_packet_ms_p50'] or float('nan'):.0f} ms", flush=True)
-        results["scene"].append(r)
+    if "large" in parts:
+        # One renderer at 1300x1300 mono, at its own rate: x264 must keep up for the overhead to mean much.
+        r = asyncio.run(session_run(1, lambda i: renderer_args(a.render_ms, a.sigma, None, i), 1300, rate,
+                                    a.seconds, stereo=False))
+        print(f"  1300x1300: x264 p99 {r['x264_ms_p99']:.1f} ms, encoder beyond x264 p99 "
+              f"{r['overhead_beyond_x264_ms_p99']:.2f} ms", flush=True)
+        results["large"].append(r)
         save()
-    results["encoding"] = encoding_sweep([(1300, 1300), (2600, 1300)], a.presets.split(","))
-    save()
+    if "scene" in parts:
+        from ..daemon import start_view
+        from ..nerf import checkpoint
+        from .reproject import head_path
+
+        scene = trained_room(out)
+        # bench-reproject's and bench-render-less's head path: walking and looking around, not a still head
+        path = head_path(start_view(scene, checkpoint.load(scene / "model.pt")[0]), 2 * a.seconds + 10.0, 100.0)
+        for variant in a.scene_variants.split(","):
+            for n in (int(x) for x in a.scene_renderers.split(",")):
+                r = asyncio.run(session_run(n, lambda i: renderer_args(None, 0.0, scene, i), 256, a.scene_fps,
+                                            2 * a.seconds, warmup=10.0, path=path, **SCENE_VARIANTS[variant]))
+                r["variant"] = variant
+                print(f"  room 256x256 stereo {variant} N={n}: {r['delivered_fps']:.2f} fps "
+                      f"(target {a.scene_fps:g}), pose to packet p50 {r['pose_to_packet_ms_p50'] or float('nan'):.0f}"
+                      f" ms, rays per frame {r['rays_per_frame'] or 0:.0f}, stride {r['stride_last']}", flush=True)
+                results["scene"].append(r)
+                save()
+    if "encoding" in parts:
+        results["encoding"] = encoding_sweep([(1300, 1300), (2600, 1300)], a.presets.split(","))
+        save()
     plot(results, out / "stream.png")
     print(f"wrote {out / 'results.json'} and {out / 'stream.png'}")
 
