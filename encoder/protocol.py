@@ -83,6 +83,7 @@ _RESP = struct.Struct("<4sHHQQB3x4I3fIII")
 OK, DROPPED, ERROR = 0, 1, 2
 REUSE = 1  # request flag
 MAX_STRIDE = 8.0  # a surround coarser than one ray per 8x8 pixels is mush
+MAX_REPORTED_MS = 1e7  # a renderer's reported times: finite, not negative, under 3 hours (they steer scheduling)
 
 
 @dataclass
@@ -158,15 +159,17 @@ def _check_tile(tile, width: int, height: int) -> None:
 
 
 def _unpack_header(layout: struct.Struct, data: bytes, magic: bytes, what: str) -> tuple:
-    """The fixed header of a renderer-protocol message, its magic and version checked."""
+    """The fixed header of a renderer-protocol message, its magic and version checked (first: a peer of
+    another version is told so, not that its message is short)."""
+    if len(data) >= 6:
+        found, version = struct.unpack_from("<4sH", data)
+        if found != magic:
+            raise ProtocolError(f"not a {what}")
+        if version != RENDERER_VERSION:
+            raise ProtocolError(f"{what}: protocol version {version}, this side speaks {RENDERER_VERSION}")
     if len(data) < layout.size:
         raise ProtocolError(f"{what} truncated ({len(data)} bytes, the header alone is {layout.size})")
-    f = layout.unpack_from(data)
-    if f[0] != magic:
-        raise ProtocolError(f"not a {what}")
-    if f[1] != RENDERER_VERSION:
-        raise ProtocolError(f"{what}: protocol version {f[1]}, this side speaks {RENDERER_VERSION}")
-    return f
+    return layout.unpack_from(data)
 
 
 def decode_request(data: bytes) -> FrameRequest:
@@ -174,6 +177,8 @@ def decode_request(data: bytes) -> FrameRequest:
     if len(data) != _REQ.size:
         raise ProtocolError(f"frame request is {len(data)} bytes, expected {_REQ.size}")
     index, seq, eye, flags = f[3:7]
+    if eye > 1:
+        raise ProtocolError(f"eye {eye}: a stream has one or two")
     tile, (width, height), intr = f[7:11], f[11:13], f[13:17]
     _check_tile(tile, width, height)
     if not all(math.isfinite(v) for v in intr) or intr[0] <= 0 or intr[1] <= 0:
@@ -216,10 +221,14 @@ def decode_response(data: bytes) -> FrameResponse:
         raise ProtocolError(f"frame response is {len(data)} bytes, its header says {_RESP.size + n_rgb + n_depth}")
     rgb = data[_RESP.size : _RESP.size + n_rgb]
     depth = data[_RESP.size + n_rgb :]
+    if not all(math.isfinite(v) and 0 <= v <= MAX_REPORTED_MS for v in (q, g, n)):
+        raise ProtocolError(f"frame response times {q:g}, {g:g}, {n:g} ms are not 0..{MAX_REPORTED_MS:g}")
     if status == OK:
         x, y, w, h = tile
         if n_rgb != w * h * 3 or n_depth != w * h * 2:
             raise ProtocolError(f"frame response for a {w}x{h} tile carries {n_rgb} RGB and {n_depth} depth bytes")
+        if rays > w * h:
+            raise ProtocolError(f"frame response for a {w}x{h} tile says {rays} rays were rendered")
     elif status not in (DROPPED, ERROR):
         raise ProtocolError(f"unknown status {status}")
     return FrameResponse(index, eye, tile, status, rgb, depth, q, g, n, seq, rays)

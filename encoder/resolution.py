@@ -56,7 +56,7 @@ class Resolution:
 
     def fovea(self, width: int, intrinsics: tuple) -> tuple:
         """(x, y, radius, stride) of one eye's request: the inset around the lens centre."""
-        radius = LEVELS[self.cfg.foveation][0] * width if self.stride > 1 else 0.0
+        radius = LEVELS[self.cfg.foveation][0] * width
         return (float(intrinsics[2]), float(intrinsics[3]), radius, float(self.stride))
 
     def observe(self, work_ms: float, renderers: int, interval_s: float) -> None:

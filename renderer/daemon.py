@@ -77,13 +77,12 @@ class SceneBackend:
 
     REFRESH_S = 1.0  # how often a frame looks whether scene.json or the asset list was rewritten
 
-    def __init__(self, scene: Path, device: str = "cpu", clock=time.monotonic, reuse: bool = True):
-        from .planner import Planner
-        from .reuse import ReuseConfig
-
+    def __init__(self, scene: Path, device: str = "cpu", clock=time.monotonic, reuse: bool | None = None):
         self.scene, self.device, self.clock = scene, device, clock
-        self.planner = Planner(ReuseConfig() if reuse else None)
-        self.fresh = Planner(None)  # for requests that do not allow reuse
+        # Reuse's reprojection runs on the CPU: on a GPU renderer it would cost more than it saves (unmeasured),
+        # so there it is off unless asked for.
+        self.reuse = device == "cpu" if reuse is None else reuse
+        self.planner = self.fresh = None  # made on load: the reusing one in the scene's units, and one that is not
         self.hybrid = None
         self.start = None  # told to the encoder on joining (the encoder has no scene); known once loaded
         self.looked = 0.0
@@ -94,6 +93,11 @@ class SceneBackend:
         self.hybrid = HybridScene(self.scene, self.device)
         h = self.hybrid
         self.start = start_view(self.scene, h.field)
+        from .planner import Planner
+        from .reuse import ReuseConfig
+
+        self.fresh = Planner(None)
+        self.planner = Planner(ReuseConfig().in_scene_units(h.manifest.metres_to_scene)) if self.reuse else self.fresh
 
     def render(self, r: p.FrameRequest) -> tuple[bytes, bytes, float, float, int]:
         """RGB8, float16 metres (inf: nothing), GL ms, NeRF ms and the rays rendered: only those the last
@@ -106,8 +110,7 @@ class SceneBackend:
         h = self.hybrid
         if self.clock() - self.looked >= self.REFRESH_S:
             self.looked = self.clock()
-            if "scene.json" in h.refresh():
-                self.planner.forget()  # a new alignment moves the whole scene under the eye
+            h.refresh()  # a new alignment moves the eye, not the scene: the histories (in scene units) hold
         k = Intrinsics(*r.intrinsics, r.width, r.height)
         tile = Tile(*r.tile)
         c2w = scene_pose(r.c2w, h.manifest.scene_from_xr)

@@ -22,6 +22,7 @@ from .camera import Intrinsics, Tile
 Render = Callable[[Tensor], dict]  # flat pixel indices [m] -> {"rgb" [m, 3], "depth" [m], "opacity" [m],
 #                                     "asset_weight" [m]}
 MAX_HISTORIES = 16  # eyes x tiles one renderer keeps a frame for (a re-shaped stream leaves old keys behind)
+MAX_HISTORY_PIXELS = 2 * 2048 * 2048  # ... and pixels in all (13 bytes each: ~109 MB); the least recently used go
 
 
 @dataclass
@@ -38,10 +39,6 @@ class Planned:
 class Planner:
     cfg: reuse.ReuseConfig | None = field(default_factory=reuse.ReuseConfig)  # None: no reuse
     histories: dict = field(default_factory=dict)
-
-    def forget(self) -> None:
-        """The scene changed (its alignment): nothing drawn before may be reused."""
-        self.histories.clear()
 
     def _previous(self, key, k: Intrinsics, tile: Tile, c2w: np.ndarray) -> reuse.Frame | None:
         old = self.histories.get(key) if self.cfg is not None else None
@@ -61,6 +58,8 @@ class Planner:
         if asset_mask is not None:
             ok &= ~asset_mask
         rays, rows, cols = foveation.ray_mask(tile, fovea)
+        if asset_mask is not None:
+            rays = rays | asset_mask  # the assets are drawn at full resolution: so is what they are composited into
         need = rays & ~ok
         idx = need.reshape(-1).nonzero()[:, 0]
         out = render(idx) if idx.numel() else None
@@ -72,7 +71,7 @@ class Planner:
         if old is not None:
             rgb[okf], depth[okf] = warped.rgb.reshape(-1, 3)[okf], warped.depth.reshape(-1)[okf]
             opacity[okf] = torch.isfinite(depth[okf]).float()
-            reusable[okf], age[okf] = True, warped.age.reshape(-1)[okf]
+            reusable[okf], age[okf] = True, warped.age.reshape(-1)[okf].long()
         if out is not None:
             op = out["opacity"].float()
             cfg = self.cfg or reuse.ReuseConfig()
@@ -97,11 +96,18 @@ class Planner:
         depth[filled] = torch.where(f[:, 3] > 1e-9, 1 / f[:, 3].clamp(min=1e-9), torch.inf)
 
     def _keep(self, key, k, tile, c2w, rgb, depth, reusable, age, old) -> None:
+        """Keep this frame for the key's next request; the least recently used histories go past the limits."""
         if self.cfg is None:
             return
-        if key not in self.histories and len(self.histories) >= MAX_HISTORIES:
-            self.histories.pop(next(iter(self.histories)))
         h, w = tile.h, tile.w
-        self.histories[key] = reuse.Frame(k, tile, np.asarray(c2w, np.float64).copy(), rgb.reshape(h, w, 3),
-                                          depth.reshape(h, w), reusable.reshape(h, w), age.reshape(h, w),
-                                          (old.number + 1) if old is not None else 0)
+        self.histories.pop(key, None)  # re-inserted last: the dict's order is the order of use
+        while self.histories and (len(self.histories) >= MAX_HISTORIES or
+                                  sum(f.tile.w * f.tile.h for f in self.histories.values()) + w * h
+                                  > MAX_HISTORY_PIXELS):
+            self.histories.pop(next(iter(self.histories)))
+        if w * h > MAX_HISTORY_PIXELS:
+            return
+        self.histories[key] = reuse.Frame(k, tile, np.asarray(c2w, np.float64).copy(),
+                                          rgb.reshape(h, w, 3).half(), depth.reshape(h, w), reusable.reshape(h, w),
+                                          age.reshape(h, w).to(torch.int16), (old.number + 1) if old is not None
+                                          else 0)

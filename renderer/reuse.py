@@ -27,14 +27,13 @@ rendered where it is now, and where it was there is no history (its old pixels a
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
 from torch import Tensor
 
 from .camera import Intrinsics, Tile, camera_directions
-
 
 ON_SAMPLE = 0.9  # bilinear weight of a corner a ray lands on (within 0.05 px of its centre in each axis)
 
@@ -43,13 +42,17 @@ ON_SAMPLE = 0.9  # bilinear weight of a corner a ray lands on (within 0.05 px of
 class ReuseConfig:
     tolerance: float = 0.05  # relative depth agreement for a reused pixel (a NeRF's depth is noisy by a few %)
     refresh: int = 16  # 1/refresh of the pixels is rendered every frame; sources older than 2*refresh never reused
-    max_move: float = 0.25  # scene units of translation beyond which a full frame is rendered
+    max_move: float = 0.25  # metres of translation beyond which a full frame is rendered
     max_turn_deg: float = 30.0  # rotation beyond which a full frame is rendered
-    min_depth: float = 0.3  # scene units: nothing unseen stands nearer than this to the eye (the frustum test)
+    min_depth: float = 0.3  # metres: nothing unseen stands nearer than this to the eye (the frustum test)
     surface: float = 0.5  # a ray at least this opaque is reusable as a surface at its expected depth. A room trained
     # for 2 minutes has a fifth of its rays under 0.5 opaque (fog): at 0.05 they are reused too, 2.2x fewer rays
     # instead of 1.7x, but 1.6 dB worse (their expected depth is a guess; bench-render-less --reuse surface=0.05)
     empty: float = 0.02  # at most this opaque: reusable as empty space (lego's sky); between the two: never
+
+    def in_scene_units(self, metres_to_scene: float) -> ReuseConfig:
+        """The same limits for a scene whose unit is not a metre (the poses and depths reuse works in)."""
+        return replace(self, max_move=self.max_move * metres_to_scene, min_depth=self.min_depth * metres_to_scene)
 
 
 @dataclass
@@ -60,7 +63,7 @@ class Frame:
     k: Intrinsics
     tile: Tile
     c2w: np.ndarray  # [4, 4] scene units
-    rgb: Tensor  # [h, w, 3] float
+    rgb: Tensor  # [h, w, 3] float (half, as the planner keeps it)
     depth: Tensor  # [h, w] axis depth, inf where the ray is empty
     reusable: Tensor  # [h, w] bool
     age: Tensor  # [h, w] int
@@ -159,11 +162,12 @@ def warp(old: Frame, k: Intrinsics, tile: Tile, c2w_np: np.ndarray, cfg: ReuseCo
     empty = (torch.isinf(corner_depth) | ~counts).all(-1)
     ok = inside & (corner_ok | ~counts).all(-1) & torch.where(hit, surface, empty)
     ok &= seen_empty(old, o, d, torch.where(hit, z_new, torch.inf), ok, cfg)
-    rgb = (old.rgb.reshape(-1, 3)[idx] * wts[..., None].to(old.rgb)).sum(1)
+    rgb = (old.rgb.reshape(-1, 3)[idx].float() * wts[..., None].float()).sum(1)
     age = old.age.reshape(-1)[idx].amax(1) + 1
     ok &= age < 2 * cfg.refresh
-    # Depth at the new pose: the old surface (bilinear) carried over, so error does not build up frame on frame.
-    d_old = (corner_depth * wts).sum(1)
+    # Depth at the new pose: the old surface between the corners that count (as the test above has it) carried
+    # over, so error does not build up frame on frame; a corner of no weight may be empty (inf) and is left out.
+    d_old = 1 / (inv * wts).sum(1).clamp(min=1e-12)
     x_cam = torch.stack([(u + 0.5 + old.tile.x - old.k.cx) / old.k.fl_x * d_old,
                          -(v + 0.5 + old.tile.y - old.k.cy) / old.k.fl_y * d_old, -d_old], -1)
     x = x_cam @ torch.from_numpy(old.c2w[:3, :3]).T + torch.from_numpy(old.c2w[:3, 3])
@@ -196,7 +200,8 @@ def seen_empty(old: Frame, o: Tensor, d: Tensor, z: Tensor, candidates: Tensor, 
                chunk: int = 1 << 14) -> Tensor:
     """[n] bool: the new ray from min_depth to depth z [n] (inf: to infinity) was seen empty by the old frame.
 
-    Points along the ray, no farther apart in the old image than about a pixel, must each lie inside the old
+    Points along the ray, about a pixel apart in the old image (at most 65: a long step sideways spaces them
+    wider, and its rays near the eye are then checked more coarsely), must each lie inside the old
     tile and in front of the nearest old surface around where they land (the four pixels about it). Anything
     that could stand on the ray unseen (out of the old view, behind an old surface, a face the old view saw
     edge-on) fails it. Only `candidates` are checked; the rest are False."""
@@ -232,8 +237,9 @@ def seen_empty(old: Frame, o: Tensor, d: Tensor, z: Tensor, candidates: Tensor, 
 
 
 def refresh_due(tile: Tile, number: int, cfg: ReuseConfig) -> Tensor:
-    """The pixels the rolling refresh renders this frame: a fixed scattered 1/refresh of them, a new set each
-    frame (a hash of the pixel, in image coordinates so bands of one image agree)."""
+    """The pixels the rolling refresh renders this frame: 1/refresh of them in a fixed pattern that repeats
+    every 16 pixels (a hash of the pixel, in image coordinates so bands of one image agree), a new set each frame
+    until every pixel has had its turn."""
     v, u = torch.meshgrid(torch.arange(tile.h) + tile.y, torch.arange(tile.w) + tile.x, indexing="ij")
     phase = (u * 73856093 ^ v * 19349663) % cfg.refresh
     return phase == number % cfg.refresh

@@ -32,7 +32,7 @@ def test_request_round_trip():
 @pytest.mark.parametrize("bad, reason", [
     (dict(tile=(60, 0, 100, 32)), "not inside"), (dict(width=0), "image size"), (dict(width=10**6), "image size"),
     (dict(intrinsics=(math.nan, 1.0, 1.0, 1.0)), "intrinsics"), (dict(c2w=np.diag([1.0, 2.0, 1.0, 1.0])), "rigid"),
-    (dict(c2w=np.full((4, 4), np.inf)), "NaN or inf"), (dict(budget_ms=0.0), "budget")])
+    (dict(c2w=np.full((4, 4), np.inf)), "NaN or inf"), (dict(budget_ms=0.0), "budget"), (dict(eye=2), "eye 2")])
 def test_bad_requests(bad, reason):
     with pytest.raises(p.ProtocolError, match=reason):
         p.decode_request(p.encode_request(request(**bad)))
@@ -43,8 +43,10 @@ def test_wrong_version_and_truncation():
     data[4] = 9
     with pytest.raises(p.ProtocolError, match="version 9"):
         p.decode_request(bytes(data))
+    with pytest.raises(p.ProtocolError, match="version 9"):  # an older peer's shorter message: told why
+        p.decode_request(bytes(data[:-20]))
     with pytest.raises(p.ProtocolError, match="truncated"):
-        p.decode_request(bytes(data[:-1]))
+        p.decode_request(p.encode_request(request())[:-1])
     with pytest.raises(p.ProtocolError, match="bytes, expected"):
         p.decode_request(p.encode_request(request()) + b"\0")
 
@@ -62,6 +64,17 @@ def test_response_round_trip_and_size_checks():
         p.decode_response(p.encode_response(short))
     err = p.decode_response(p.encode_response(p.FrameResponse(7, 0, (0, 0, 1, 1), p.ERROR, b"scene not loaded")))
     assert err.error == "scene not loaded"
+
+
+@pytest.mark.parametrize("bad, reason", [
+    (dict(gl_ms=math.nan), "not 0.."), (dict(nerf_ms=-1.0), "not 0.."), (dict(queue_ms=math.inf), "not 0.."),
+    (dict(rays=64 * 32 + 1), "rays")])
+def test_a_renderer_cannot_report_impossible_times_or_rays(bad, reason):
+    """Times and ray counts steer the scheduler and dynamic resolution: a NaN would freeze the stride."""
+    rgb, depth = bytes(64 * 32 * 3), bytes(64 * 32 * 2)
+    r = p.FrameResponse(**{**dict(index=7, eye=1, tile=(0, 0, 64, 32), status=p.OK, rgb=rgb, depth=depth), **bad})
+    with pytest.raises(p.ProtocolError, match=reason):
+        p.decode_response(p.encode_response(r))
 
 
 @given(st.binary(max_size=600))

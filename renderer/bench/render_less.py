@@ -61,7 +61,8 @@ def run_scene(name: str, scene: Path, a) -> dict:
     fovea = Fovea(k.cx, k.cy, radius * k.w, stride)
     inset = inset_mask(tile, fovea)
     path = head_path(start_view(scene, hybrid.field), a.seconds, a.hz)
-    planners = {v: Planner(ReuseConfig(**a.reuse) if v.startswith("reuse") else None) for v in VARIANTS}
+    cfg = ReuseConfig(**a.reuse).in_scene_units(hybrid.manifest.metres_to_scene)
+    planners = {v: Planner(cfg if v.startswith("reuse") else None) for v in VARIANTS}
     full_fovea = Fovea(k.cx, k.cy, 0.0, 1.0)
     rows = []
     for i, c2w_xr in enumerate(path):

@@ -83,7 +83,7 @@ class HashGrid(nn.Module):
         x = x.clamp(0.0, 1.0).contiguous()
         if kernels.fused_available(x):
             return kernels.HashEncode.apply(x, self.table, self.res, self.dense, 2**self.cfg.log2_table)
-        if x.is_cuda and triton_kernels.available(x):  # the encoding's forward and backward, for training too
+        if x.is_cuda and kernels.enabled() and triton_kernels.available(x):  # forward and backward: training too
             return triton_kernels.hash_encode(x, self.table, self.res, self.dense, 2**self.cfg.log2_table)
         return self.reference(x)
 

@@ -64,6 +64,11 @@ class HashEncode(torch.autograd.Function):
 _disabled = False
 
 
+def enabled() -> bool:
+    """False inside disabled(): every fused kernel, CPU or Triton, gives way to plain torch."""
+    return not _disabled
+
+
 def fused_available(x: torch.Tensor) -> bool:
     return not _disabled and x.device.type == "cpu" and x.dtype == torch.float32 and cpu_ext() is not None
 

@@ -108,7 +108,8 @@ def render_infer(field: RadianceField, grid: OccupancyGrid | None, rays_o: Tenso
     bg = bg.float().expand(rays_o.shape[0], 3)
     if kernels.fused_available(rays_o) and not torch.is_autocast_enabled("cpu"):
         return _render_fused(field, grid, rays_o, rays_d, near, far, cfg, bg)
-    if cfg.triton and rays_o.is_cuda and triton_kernels.available(rays_o) and triton_kernels.supported(field):
+    if cfg.triton and rays_o.is_cuda and kernels.enabled() and triton_kernels.available(rays_o) and \
+            triton_kernels.supported(field):
         return _render_triton(field, grid, rays_o, rays_d, near, far, cfg, bg)
     c = cfg.chunk
     outs = [_render_chunk(field, grid, rays_o[i : i + c], rays_d[i : i + c], near[i : i + c], far[i : i + c],

@@ -301,4 +301,5 @@ def config_json(cfg: TrainConfig) -> str:
             d.pop(k)
     if d["render"].get("train_early_stop") is None:
         d["render"].pop("train_early_stop", None)
+    d["render"].pop("triton", None)  # how inference runs on a GPU, not what is trained
     return json.dumps({k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()})

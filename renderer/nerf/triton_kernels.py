@@ -11,7 +11,8 @@ Inference goes in rounds, as render.py's chunked torch path does, but without it
 
 Rays that ran out of samples or became opaque leave; the rest go round again. Any batch of rays goes in one
 launch per round, both eyes' together when the caller concatenates them. The arithmetic per sample: 16 levels
-x 8 corners x 2 features of fp32 gathers (1 KiB, mostly from L2: the table is 16 x 2^15 x 2 x 4 B = 4 MiB)
+x 8 corners x 2 features of fp32 gathers (1 KiB: from L2 while the table fits it, 4 MiB at 2^15 entries a
+level, not at the 2^19 a GPU run trains with, 64 MiB)
 and 2 x (32x64 + 64x16 + 31x64 + 64x64 + 64x3) = 22.5 kFLOP for the MLPs (make bench-gpu prints both).
 
 It runs on CUDA tensors, and on CPU tensors in Triton's interpreter (TRITON_INTERPRET=1), which is how
@@ -21,7 +22,6 @@ It runs on CUDA tensors, and on CPU tensors in Triton's interpreter (TRITON_INTE
 from __future__ import annotations
 
 import os
-from functools import cache
 
 import torch
 
@@ -32,7 +32,8 @@ except ImportError:  # triton comes with CUDA torch builds; without it the torch
     triton = None
 
 LEVELS_MAX = 32
-ROUND = 16  # samples per ray per round (render.py's RenderConfig.round_samples)
+ROUND = 16  # samples per ray per round (fixed: the kernel is compiled for it; render.py's round_samples is the
+#             torch path's)
 BLOCK_RAYS = 16  # rays per _shade program: 256 samples, the M of its tl.dot
 HIDDEN = 64
 
@@ -296,6 +297,8 @@ class HashEncode(torch.autograd.Function):
 
 
 def hash_encode(x, table, res, dense, table_size: int):
+    if x.shape[0] * res.numel() * table.shape[1] >= 2**31:
+        raise ValueError(f"{x.shape[0]} points at once: the kernels index features in 32 bits; encode in chunks")
     return HashEncode.apply(x, table, res, dense, table_size)
 
 
@@ -307,10 +310,18 @@ def supported(field) -> bool:
     return c.features == 2 and c.hidden == HIDDEN and c.geo_features == 15 and c.levels <= LEVELS_MAX
 
 
-@cache
-def _padded(field_id: int, version: int, field) -> tuple:
-    """The MLP weights as the kernel reads them: [in, out], padded to 16 columns where narrower."""
-    del field_id, version  # the cache key: a field and its parameters' version
+def _padded(field) -> tuple:
+    """The MLP weights as the kernel reads them ([in, out], padded to 16 columns where narrower), kept on the
+    field until its parameters change (in place, or moved to another device)."""
+    key = tuple((p.data_ptr(), p._version) for p in field.parameters())
+    kept = getattr(field, "_triton_weights", None)
+    if kept is None or kept[0] != key:
+        kept = (key, _pad_weights(field))
+        field._triton_weights = kept
+    return kept[1]
+
+
+def _pad_weights(field) -> tuple:
 
     def t(layer):
         return layer.weight.detach().float().t().contiguous(), layer.bias.detach().float().contiguous()
@@ -337,7 +348,9 @@ def render_rays(field, occupied: torch.Tensor, rays_o, rays_d, near, far, step: 
     lo, hi = aabb[0], aabb[1]
     contract = bool(field.cfg.contract)
     gres = round(occupied.numel() ** (1 / 3))
-    weights = _padded(id(field), sum(p._version for p in field.parameters()), field)
+    if n * ROUND >= 2**31:
+        raise ValueError(f"{n} rays at once: the kernels index samples in 32 bits; render in chunks")
+    weights = _padded(field)
     rays_o, rays_d = rays_o.contiguous().float(), rays_d.contiguous().float()
     near, far = near.contiguous().float(), far.contiguous().float()
     occ8 = occupied.to(torch.int8).contiguous()

@@ -97,6 +97,23 @@ def test_the_depth_test_never_accepts_a_pixel_whose_true_depth_differs(seed, mov
         assert ok.mean() > 0.6
 
 
+def test_outlines_against_empty_space_keep_their_depth():
+    """Boxes under an open sky (lego's case): a still head, and a small step, reuse outline pixels with the
+    depth of their surface, never the sky's infinity beside them (a corner of no weight is not averaged in), and
+    empty pixels as empty."""
+    boxes = room_with_boxes(6)[6:]  # no walls: most rays see nothing
+    old = pose(0, 1.6, 0, 0.0)
+    for new, share in ((old, 0.99), (pose(0.01, 1.6, 0, 0.01), 0.3)):  # small boxes: edges are most of them
+        w = reuse.warp(frame_of(boxes, K, old), K, Tile.full(K), new, reuse.ReuseConfig())
+        truth, _ = cast(boxes, K, new)
+        ok, got = w.ok.numpy(), w.depth.numpy()
+        solid = np.isfinite(truth)
+        assert solid.any() and (~solid).any() and ok[solid].mean() > share
+        assert np.isfinite(got[ok & solid]).all()
+        np.testing.assert_allclose(got[ok & solid], truth[ok & solid], rtol=0.05)
+        assert np.isinf(got[ok & ~solid]).all()
+
+
 def test_the_frustum_test_renders_what_a_translation_brings_in_from_outside_the_old_view():
     """A box just outside the old view, near the eye: a step sideways puts it in front of wall pixels the old
     frame saw. Those pixels are not vouched for (the new ray from min_depth on leaves the old frustum)."""
@@ -144,7 +161,7 @@ def test_a_still_head_costs_only_the_rolling_refresh_and_every_pixel_is_refreshe
         seen[calls[0]] = True
     assert seen.all()  # within `refresh` frames of a still head every pixel was rendered again
     depth, rgb = cast(boxes, K, c2w)
-    np.testing.assert_allclose(out.rgb.numpy(), rgb, atol=1e-6)
+    np.testing.assert_allclose(out.rgb.numpy(), rgb, atol=1 / 1024)  # kept in half precision: < 1/4 grey level
 
 
 def test_a_pose_jump_beyond_the_reuse_limit_renders_a_full_frame():

@@ -87,3 +87,5 @@ def test_options_added_for_contraction_leave_old_artifacts_and_models_current():
     assert json.loads(options_json(ReconstructOptions(unbounded=True)))["unbounded"] is True
     cfg = json.loads(config_json(TrainConfig()))
     assert "contract" not in cfg["field"] and "train_early_stop" not in cfg["render"]
+    assert "triton" not in cfg["render"]  # an inference option: a model trained before it is still trained
+    assert not {"sparsity_weight", "grid_threshold", "grid_decay"} & set(cfg)

@@ -134,6 +134,8 @@ func TestSessionObjects(t *testing.T) {
 	if !strings.Contains(a, "--eye-width 800 --fps 72 --mode tiles") || !strings.HasSuffix(a, " --mono") || *enc.Spec.Replicas != 1 {
 		t.Errorf("encoder %q", a)
 	}
+	x.Spec.Foveation = "off" // the CRD's default: an upgraded operator must not change a live session's pods
+	a = strings.Join(EncoderDeployment(x, cfg).Spec.Template.Spec.Containers[0].Args, " ")
 	if strings.Contains(a, "--foveation") || strings.Contains(a, "--dynamic-resolution") || strings.Contains(a, "--no-reuse") {
 		t.Errorf("rendering less is the encoder's default unless the spec says otherwise: %q", a)
 	}

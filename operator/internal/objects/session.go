@@ -112,7 +112,7 @@ func EncoderDeployment(x *v1.XRSession, cfg Config) *appsv1.Deployment {
 	if x.Spec.Stereo != nil && !*x.Spec.Stereo {
 		args = append(args, "--mono")
 	}
-	if x.Spec.Foveation != "" {
+	if x.Spec.Foveation != "" && x.Spec.Foveation != "off" { // the default: no flag, so an upgrade restarts nothing
 		args = append(args, "--foveation", x.Spec.Foveation)
 	}
 	if x.Spec.DynamicResolution {
