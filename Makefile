@@ -200,7 +200,7 @@ bench-occupancy: deps
 
 # The Triton kernels on a GPU (ms per 1300² eye, samples/s, training steps/s); without one, their arithmetic.
 bench-gpu: deps
-	$(PY) -m instantxr.renderer.bench.gpu --out bench-out/gpu
+	@interp=$$([ -e /dev/nvidia0 ] || echo 1); TRITON_INTERPRET=$$interp $(PY) -m instantxr.renderer.bench.gpu --out bench-out/gpu
 
 # Motion-to-photon through the web client in Chromium (IWER headset), N = 1, 2, 4 synthetic renderers.
 bench-e2e: deps

@@ -4,8 +4,9 @@ Renderers connect to the encoder (ws://ENCODER/renderers), so they can join or l
 time: a new pod is used as soon as it connects, a dead one costs only its own requests.
 Requests (encoder/protocol.py) arrive pipelined; one render thread owns the GL context and
 the model and takes them in order, dropping any that can no longer start within its
-budget. Each answer carries the tile's RGB8, depth in metres and timings. A malformed
-request is answered with an error and the connection goes on.
+budget. Each answer carries the tile's RGB8, depth in metres, timings and the rays it rendered: a request
+may let the renderer reuse its last frame and ask for a foveated frame (renderer/planner.py), so a frame
+costs only what it newly needs. A malformed request is answered with an error and the connection goes on.
 
 Beside that, an HTTP port serves /healthz (200 once the scene is loaded: readiness) and
 /metrics (Prometheus text: requests, drops, errors, render milliseconds).
@@ -97,7 +98,8 @@ class SceneBackend:
         from .reuse import ReuseConfig
 
         self.fresh = Planner(None)
-        self.planner = Planner(ReuseConfig().in_scene_units(h.manifest.metres_to_scene)) if self.reuse else self.fresh
+        cfg = ReuseConfig().in_scene_units(h.manifest.metres_to_scene)
+        self.planner = Planner(cfg, clock=self.clock) if self.reuse else self.fresh
 
     def render(self, r: p.FrameRequest) -> tuple[bytes, bytes, float, float, int]:
         """RGB8, float16 metres (inf: nothing), GL ms, NeRF ms and the rays rendered: only those the last

@@ -4,11 +4,13 @@ Per eye and tile, the planner keeps the last frame (reuse.py). For a new request
 the new pose, asks the renderer for the rays nothing vouches for (only those of the foveation's inset and
 lattice: foveation.py), interpolates the surround's other pixels from the lattice, and keeps the result for next
 time. With several renderers per session each has its own planner, so each keeps the history of the frames or
-bands it renders.
+bands it renders. It reprojects only where that pays: reprojection's measured cost against the render time of
+the rays it spares (Payoff).
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -36,9 +38,39 @@ class Planned:
 
 
 @dataclass
+class Payoff:
+    """Whether reprojecting pays, from its measured cost against the render time of the rays it spares: a
+    scene that renders in a few milliseconds (lego and its empty sky) costs less to render than to reproject.
+    Every PROBE-th frame of a history reprojects anyway, to measure the share again."""
+
+    PROBE = 8
+    ms_per_ray: float | None = None
+    warp_ms_per_pixel: float | None = None
+    spared: float = 0.5  # share of the frame's rays the last reprojection spared
+
+    def worth(self, pixels: int, rays: int, number: int) -> bool:
+        if self.ms_per_ray is None or self.warp_ms_per_pixel is None or number % self.PROBE == 0:
+            return True
+        return self.warp_ms_per_pixel * pixels <= self.spared * rays * self.ms_per_ray  # free: reproject
+
+    def rendered(self, ms: float, rays: int) -> None:
+        if rays >= 256:  # a handful of rays says more about overheads than about rays
+            self.ms_per_ray = _average(self.ms_per_ray, ms / rays)
+
+    def warped(self, ms: float, pixels: int, spared: float) -> None:
+        self.warp_ms_per_pixel, self.spared = _average(self.warp_ms_per_pixel, ms / pixels), spared
+
+
+def _average(old: float | None, new: float) -> float:
+    return new if old is None else 0.7 * old + 0.3 * new
+
+
+@dataclass
 class Planner:
     cfg: reuse.ReuseConfig | None = field(default_factory=reuse.ReuseConfig)  # None: no reuse
     histories: dict = field(default_factory=dict)
+    clock: Callable[[], float] = time.perf_counter
+    payoff: Payoff = field(default_factory=Payoff)
 
     def _previous(self, key, k: Intrinsics, tile: Tile, c2w: np.ndarray) -> reuse.Frame | None:
         old = self.histories.get(key) if self.cfg is not None else None
@@ -50,25 +82,32 @@ class Planner:
               asset_mask: Tensor | None = None) -> Planned:
         """One frame of an eye's tile. asset_mask [h, w]: pixels an asset covers now (never reused)."""
         h, w = tile.h, tile.w
-        old = self._previous(key, k, tile, c2w)
-        ok = torch.zeros(h, w, dtype=torch.bool)
-        if old is not None:
-            warped = reuse.warp(old, k, tile, c2w, self.cfg)
-            ok = warped.ok & ~reuse.refresh_due(tile, old.number + 1, self.cfg)
-        if asset_mask is not None:
-            ok &= ~asset_mask
         rays, rows, cols = foveation.ray_mask(tile, fovea)
         if asset_mask is not None:
             rays = rays | asset_mask  # the assets are drawn at full resolution: so is what they are composited into
+        old = self._previous(key, k, tile, c2w)
+        ok = torch.zeros(h, w, dtype=torch.bool)
+        warped = None
+        if old is not None and self.payoff.worth(h * w, int(rays.sum()), old.number + 1):
+            t0 = self.clock()
+            warped = reuse.warp(old, k, tile, c2w, self.cfg)
+            ok = warped.ok & ~reuse.refresh_due(tile, old.number + 1, self.cfg)
+            if asset_mask is not None:
+                ok &= ~asset_mask
+            self.payoff.warped((self.clock() - t0) * 1e3, h * w, float((rays & ok).sum()) / max(int(rays.sum()), 1))
         need = rays & ~ok
         idx = need.reshape(-1).nonzero()[:, 0]
-        out = render(idx) if idx.numel() else None
+        out = None
+        if idx.numel():
+            t0 = self.clock()
+            out = render(idx)
+            self.payoff.rendered((self.clock() - t0) * 1e3, int(idx.numel()))
 
         rgb, depth = torch.zeros(h * w, 3), torch.full((h * w,), torch.inf)
         opacity, reusable = torch.zeros(h * w), torch.zeros(h * w, dtype=torch.bool)
         age = torch.zeros(h * w, dtype=torch.long)
         okf = ok.reshape(-1)
-        if old is not None:
+        if warped is not None:
             rgb[okf], depth[okf] = warped.rgb.reshape(-1, 3)[okf], warped.depth.reshape(-1)[okf]
             opacity[okf] = torch.isfinite(depth[okf]).float()
             reusable[okf], age[okf] = True, warped.age.reshape(-1)[okf].long()

@@ -196,6 +196,17 @@ def discontinuous(depth: Tensor, tolerance: float) -> Tensor:
     return edge
 
 
+def _nearest_about(depth: Tensor) -> Tensor:
+    """[4, h, w]: the nearest depth among the pixels a point in each cell has weight on: the pixel alone, with the
+    one to its right, with the one below, all four (a point on a pixel's row or column has none on the next).
+    One lookup per point instead of four (the free-space test looks up some million points a frame)."""
+    right = torch.cat([depth[:, 1:], depth[:, -1:]], 1)
+    below = torch.cat([depth[1:], depth[-1:]], 0)
+    diagonal = torch.cat([right[1:], right[-1:]], 0)
+    pair = torch.minimum(depth, right)
+    return torch.stack([depth, pair, torch.minimum(depth, below), torch.minimum(pair, torch.minimum(below, diagonal))])
+
+
 def seen_empty(old: Frame, o: Tensor, d: Tensor, z: Tensor, candidates: Tensor, cfg: ReuseConfig,
                chunk: int = 1 << 14) -> Tensor:
     """[n] bool: the new ray from min_depth to depth z [n] (inf: to infinity) was seen empty by the old frame.
@@ -215,8 +226,8 @@ def seen_empty(old: Frame, o: Tensor, d: Tensor, z: Tensor, candidates: Tensor, 
     span = torch.hypot(ends[0][0] - ends[1][0], ends[0][1] - ends[1][1])
     m = int(torch.nan_to_num(span, nan=64.0).clamp(max=63.0).max().ceil()) + 2
     s = torch.linspace(0, 1, m, dtype=z.dtype)
-    depth = old.depth.reshape(-1).to(z.dtype)
     oh, ow = old.tile.h, old.tile.w
+    about = _nearest_about(old.depth.to(z.dtype)).reshape(-1)
     for i in range(0, len(idx), chunk):
         j = idx[i : i + chunk]
         inv = 1 / cfg.min_depth + s[None, :] * (1 / z[j, None] - 1 / cfg.min_depth)  # uniform in disparity
@@ -224,8 +235,10 @@ def seen_empty(old: Frame, o: Tensor, d: Tensor, z: Tensor, candidates: Tensor, 
         pts = o + d[j, None, :] * t[..., None]
         u, v, zp = _project(old.k, old.tile, w2c, pts.reshape(-1, 3))
         inside = (u >= -0.5) & (u <= ow - 0.5) & (v >= -0.5) & (v <= oh - 0.5) & (zp > 0)
-        corners, wts = _bilinear(old.depth, u.clamp(0, ow - 1), v.clamp(0, oh - 1))
-        nearest = torch.where(wts > 1e-6, depth[corners], torch.inf).amin(-1).reshape(len(j), m)
+        u, v = u.clamp(0, ow - 1), v.clamp(0, oh - 1)
+        u0, v0 = (u + 1e-6).floor().clamp(max=ow - 1), (v + 1e-6).floor().clamp(max=oh - 1)  # 12.9999999 is 13
+        which = (u - u0 > 1e-6).long() + 2 * (v - v0 > 1e-6).long()  # the neighbours a point has weight on
+        nearest = about[which * (oh * ow) + v0.long() * ow + u0.long()].reshape(len(j), m)
         zp, inside = zp.reshape(len(j), m), inside.reshape(len(j), m)
         # Each stretch between two samples (within about a pixel of the old image) must lie in front of every
         # old surface about either end: a ray that pierces a surface between samples, on its way past an edge,

@@ -46,19 +46,17 @@ def implied_ms(samples: float, per: dict) -> dict:
     return {"memory_bound_ms": mem, "fp32_bound_ms": flop, "lower_bound_ms": max(mem, flop)}
 
 
-def eye_rays(field, side: int, dev, c2w) -> tuple:
-    k = Intrinsics(side / 2, side / 2, side / 2, side / 2, side, side)
-    o, d, _ = tile_rays(k, c2w.to(dev), Tile.full(k))
+def eye_rays(scene: Path, side: int, dev) -> tuple:
+    """Rays of a square side x side eye from the scene's first held-out view (its pose, its focal length
+    scaled: the view a photo of the set shows, not the open sky a start spot may face)."""
+    from ..nerf.data import load_views
+
+    views = load_views(scene, "test", None, 1)
+    k0 = views.cameras[0]
+    f = k0.fl_x * side / k0.w
+    k = Intrinsics(f, f, side / 2, side / 2, side, side)
+    o, d, _ = tile_rays(k, views.c2w[0].to(dev), Tile.full(k))
     return o, d
-
-
-def view_of(scene: Path) -> torch.Tensor:
-    from ..artifact import read_manifest
-    from ..daemon import scene_pose, start_view
-
-    field, *_ = checkpoint.load(scene / "model.pt")
-    c2w = scene_pose(start_view(scene, field), read_manifest(scene).scene_from_xr)
-    return torch.as_tensor(c2w, dtype=torch.float32)
 
 
 def timed(fn, dev, repeats: int) -> tuple[float, object]:
@@ -79,8 +77,7 @@ def timed(fn, dev, repeats: int) -> tuple[float, object]:
 def on_gpu(name: str, scene: Path, repeats: int) -> dict:
     dev = torch.device("cuda")
     field, grid, rcfg, _ = checkpoint.load(scene / "model.pt", device=dev)
-    c2w = view_of(scene)
-    o, d = eye_rays(field, EYE, dev, c2w)
+    o, d = eye_rays(scene, EYE, dev)
     o2, d2 = torch.cat([o, o]), torch.cat([d, d])  # both eyes in one launch
     bg = torch.zeros(1, 3, device=dev)
     row = {"scene": name}
@@ -121,8 +118,7 @@ def on_cpu(name: str, scene: Path, side: int) -> dict:
     """No GPU: samples per ray from this CPU's fused kernel, the arithmetic and the H100 time it implies, and the
     Triton kernels in the interpreter against the torch reference on a few hundred of the field's own rays."""
     field, grid, rcfg, _ = checkpoint.load(scene / "model.pt")
-    c2w = view_of(scene)
-    o, d = eye_rays(field, side, torch.device("cpu"), c2w)
+    o, d = eye_rays(scene, side, torch.device("cpu"))
     t0 = time.perf_counter()
     out = render_infer(field, grid, o, d, rcfg, torch.zeros(1, 3))
     cpu_ms = (time.perf_counter() - t0) * 1e3

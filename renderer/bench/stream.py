@@ -181,22 +181,47 @@ def encoding_sweep(sizes, presets, frames: int = 30) -> list[dict]:
 
 
 def plot(results: dict, path: Path) -> None:
+    """One panel per part that ran (a run with --parts draws only those)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (a, b, c) = plt.subplots(1, 3, figsize=(16, 4.5))
+    panels = [p for p, key in ((plot_synthetic, "synthetic"), (plot_overhead, "synthetic"), (plot_scene, "scene"),
+                               (plot_encoding, "encoding")) if results[key]]
+    fig, axes = plt.subplots(1, max(len(panels), 1), figsize=(5.5 * max(len(panels), 1), 4.5), squeeze=False)
+    for draw, ax in zip(panels, axes[0], strict=False):
+        draw(results, ax)
+    machine.save_figure(fig, results, path)
+
+
+def plot_synthetic(results: dict, a) -> None:
     syn = results["synthetic"]
     ns = [r["renderers"] for r in syn]
     a.plot(ns, [r["delivered_fps"] for r in syn], "o-", label="delivered")
     a.plot(ns, [r["target_fps"] for r in syn], "k:", label="N x one renderer")
     a.set(xlabel="renderers", ylabel="fps", xscale="log", yscale="log", title="synthetic renderers")
     a.legend()
+
+
+def plot_overhead(results: dict, b) -> None:
+    syn = results["synthetic"]
+    ns = [r["renderers"] for r in syn]
     b.plot(ns, [r["overhead_beyond_x264_ms_p99"] for r in syn], "o-", label="encoder beyond x264, p99")
     b.plot(ns, [r["x264_ms_p99"] for r in syn], "x--", label="x264, p99")
     b.set(xlabel="renderers", ylabel="ms", xscale="log", yscale="log", title="latency the encoder adds")
     b.legend()
+
+
+def plot_scene(results: dict, ax) -> None:
+    rows = results["scene"]
+    labels = [f"{r.get('variant', 'today')}\nN={r['renderers']}" for r in rows]
+    ax.bar(range(len(rows)), [r["delivered_fps"] for r in rows])
+    ax.set(xticks=range(len(rows)), ylabel="delivered fps", title="the trained room, 256x256 stereo")
+    ax.set_xticklabels(labels, fontsize=7)
+
+
+def plot_encoding(results: dict, c) -> None:
     for preset in sorted({r["preset"] for r in results["encoding"]}):
         rows = [r for r in results["encoding"] if r["preset"] == preset]
         c.plot([r["ms_p50"] for r in rows], [r["psnr"] for r in rows], "o-", label=preset)
@@ -205,7 +230,6 @@ def plot(results: dict, path: Path) -> None:
                        fontsize=6)
     c.set(xlabel="ms per frame", ylabel="PSNR (dB)", xscale="log", title="x264 presets")
     c.legend(fontsize=7)
-    machine.save_figure(fig, results, path)
 
 
 def main(argv=None) -> None:

@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from instantxr.renderer import foveation, reuse
 from instantxr.renderer.camera import Intrinsics, Tile, look_at, tile_rays
 from instantxr.renderer.foveation import Fovea
-from instantxr.renderer.planner import Planner
+from instantxr.renderer.planner import Payoff, Planner
 
 K = Intrinsics(60.0, 60.0, 40.0, 32.0, 80, 64)
 
@@ -136,6 +136,12 @@ def test_the_frustum_test_renders_what_a_translation_brings_in_from_outside_the_
 
 # -- the planner ------------------------------------------------------------------------------------------------
 
+def eager() -> Planner:
+    """A planner whose clock stands still: reprojecting costs nothing, so it always reprojects (what these tests
+    check is what it reuses, not whether reusing pays)."""
+    return Planner(reuse.ReuseConfig(), clock=lambda: 0.0)
+
+
 def box_renderer(boxes, k, c2w, calls):
     depth, rgb = cast(boxes, k, c2w)
     d, c = torch.from_numpy(depth).float().reshape(-1), torch.from_numpy(rgb).float().reshape(-1, 3)
@@ -149,7 +155,7 @@ def box_renderer(boxes, k, c2w, calls):
 
 def test_a_still_head_costs_only_the_rolling_refresh_and_every_pixel_is_refreshed():
     boxes = room_with_boxes(3)
-    planner, c2w, full = Planner(), pose(0, 1.6, 0, 0.2), Fovea(K.cx, K.cy, 0.0, 1.0)
+    planner, c2w, full = eager(), pose(0, 1.6, 0, 0.2), Fovea(K.cx, K.cy, 0.0, 1.0)
     seen = torch.zeros(K.h * K.w, dtype=torch.bool)
     first = planner.frame(0, K, Tile.full(K), c2w, full, box_renderer(boxes, K, c2w, []))
     assert first.rays == K.w * K.h
@@ -164,9 +170,39 @@ def test_a_still_head_costs_only_the_rolling_refresh_and_every_pixel_is_refreshe
     np.testing.assert_allclose(out.rgb.numpy(), rgb, atol=1 / 1024)  # kept in half precision: < 1/4 grey level
 
 
+@pytest.mark.parametrize("ms_per_ray, reprojects", [(1e-5, False), (1e-2, True)])
+def test_reuse_is_skipped_where_rendering_is_cheaper_than_reprojecting(ms_per_ray, reprojects, monkeypatch):
+    """An injected clock: reprojection costs 10 ms a frame, rendering ms_per_ray. A cheap scene renders every
+    ray but reprojects every PROBE-th frame, to measure again; a costly one reprojects every frame."""
+    boxes = room_with_boxes(7)
+    c2w = pose(0, 1.6, 0, 0.0)
+    now = [0.0]
+    warp = reuse.warp
+
+    def slow_warp(*a):
+        now[0] += 0.010
+        return warp(*a)
+
+    monkeypatch.setattr(reuse, "warp", slow_warp)
+    planner = Planner(reuse.ReuseConfig(), clock=lambda: now[0])
+    full = Fovea(0.0, 0.0, 0.0, 1.0)
+    render = box_renderer(boxes, K, c2w, [])
+
+    def costly(idx):
+        now[0] += ms_per_ray * idx.numel() / 1e3
+        return render(idx)
+
+    rays = [planner.frame(0, K, Tile.full(K), c2w, full, costly).rays for _ in range(2 * Payoff.PROBE + 2)]
+    full_frames = sum(r == K.w * K.h for r in rays[1:])
+    if reprojects:
+        assert full_frames == 0
+    else:
+        assert full_frames >= 2 * Payoff.PROBE - 3 and min(rays) < K.w * K.h / 4  # the probes still reproject
+
+
 def test_a_pose_jump_beyond_the_reuse_limit_renders_a_full_frame():
     boxes = room_with_boxes(4)
-    planner, full = Planner(), Fovea(K.cx, K.cy, 0.0, 1.0)
+    planner, full = eager(), Fovea(K.cx, K.cy, 0.0, 1.0)
     a, b = pose(0, 1.6, 0, 0.0), pose(0, 1.6, 0, np.radians(planner.cfg.max_turn_deg + 1))
     planner.frame(0, K, Tile.full(K), a, full, box_renderer(boxes, K, a, []))
     assert planner.frame(0, K, Tile.full(K), b, full, box_renderer(boxes, K, b, [])).rays == K.w * K.h
@@ -244,7 +280,7 @@ def test_reuse_never_shows_a_stale_asset_animated_or_moved(room_with_asset):
 
     k = Intrinsics(48.0, 48.0, 32.0, 24.0, 64, 48)
     c2w = look_at((0.0, 1.5, 1.2), (0.0, 0.9, 0.0))
-    backend = SceneBackend(room_with_asset)
+    backend = SceneBackend(room_with_asset, clock=lambda: 0.0)  # a still clock: reprojection always pays
     backend.load()
     prev_cover = None
     for i, t in enumerate((0.0, 0.4, 0.8, 1.2, 1.6)):
@@ -283,7 +319,7 @@ def test_reuse_in_the_trained_room_is_close_to_a_fresh_render(trained_scene):
     from instantxr.renderer.daemon import SceneBackend
 
     k = Intrinsics(48.0, 48.0, 32.0, 24.0, 64, 48)
-    backend = SceneBackend(trained_scene)
+    backend = SceneBackend(trained_scene, clock=lambda: 0.0)
     backend.load()
     a, b = look_at((0.0, 1.5, 1.2), (0.0, 0.9, 0.0)), look_at((0.02, 1.5, 1.19), (0.02, 0.9, 0.0))
     backend.render(request(k, a))
