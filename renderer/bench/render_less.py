@@ -112,12 +112,12 @@ def plot(results: dict, path: Path) -> None:
         a, b = axes[0][j], axes[1][j]
         for v in VARIANTS:
             s = run["summary"][v]
-            a.scatter(s["rays_per_frame"], s["psnr_mean"] if v != "full" else 60, label=v)
-            a.annotate(f"{s['ms_per_stereo_frame']:.0f} ms", (s["rays_per_frame"], s["psnr_mean"] if v != "full"
-                                                              else 60), fontsize=7)
+            y = s["psnr_p5"] if v != "full" else 60  # the 5th percentile: frames of open sky are exact
+            a.scatter(s["rays_per_frame"], y, label=v)
+            a.annotate(f"{s['ms_per_stereo_frame']:.0f} ms", (s["rays_per_frame"], y), fontsize=7)
             b.plot([r[v]["rays"] for r in run["frames"]], label=v, lw=0.8)
         a.axhline(35, color="grey", lw=0.5, ls=":")
-        a.set(xscale="log", xlabel="rays per frame (one eye)", ylabel="PSNR against the full render (dB; full: 60)",
+        a.set(xscale="log", xlabel="rays per frame (one eye)", ylabel="PSNR vs the full render, 5th pct (dB; full: 60)",
               title=f"{run['scene']} {run['side']}² at {run['hz']:g} Hz (labels: ms per stereo frame)")
         b.set(yscale="log", xlabel="frame", ylabel="rays rendered", title="rays per frame along the head path")
         a.legend(fontsize=7)

@@ -68,6 +68,14 @@ if triton is not None:
         return c.to(tl.int64), p - c
 
     @triton.jit
+    def _cells(x_ptr, offs, m, res):
+        """Each point's cell and fraction along x, y and z at a level's resolution."""
+        c0, f0 = _cell(tl.load(x_ptr + offs * 3, mask=m, other=0.0), res)
+        c1, f1 = _cell(tl.load(x_ptr + offs * 3 + 1, mask=m, other=0.0), res)
+        c2, f2 = _cell(tl.load(x_ptr + offs * 3 + 2, mask=m, other=0.0), res)
+        return c0, f0, c1, f1, c2, f2
+
+    @triton.jit
     def _hash_fwd(x_ptr, table_ptr, res_ptr, dense_ptr, out_ptr, n, table_size: tl.constexpr,
                   levels: tl.constexpr, F: tl.constexpr, BLOCK: tl.constexpr):
         pid, lvl = tl.program_id(0), tl.program_id(1)
@@ -75,9 +83,7 @@ if triton is not None:
         m = offs < n
         res = tl.load(res_ptr + lvl)
         dense = tl.load(dense_ptr + lvl) != 0
-        c0, f0 = _cell(tl.load(x_ptr + offs * 3, mask=m, other=0.0), res)
-        c1, f1 = _cell(tl.load(x_ptr + offs * 3 + 1, mask=m, other=0.0), res)
-        c2, f2 = _cell(tl.load(x_ptr + offs * 3 + 2, mask=m, other=0.0), res)
+        c0, f0, c1, f1, c2, f2 = _cells(x_ptr, offs, m, res)
         fs = tl.arange(0, F)
         acc = tl.zeros([BLOCK, F], dtype=tl.float32)
         for c in tl.static_range(8):
@@ -94,9 +100,7 @@ if triton is not None:
         m = offs < n
         res = tl.load(res_ptr + lvl)
         dense = tl.load(dense_ptr + lvl) != 0
-        c0, f0 = _cell(tl.load(x_ptr + offs * 3, mask=m, other=0.0), res)
-        c1, f1 = _cell(tl.load(x_ptr + offs * 3 + 1, mask=m, other=0.0), res)
-        c2, f2 = _cell(tl.load(x_ptr + offs * 3 + 2, mask=m, other=0.0), res)
+        c0, f0, c1, f1, c2, f2 = _cells(x_ptr, offs, m, res)
         fs = tl.arange(0, F)
         g = tl.load(g_ptr + offs[:, None] * (levels * F) + lvl * F + fs[None, :], mask=m[:, None], other=0.0)
         for c in tl.static_range(8):
