@@ -183,7 +183,9 @@ class HybridScene:
             out = render_infer(self.field, self.grid, o, d, self.rcfg, bg)
             rgb, depth, opacity, weight = out.rgb, out.depth * axis, out.opacity, torch.zeros(n, device=self.dev)
         else:
-            pick = (lambda a: a) if pixels is None else (lambda a: a[pixels])  # noqa: E731
+            def pick(a):
+                return a if pixels is None else a[pixels]
+
             cov = pick(torch.from_numpy(layer.alpha.reshape(-1) > 0).to(self.dev))
             a_rgb = pick(torch.from_numpy(layer.rgb.reshape(-1, 3)).to(self.dev))
             a_depth = pick(torch.from_numpy(layer.depth.reshape(-1)).to(self.dev))  # axis depth, inf uncovered

@@ -85,16 +85,17 @@ class Planner:
         rays, rows, cols = foveation.ray_mask(tile, fovea)
         if asset_mask is not None:
             rays = rays | asset_mask  # the assets are drawn at full resolution: so is what they are composited into
+        n_rays = int(rays.sum())
         old = self._previous(key, k, tile, c2w)
         ok = torch.zeros(h, w, dtype=torch.bool)
         warped = None
-        if old is not None and self.payoff.worth(h * w, int(rays.sum()), old.number + 1):
+        if old is not None and self.payoff.worth(h * w, n_rays, old.number + 1):
             t0 = self.clock()
             warped = reuse.warp(old, k, tile, c2w, self.cfg)
             ok = warped.ok & ~reuse.refresh_due(tile, old.number + 1, self.cfg)
             if asset_mask is not None:
                 ok &= ~asset_mask
-            self.payoff.warped((self.clock() - t0) * 1e3, h * w, float((rays & ok).sum()) / max(int(rays.sum()), 1))
+            self.payoff.warped((self.clock() - t0) * 1e3, h * w, float((rays & ok).sum()) / max(n_rays, 1))
         need = rays & ~ok
         idx = need.reshape(-1).nonzero()[:, 0]
         out = None

@@ -181,7 +181,7 @@ def discontinuous(depth: Tensor, tolerance: float) -> Tensor:
     difference along rows or columns is zero; more than the tolerance marks both sides of a jump (borders
     extrapolate linearly, so they are judged by their one inner neighbour). A NeRF's depth noise marks some
     pixels of smooth surfaces too: they are rendered again, never wrongly reused. (Marking only jumps past
-    twice the tolerance, which noise rarely makes, reused 1.7x the trained room's pixels but let a ray past a
+    twice the tolerance, which noise rarely makes, reused more of the trained room but let a ray past a
     silhouette's grazing face be reused 10% off its depth: the property test found it.)"""
     inv = torch.where(torch.isfinite(depth), 1 / depth.double().clamp(min=1e-12), 0.0)
     edge = torch.zeros(depth.shape, dtype=torch.bool)

@@ -81,4 +81,6 @@ def test_the_scheduler_asks_each_eye_at_the_sessions_stride_and_reuse_and_learns
         t += 0.1
         reqs = s.issue(t, [np.eye(4)] * 2)
     assert reqs and reqs[0][1].fovea[3] > LEVELS["low"][1]
-    assert Scheduler(SchedulerConfig(reuse=False), views).cfg.reuse is False
+    fresh = Scheduler(SchedulerConfig(reuse=False), views)
+    fresh.add_renderer("r")
+    assert [r.flags for _, r in fresh.issue(0.0, [np.eye(4)] * 2)] == [0, 0]  # --no-reuse reaches the renderers

@@ -94,21 +94,19 @@ def on_gpu(name: str, scene: Path, repeats: int) -> dict:
 
 
 def training_steps(scene: Path, steps: int) -> dict:
+    from contextlib import nullcontext
+
+    from ..nerf import kernels
     from ..nerf.train import TrainConfig, Trainer
 
     row = {}
     for path in ("triton", "torch"):
-        saved = triton_kernels.available  # the hash grid asks this module whether to use the kernels
-        if path == "torch":
-            triton_kernels.available = lambda x: False
-        try:
+        with kernels.disabled() if path == "torch" else nullcontext():  # disabled(): plain torch, no Triton
             t = Trainer(scene, TrainConfig(max_steps=steps, val_every=1e9, device="cuda"))
             t0 = time.perf_counter()
             t.run(on_progress=lambda s: None)
             torch.cuda.synchronize()
             row[path] = {"steps_per_s": steps / (time.perf_counter() - t0)}
-        finally:
-            triton_kernels.available = saved
         print(f"training {path} hash encoding: {row[path]['steps_per_s']:.1f} steps/s", flush=True)
     return row
 

@@ -136,19 +136,6 @@ async def session_run(n: int, args_for, eye: int, fps: float, seconds: float, st
             "stride_last": round(session.scheduler.resolution.stride, 3)}
 
 
-def trained_room(out: Path) -> Path:
-    from .nerf import prepare
-
-    scene = prepare("example", out / "scenes")
-    if not (scene / "model.pt").exists():
-        from ..nerf.train import TrainConfig, Trainer
-
-        t = Trainer(scene, TrainConfig(max_seconds=120, val_every=1e9))
-        t.run(on_progress=lambda s: None)
-        t.save()
-    return scene
-
-
 def encoding_sweep(sizes, presets, frames: int = 30) -> list[dict]:
     from ..example import render_views
 
@@ -274,9 +261,9 @@ def main(argv=None) -> None:
     if "scene" in parts:
         from ..daemon import start_view
         from ..nerf import checkpoint
-        from .reproject import head_path
+        from .reproject import head_path, trained_room
 
-        scene = trained_room(out)
+        scene = trained_room(out, 120.0)
         # bench-reproject's and bench-render-less's head path: walking and looking around, not a still head
         path = head_path(start_view(scene, checkpoint.load(scene / "model.pt")[0]), 2 * a.seconds + 10.0, 100.0)
         for variant in a.scene_variants.split(","):
