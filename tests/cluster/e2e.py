@@ -284,13 +284,15 @@ def check_stream(x: dict, work: Path) -> tuple[str, str]:
     if res["page_status"] != 200 or res["decoded"] < 10 or res["key_frames"] < 1:
         raise Failed(f"e2e: the session did not stream: {res}")
     frame = np.load(OUT / "client" / "frame.npy").astype(np.float32)
-    truth = (HybridScene(scene).render(k, c2w_scene)["rgb"].numpy() * 255).astype(np.float32)
+    hybrid = HybridScene(scene)
+    truth = (hybrid.render(k, c2w_scene)["rgb"].numpy() * 255).astype(np.float32)
     errs = [float(np.abs(half - truth).mean()) for half in (frame[:, : EYE[0]], frame[:, EYE[0]:])]
     times["stream mean error /255"] = [round(e, 2) for e in errs]
     print(f"e2e: streamed eyes vs the artifact rendered here: mean error {errs} of 255", file=sys.stderr)
     if max(errs) > 12:
         raise Failed(f"e2e: the stream does not show the scene (mean error {errs} of 255)")
-    times["start view"] = start_view(scene)
+    # the renderers choose with the trained field (the first camera a person fits under), as here
+    times["start view"] = start_view(scene, hybrid.field)
     return url, svc_name
 
 
