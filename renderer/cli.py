@@ -117,7 +117,7 @@ def cmd_train(a) -> None:
         print(f"resuming an interrupted run at step {trainer.step}", file=sys.stderr)
     print(f"training on {trainer.dev}: {len(trainer.train_views)} views at {trainer.train_views.size_text()}",
           file=sys.stderr)
-    res = _run_saving_on_signals(trainer, a.checkpoint_seconds)
+    res = _run_serving_progress(trainer, a)
     if res.stop_reason == "interrupted":
         raise SystemExit(f"instantxr train: interrupted at step {res.steps}; saved, and the same command resumes")
     trainer.save()
@@ -150,6 +150,16 @@ def _checkpoint_inputs(out: Path) -> str | None:
         return checkpoint.load(out / "model.pt", "cpu")[3].get("inputs_sha256")
     except ArtifactError:  # a torn or foreign file: simply not a run to resume
         return None
+
+
+def _run_serving_progress(trainer, a):
+    """Train; with --progress-port, serve how far it is (the operator reads it into the Scene's status)."""
+    if not a.progress_port:
+        return _run_saving_on_signals(trainer, a.checkpoint_seconds)
+    from .progress import ProgressServer
+
+    with ProgressServer(trainer.progress, a.progress_port, a.progress_host):
+        return _run_saving_on_signals(trainer, a.checkpoint_seconds)
 
 
 def _run_saving_on_signals(trainer, every: float):
@@ -502,6 +512,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--force", action="store_true", help="retrain even if inputs and config are unchanged")
     s.add_argument("--appearance", type=bounded(int, 0, 64), default=0, metavar="N",
                    help="learn an N-number appearance per photo (exposure, white balance); 0: off (default)")
+    s.add_argument("--progress-port", type=bounded(int, 1, 65535), default=None, metavar="PORT",
+                   help="serve GET /progress (step, validation PSNR, seconds left) as JSON on this port")
+    s.add_argument("--progress-host", default="0.0.0.0", help="address --progress-port listens on (default all)")
     s.add_argument("--report", help=REPORT_HELP)
     s.set_defaults(run=cmd_train)
 

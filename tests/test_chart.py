@@ -44,7 +44,7 @@ def test_lint_is_clean():
 
 
 def test_the_defaults_render_as_the_snapshot():
-    out = helm("template", "xr", str(CHART), "--namespace", "instantxr-system", "--include-crds").stdout
+    out = helm("template", "xr", str(CHART), "--namespace", "instantxr-system").stdout
     if os.environ.get("UPDATE_SNAPSHOTS"):
         SNAPSHOT.write_text(out)
     assert out == SNAPSHOT.read_text(), "the chart's output changed: check it, then UPDATE_SNAPSHOTS=1"
@@ -54,7 +54,16 @@ def test_the_defaults_render_as_the_snapshot():
                                          ("renderer.device=tpu", "/renderer/device"),
                                          ("workloadImages.pullPolicy=Sometimes", "pullPolicy"),
                                          ("metrics.port=70000", "/metrics/port"),
-                                         ("ingress.domain=Not_A.Domain", "/ingress/domain")])
+                                         ("ingress.domain=Not_A.Domain", "/ingress/domain"),
+                                         ("crds.instal=false", "'instal'"), ("jobs.nodeselector.a=b", "'nodeselector'"),
+                                         ("workloadPods.label.a=b", "'label'"),
+                                         ("workloadPods.securityContext.readOnlyRootFs=false", "'readOnlyRootFs'"),
+                                         ("podSecurityContext.runAsUsr=1", "'runAsUsr'"),
+                                         ("metrics.serviceMonitor.enable=true", "'enable'"),
+                                         ("metrics.serviceMonitor.interval=soon", "/metrics/serviceMonitor/interval"),
+                                         # the operator's own labels: its selectors find its pods by them
+                                         ("workloadPods.labels.app\\.kubernetes\\.io/name=x", "app.kubernetes.io/name"),
+                                         ("workloadPods.labels.instantxr\\.dev/session=x", "instantxr.dev/session")])
 def test_the_schema_refuses_mistyped_values(value, says):
     r = helm("template", "xr", str(CHART), "--set", value, check=False)
     assert r.returncode != 0 and says in r.stderr, r.stderr
@@ -71,10 +80,12 @@ def test_values_reach_the_operator_and_its_pods():
                   "encoder.resources.requests.cpu=2", "ingress.domain=xr.example.org",
                   "fetch.allowPrivateNetworks=true")
     cfg = operator_config(docs)
-    assert cfg["encoderResources"] == {"requests": {"cpu": 2, "memory": "256Mi"}, "limits": {"memory": "1Gi"}}
+    w = cfg["workloads"]
+    assert w["encoder"]["resources"] == {"requests": {"cpu": 2, "memory": "256Mi"}, "limits": {"memory": "1Gi"}}
     assert cfg["rendererImage"] == "instantxr/renderer:v9" and cfg["encoderImage"] == "instantxr/encoder:0.1.0"
     assert cfg["imagePullPolicy"] == "Never" and cfg["rendererDevice"] == "cuda"
-    assert cfg["rendererResources"]["limits"]["nvidia.com/gpu"] == 2 and cfg["nodeSelector"] == {"gpu": "a100"}
+    assert w["renderer"]["resources"]["limits"]["nvidia.com/gpu"] == 2
+    assert all(w[k]["nodeSelector"] == {"gpu": "a100"} for k in w), "encoders and Jobs go where renderers do by default"
     assert cfg["storageClassName"] == "fast" and cfg["ingressClassName"] == "nginx" and cfg["networkPolicies"]
     assert cfg["ingressDomain"] == "xr.example.org" and cfg["fetchAllowPrivateNetworks"] is True
     assert operator_config(render())["fetchAllowPrivateNetworks"] is False, "private addresses are opt-in"
@@ -91,15 +102,99 @@ def test_the_rendered_configuration_is_what_the_operator_reads(tmp_path):
         pytest.skip(f"{OPERATOR} not built (make deps)")
     cfg = tmp_path / "config.yaml"
     cfg.write_text(find(render("renderer.tolerations[0].key=gpu", "renderer.tolerations[0].operator=Exists",
-                               "fetch.allowPrivateNetworks=true"), "ConfigMap")["data"]["config.yaml"])
+                               "fetch.allowPrivateNetworks=true", *WORKLOAD_PODS), "ConfigMap")["data"]["config.yaml"])
     r = subprocess.run([str(OPERATOR), "--config", str(cfg), "--check-config"], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     seen = yaml.safe_load(r.stdout)
-    assert seen["tolerations"] == [{"key": "gpu", "operator": "Exists"}] and seen["networkPolicies"] is True
+    w = seen["workloads"]
+    assert w["renderer"]["tolerations"] == [{"key": "gpu", "operator": "Exists"}] and seen["networkPolicies"] is True
+    assert w["jobs"]["tolerations"] == w["renderer"]["tolerations"] and w["encoder"]["nodeSelector"] == {"pool": "cpu"}
+    assert w["jobs"]["resources"] == {"limits": {"memory": "2Gi"}}
     assert seen["fetchAllowPrivateNetworks"] is True, "the operator reads the chart's fetch switch"
+    assert seen["imagePullSecrets"] == [{"name": "regcred"}] and seen["podLabels"] == {"team": "xr"}
+    assert seen["podSecurityContext"] == {"runAsUser": 4242} and seen["securityContext"] == {"privileged": False}
     cfg.write_text("rendererImage: x\nrendererImagee: y\n")
     r = subprocess.run([str(OPERATOR), "--config", str(cfg), "--check-config"], capture_output=True, text=True)
     assert r.returncode == 2 and "rendererImagee" in r.stderr, "a mistyped key in the config file is refused"
+
+
+WORKLOAD_PODS = ("workloadPods.imagePullSecrets[0].name=regcred", "workloadPods.annotations.team/owner=xr",
+                 "workloadPods.labels.team=xr", "workloadPods.podSecurityContext.runAsUser=4242",
+                 "workloadPods.securityContext.privileged=false", "encoder.nodeSelector.pool=cpu",
+                 "jobs.resources.limits.memory=2Gi")
+
+
+def test_what_every_workload_pod_gets_reaches_the_operator():
+    cfg = operator_config(render(*WORKLOAD_PODS))
+    assert cfg["imagePullSecrets"] == [{"name": "regcred"}] and cfg["podAnnotations"] == {"team/owner": "xr"}
+    assert cfg["podLabels"] == {"team": "xr"}
+    assert cfg["podSecurityContext"] == {"runAsUser": 4242} and cfg["securityContext"] == {"privileged": False}
+    w = cfg["workloads"]
+    assert w["encoder"]["nodeSelector"] == {"pool": "cpu"} and w["renderer"]["nodeSelector"] == {}
+    assert w["jobs"]["resources"] == {"limits": {"memory": "2Gi"}}
+    cfg = operator_config(render())
+    assert "podSecurityContext" not in cfg and "securityContext" not in cfg, "none given: the operator's defaults"
+
+
+def test_the_operators_own_pod_takes_its_values():
+    docs = render("podAnnotations.a=b", "podLabels.team=xr", "podLabels.app\\.kubernetes\\.io/component=mine",
+                  "podSecurityContext.runAsUser=1234", "securityContext.readOnlyRootFilesystem=false",
+                  "imagePullSecrets[0].name=regcred")
+    dep = find(docs, "Deployment")
+    pod = dep["spec"]["template"]
+    assert pod["metadata"]["annotations"]["a"] == "b" and "checksum/config" in pod["metadata"]["annotations"]
+    assert pod["metadata"]["labels"]["team"] == "xr"
+    assert pod["metadata"]["labels"]["app.kubernetes.io/component"] == "operator", "its selector's labels win"
+    assert dep["spec"]["selector"]["matchLabels"].items() <= pod["metadata"]["labels"].items()
+    assert pod["spec"]["securityContext"]["runAsUser"] == 1234 and pod["spec"]["securityContext"]["runAsNonRoot"]
+    c = pod["spec"]["containers"][0]
+    assert c["securityContext"]["readOnlyRootFilesystem"] is False and c["securityContext"]["capabilities"]
+    assert pod["spec"]["imagePullSecrets"] == [{"name": "regcred"}]
+
+
+def test_the_crds_are_templates_helm_upgrades_and_uninstall_keeps():
+    docs = render()
+    crds = {d["metadata"]["name"]: d for d in docs if d["kind"] == "CustomResourceDefinition"}
+    files = {yaml.safe_load(f.read_text())["metadata"]["name"]: yaml.safe_load(f.read_text())
+             for f in sorted((CHART / "files" / "crds").glob("*.yaml"))}
+    assert set(crds) == set(files) == {"scenes.instantxr.dev", "xrsessions.instantxr.dev"}
+    for name, crd in crds.items():
+        assert crd["spec"] == files[name]["spec"], f"{name}: rendered as generated"
+        assert crd["metadata"]["annotations"]["helm.sh/resource-policy"] == "keep"
+        assert crd["metadata"]["annotations"]["controller-gen.kubebuilder.io/version"]
+        assert crd["metadata"]["labels"]["app.kubernetes.io/managed-by"] == "Helm"
+    assert not (CHART / "crds").exists(), "Helm installs a crds/ folder once and never upgrades it"
+    assert not [d for d in render("crds.install=false") if d["kind"] == "CustomResourceDefinition"]
+    kept = [d for d in render("crds.keep=false") if d["kind"] == "CustomResourceDefinition"]
+    assert len(kept) == 2 and not any("helm.sh/resource-policy" in d["metadata"]["annotations"] for d in kept)
+
+
+def test_the_service_monitor_renders_only_when_asked():
+    assert find(render(), "ServiceMonitor") is None
+    sm = find(render("metrics.serviceMonitor.enabled=true", "metrics.serviceMonitor.interval=15s",
+                     "metrics.serviceMonitor.labels.release=prometheus", "metrics.port=9090"), "ServiceMonitor")
+    assert sm["apiVersion"] == "monitoring.coreos.com/v1" and sm["metadata"]["labels"]["release"] == "prometheus"
+    assert sm["spec"]["endpoints"] == [{"port": "metrics", "path": "/metrics", "interval": "15s"}]
+    service = find(render("metrics.port=9090"), "Service")
+    assert sm["spec"]["selector"]["matchLabels"].items() <= service["metadata"]["labels"].items()
+    assert sm["spec"]["namespaceSelector"] == {"matchNames": ["instantxr-system"]}
+    r = helm("template", "xr", str(CHART), "--set", "metrics.serviceMonitor.enabled=true", "--set",
+             "metrics.enabled=false", check=False)
+    assert r.returncode != 0 and "needs metrics.enabled" in r.stderr
+
+
+def test_push_tags_and_pushes_the_three_images():
+    """`make images push REGISTRY=...`, printed (make -n), never run: no test reaches a registry."""
+    r = subprocess.run(["make", "-n", "push", "REGISTRY=registry.example.com:5000/team", "TAG=0.1.0"], cwd=ROOT,
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    to = "registry.example.com:5000/team/instantxr/$name:0.1.0"
+    assert "TAG=0.1.0 images/build.sh operator encoder renderer" in r.stdout, "the images are built first"
+    assert "for name in operator encoder renderer" in r.stdout
+    assert f"buildah tag docker.io/instantxr/$name:0.1.0 {to}" in r.stdout
+    assert f"buildah push {to} docker://{to}" in r.stdout
+    r = subprocess.run(["make", "-n", "push"], cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode != 0 and "give the registry" in r.stderr
 
 
 def test_switches_leave_their_objects_out():

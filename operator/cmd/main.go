@@ -5,6 +5,7 @@ import (
 	"flag"
 	"fmt"
 	"os"
+	"strings"
 
 	"k8s.io/apimachinery/pkg/runtime"
 	utilruntime "k8s.io/apimachinery/pkg/util/runtime"
@@ -40,12 +41,18 @@ func main() {
 		if err == nil {
 			err = yaml.UnmarshalStrict(b, &cfg)
 		}
+		if err == nil {
+			err = cfg.Validate()
+		}
 		if err != nil {
 			log.Error(err, "reading the configuration", "path", configPath)
 			os.Exit(2)
 		}
 	}
 	cfg = cfg.Defaults()
+	if cfg.OperatorNamespace == "" {
+		cfg.OperatorNamespace = podNamespace()
+	}
 	if checkConfig {
 		b, _ := yaml.Marshal(cfg)
 		fmt.Print(string(b))
@@ -69,7 +76,7 @@ func main() {
 	}
 	rec := mgr.GetEventRecorder("instantxr-operator")
 	if err := (&controller.SceneReconciler{Client: mgr.GetClient(), Scheme: scheme, Recorder: rec,
-		Config: cfg}).SetupWithManager(mgr); err != nil {
+		Config: cfg, Progress: controller.HTTPProgress{}}).SetupWithManager(mgr); err != nil {
 		log.Error(err, "scene controller")
 		os.Exit(1)
 	}
@@ -85,4 +92,16 @@ func main() {
 		log.Error(err, "manager stopped")
 		os.Exit(1)
 	}
+}
+
+// podNamespace is the namespace the operator's pod runs in ("" outside a cluster).
+func podNamespace() string {
+	if ns := os.Getenv("POD_NAMESPACE"); ns != "" {
+		return ns
+	}
+	b, err := os.ReadFile("/var/run/secrets/kubernetes.io/serviceaccount/namespace")
+	if err != nil {
+		return ""
+	}
+	return strings.TrimSpace(string(b))
 }

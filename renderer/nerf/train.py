@@ -273,14 +273,26 @@ class Trainer:
             self.curve.append({"step": self.step, "seconds": round(self.train_seconds, 3), "val_psnr": val_psnr})
         return TrainResult(self.step, self.train_seconds, val_psnr, stop, self.curve, spr_sum / max(n, 1))
 
-    def _progress_line(self, s: dict, val_psnr: float) -> str:
+    def seconds_left(self) -> float:
+        """Until the first budget (steps or time) runs out, at the pace so far."""
         cfg = self.cfg
         left = [(cfg.max_steps - self.step) * self.train_seconds / max(self.step, 1)]
         if math.isfinite(cfg.max_seconds):
             left.append(cfg.max_seconds - self.train_seconds)
+        return max(min(left), 0.0)
+
+    def progress(self) -> dict:
+        """How far the run is (read from another thread: plain numbers, each read whole)."""
+        curve = self.curve[-1:]
+        psnr = curve[0]["val_psnr"] if curve else float("nan")
+        return {"step": self.step, "steps": self.cfg.max_steps, "val_psnr": psnr if math.isfinite(psnr) else None,
+                "seconds": round(self.train_seconds, 1), "seconds_left": round(self.seconds_left(), 1)}
+
+    def _progress_line(self, s: dict, val_psnr: float) -> str:
+        cfg = self.cfg
         return (f"step {self.step:6d}/{cfg.max_steps}  loss {s['loss']:.5f}  psnr {s['psnr']:5.2f}"
                 f"  val {val_psnr:5.2f}  rays {s['rays']:5d}  samples/ray {s['spr']:6.1f}"
-                f"  {self.train_seconds:6.1f}s  left {max(min(left), 0):6.1f}s")
+                f"  {self.train_seconds:6.1f}s  left {self.seconds_left():6.1f}s")
 
     def save(self) -> None:
         look = {"appearance": {k: v.cpu() for k, v in self.look.state_dict().items()}} if self.look else {}

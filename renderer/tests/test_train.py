@@ -265,6 +265,43 @@ def test_training_saves_on_sigterm_and_the_same_command_resumes(example_scene, t
     assert json.loads((scene / "metrics.json").read_text())["steps"] == 400
 
 
+def test_training_serves_its_progress_while_it_runs(example_scene, tmp_path):
+    """The operator reads a train pod's GET /progress into the Scene's status: step, budget, validation PSNR
+    (null before the first), seconds in and left; other paths are 404, and it is gone when training ends."""
+    import socket
+    import urllib.error
+    import urllib.request
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    cmd = [sys.executable, "-m", "instantxr.renderer.cli", "train", str(example_scene), str(tmp_path / "out"),
+           "--steps", "400", "--max-side", "64", "--progress-port", str(port), "--progress-host", "127.0.0.1"]
+    pr = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        for line in pr.stderr:  # the first progress line: it is training, so it serves
+            if line.startswith("step"):
+                break
+        seen = []
+        while len(seen) < 2 and pr.poll() is None:
+            got = json.loads(urllib.request.urlopen(f"http://127.0.0.1:{port}/progress", timeout=5).read())
+            if not seen or got["step"] > seen[-1]["step"]:
+                seen.append(got)
+        assert len(seen) == 2, "training ended before its progress moved"
+        for p in seen:
+            assert set(p) == {"step", "steps", "val_psnr", "seconds", "seconds_left"} and p["steps"] == 400
+            assert 0 < p["step"] <= 400 and p["seconds"] >= 0 and 0 <= p["seconds_left"] < 1e4
+            assert p["val_psnr"] is None or 0 < p["val_psnr"] < 100
+        with pytest.raises(urllib.error.HTTPError, match="404"):
+            urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=5)
+        _, err = pr.communicate(timeout=600)
+        assert pr.returncode == 0, err
+    finally:
+        pr.kill()
+    with pytest.raises(OSError):
+        urllib.request.urlopen(f"http://127.0.0.1:{port}/progress", timeout=2)
+
+
 def test_an_unbounded_scene_learns_what_lies_past_its_box(example_scene, tmp_path):
     """The room with its box shrunk to the middle third: its walls, floor and furniture stand past the box, as a
     real capture's room or street does. Bounded, nothing past the box exists; contracted, it is learned. Same

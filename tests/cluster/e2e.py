@@ -81,16 +81,20 @@ def events(ns: str = NS) -> str:
 
 
 # -- the photo set --------------------------------------------------------------------------------------
-def photo_archive(work: Path) -> tuple[Path, str]:
-    """The example room's photos and its cube model, without their poses: the Scene runs COLMAP."""
+def photo_archive(work: Path, posed: bool = False) -> tuple[Path, str]:
+    """The example room's photos and its cube model, without their poses (the Scene runs COLMAP), or with
+    them (posed.tar.gz: no reconstruct stage)."""
     photos = work / "photos"
-    subprocess.run([sys.executable, "-m", "instantxr.renderer.cli", "example", str(photos)], check=True,
-                   capture_output=True)
-    tgz = work / "site" / "room.tar.gz"
-    tgz.parent.mkdir()
+    if not photos.exists():
+        subprocess.run([sys.executable, "-m", "instantxr.renderer.cli", "example", str(photos)], check=True,
+                       capture_output=True)
+    tgz = work / "site" / ("posed.tar.gz" if posed else "room.tar.gz")
+    tgz.parent.mkdir(exist_ok=True)
     with tarfile.open(tgz, "w:gz") as t:
         t.add(photos / "images", "images")
         t.add(photos / "assets", "assets")
+        if posed:
+            t.add(photos / "transforms.json", "transforms.json")
     return tgz, hashlib.sha256(tgz.read_bytes()).hexdigest()
 
 
@@ -104,6 +108,17 @@ spec:
     source: photos/assets/cube.glb
     transform: {{translation: [0.05, 0.74, 0.05], rotation: [0, 0.2588, 0, 0.9659], scale: 0.5}}
   training: {{steps: {train}}}
+  storage: {{size: 1Gi}}
+"""
+
+# A Scene whose training asks for a GPU this node does not have: its train pod is never scheduled.
+GPU_SCENE = """apiVersion: instantxr.dev/v1alpha1
+kind: Scene
+metadata: {{name: gpu, namespace: {ns}}}
+spec:
+  photos: {{url: "http://{ip}:{port}/posed.tar.gz", sha256: {sha}, hasPoses: true}}
+  training: {{steps: 100}}
+  resources: {{limits: {{nvidia.com/gpu: 1}}}}
   storage: {{size: 1Gi}}
 """
 
@@ -121,10 +136,15 @@ spec:
 def wait_scene_ready(timeout: float) -> dict:
     """The Scene once Ready; each phase's first sight goes into times["scene phases"]."""
     t0, phases = time.monotonic(), times.setdefault("scene phases", {})
+    seen = times.setdefault("training progress", [])
 
     def ready():
         s = get("scene", "room")
         phase = (s or {}).get("status", {}).get("phase")
+        p = (s or {}).get("status", {}).get("progress")
+        if p and (not seen or seen[-1]["step"] != p["step"]):
+            seen.append({k: p.get(k) for k in ("step", "steps", "psnr", "secondsLeft")})
+            print(f"e2e:   training progress {seen[-1]}", file=sys.stderr, flush=True)
         if phase == "Failed":
             raise Failed(f"e2e: the Scene failed: {json.dumps(s['status'], indent=1)}\n{events()}")
         if phase and phase not in phases:
@@ -139,6 +159,24 @@ def session_ready() -> dict | None:
     x = get("xrsession", "walk") or {}
     st = x.get("status", {})
     return x if st.get("phase") == "Ready" and st.get("readyRenderers") == 2 else None
+
+
+def check_unschedulable() -> None:
+    """The GPU Scene's train pod cannot be scheduled: the Scene says so (phase and condition, the scheduler's
+    own message), instead of "Training"."""
+    def stuck():
+        s = get("scene", "gpu") or {}
+        return s if s.get("status", {}).get("phase") == "Pending: Unschedulable" else None
+
+    s = wait_for("the GPU Scene Pending: Unschedulable", stuck, 180, 1, events)
+    c = next(c for c in s["status"]["conditions"] if c["type"] == "Trained")
+    if c["reason"] != "Unschedulable" or "nvidia.com/gpu" not in c["message"]:
+        raise Failed(f"e2e: the unschedulable train pod's condition: {c}")
+    pod = json.loads(kubectl("-n", NS, "get", "pods", "-o", "json",
+                             "-l", "instantxr.dev/scene=gpu,app.kubernetes.io/component=scene-train"))["items"]
+    print(f"e2e: GPU Scene: {s['status']['phase']}: {c['message']}", file=sys.stderr)
+    times["unschedulable"] = {"message": c["message"], "pods": [p["metadata"]["name"] for p in pod]}
+    kubectl("-n", NS, "delete", "scene", "gpu", "--wait=true")
 
 
 def job_times() -> dict[str, float]:
@@ -200,6 +238,7 @@ def main() -> None:
                 raise Failed(f"e2e: helm install failed: {r.stderr}\n{events(SYSTEM)}")
         with stage("photos"):
             tgz, sha = photo_archive(work)
+            _, posed_sha = photo_archive(work, posed=True)
             server = subprocess.Popen(in_ns(sys.executable, "-m", "http.server", "-b", NODE_IP, str(PHOTO_PORT),
                                             "-d", str(tgz.parent)), stdout=subprocess.DEVNULL,
                                       stderr=subprocess.DEVNULL)
@@ -207,7 +246,12 @@ def main() -> None:
             kubectl("create", "namespace", NS)
             kubectl("apply", "-f", "-", input=SCENE.format(ns=NS, ip=NODE_IP, port=PHOTO_PORT, sha=sha,
                                                          train=TRAIN_STEPS))
+            kubectl("apply", "-f", "-", input=GPU_SCENE.format(ns=NS, ip=NODE_IP, port=PHOTO_PORT, sha=posed_sha))
             s = wait_scene_ready(900)
+        if len(times["training progress"]) < 2:
+            raise Failed(f"e2e: the Scene's status showed no live training progress: {times['training progress']}")
+        with stage("unschedulable"):
+            check_unschedulable()
         times["scene jobs"] = job_times()
         m = s["status"].get("metrics", {})
         print(f"e2e: Scene Ready: {json.dumps(m)}", file=sys.stderr)
@@ -260,7 +304,11 @@ def check_stream(x: dict, work: Path) -> tuple[str, str]:
 
     secret = get("secret", x["status"]["tokenSecret"])
     url = base64.b64decode(secret["data"]["url"]).decode()
-    svc_name = url.split("//")[1].split(".")[0]
+    svc_name = x["metadata"]["name"] + "-encoder"
+    reach = next(c for c in x["status"]["conditions"] if c["type"] == "Reachable")
+    if x["status"]["url"] != "http://localhost:8080/" or not url.startswith(x["status"]["url"]) or \
+            f"kubectl -n {NS} port-forward svc/{svc_name} 8080:8080" not in reach["message"]:
+        raise Failed(f"e2e: the session does not say how to reach it: url {x['status']['url']}, {reach}")
     ip = get("service", svc_name)["spec"]["clusterIP"]
     url = url.replace(url.split("//")[1].split("/")[0], f"{ip}:8080")
 
@@ -365,7 +413,7 @@ def delete_everything() -> None:
     wait_for("the Scene's Jobs and volume claim gone", lambda: not kubectl(
         "-n", NS, "get", "jobs,pods,pvc", "-o", "name"), 120)
     helm("uninstall", RELEASE, "-n", SYSTEM, "--wait", "--timeout", "2m")
-    # helm leaves CRDs installed from crds/ (so a reinstall keeps everyone's Scenes); a full removal deletes them
+    # helm leaves the CRDs (the chart's crds.keep: a reinstall keeps everyone's Scenes); a full removal deletes them
     for crd in kubectl("get", "crd", "-o", "name").split():
         if crd.endswith(".instantxr.dev"):
             kubectl("delete", crd, "--wait=true")

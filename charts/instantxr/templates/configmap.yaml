@@ -12,14 +12,46 @@ data:
     encoderImage: {{ include "instantxr.image" (dict "image" .Values.workloadImages.encoder "root" .) | quote }}
     imagePullPolicy: {{ .Values.workloadImages.pullPolicy }}
     rendererDevice: {{ .Values.renderer.device }}
-    encoderResources:
-      {{- toYaml .Values.encoder.resources | nindent 6 }}
-    rendererResources:
-      {{- toYaml .Values.renderer.resources | nindent 6 }}
-    nodeSelector:
-      {{- toYaml .Values.renderer.nodeSelector | nindent 6 }}
-    tolerations:
-      {{- toYaml .Values.renderer.tolerations | nindent 6 }}
+    # Each kind of pod in full: encoders and Jobs place as renderers do unless they say otherwise.
+    workloads:
+      encoder:
+        resources:
+          {{- toYaml .Values.encoder.resources | nindent 10 }}
+        nodeSelector:
+          {{- toYaml (.Values.encoder.nodeSelector | default .Values.renderer.nodeSelector) | nindent 10 }}
+        tolerations:
+          {{- toYaml (.Values.encoder.tolerations | default .Values.renderer.tolerations) | nindent 10 }}
+      renderer:
+        resources:
+          {{- toYaml .Values.renderer.resources | nindent 10 }}
+        nodeSelector:
+          {{- toYaml .Values.renderer.nodeSelector | nindent 10 }}
+        tolerations:
+          {{- toYaml .Values.renderer.tolerations | nindent 10 }}
+      jobs:
+        resources:
+          {{- toYaml .Values.jobs.resources | nindent 10 }}
+        nodeSelector:
+          {{- toYaml (.Values.jobs.nodeSelector | default .Values.renderer.nodeSelector) | nindent 10 }}
+        tolerations:
+          {{- toYaml (.Values.jobs.tolerations | default .Values.renderer.tolerations) | nindent 10 }}
+    {{- with .Values.workloadPods }}
+    imagePullSecrets:
+      {{- toYaml .imagePullSecrets | nindent 6 }}
+    podAnnotations:
+      {{- toYaml .annotations | nindent 6 }}
+    podLabels:
+      {{- toYaml .labels | nindent 6 }}
+    {{- /* only when given: the operator keeps its restrictive defaults otherwise */}}
+    {{- with .podSecurityContext }}
+    podSecurityContext:
+      {{- toYaml . | nindent 6 }}
+    {{- end }}
+    {{- with .securityContext }}
+    securityContext:
+      {{- toYaml . | nindent 6 }}
+    {{- end }}
+    {{- end }}
     ingressClassName: {{ .Values.ingress.className | quote }}
     ingressDomain: {{ .Values.ingress.domain | quote }}
     storageClassName: {{ .Values.storageClassName | quote }}

@@ -14,20 +14,29 @@ spec:
     metadata:
       labels:
         {{- include "instantxr.labels" . | nindent 8 }}
+        {{- /* podLabels never replace the chart's own (the Deployment's selector is among them) */}}
+        {{- $own := include "instantxr.labels" . | fromYaml }}
+        {{- range $k, $v := .Values.podLabels }}
+        {{- if not (hasKey $own $k) }}
+        {{ $k }}: {{ $v | quote }}
+        {{- end }}
+        {{- end }}
       annotations:
         # a values change restarts the operator with its new configuration
         checksum/config: {{ include (print $.Template.BasePath "/configmap.yaml") . | sha256sum }}
+        {{- with omit .Values.podAnnotations "checksum/config" }}
+        {{- toYaml . | nindent 8 }}
+        {{- end }}
     spec:
       serviceAccountName: {{ include "instantxr.operator" . }}
       {{- with .Values.imagePullSecrets }}
       imagePullSecrets:
         {{- toYaml . | nindent 8 }}
       {{- end }}
+      {{- with .Values.podSecurityContext }}
       securityContext:
-        runAsNonRoot: true
-        runAsUser: 65532
-        runAsGroup: 65532
-        seccompProfile: {type: RuntimeDefault}
+        {{- toYaml . | nindent 8 }}
+      {{- end }}
       containers:
         - name: operator
           image: {{ include "instantxr.image" (dict "image" .Values.image "root" .) | quote }}
@@ -50,10 +59,10 @@ spec:
             periodSeconds: 10
           resources:
             {{- toYaml .Values.resources | nindent 12 }}
+          {{- with .Values.securityContext }}
           securityContext:
-            allowPrivilegeEscalation: false
-            readOnlyRootFilesystem: true
-            capabilities: {drop: [ALL]}
+            {{- toYaml . | nindent 12 }}
+          {{- end }}
           volumeMounts:
             - {name: config, mountPath: /etc/instantxr, readOnly: true}
       volumes:

@@ -21,7 +21,7 @@ type PhotoSource struct {
 	// +optional
 	SHA256 string `json:"sha256,omitempty"`
 
-	// PVC holding the photo folder already.
+	// PVC holding the photo folder already (a folder of images, optionally with transforms.json).
 	// +optional
 	PVC *PVCPath `json:"pvc,omitempty"`
 
@@ -32,9 +32,10 @@ type PhotoSource struct {
 
 // PVCPath is a folder on a PersistentVolumeClaim in the Scene's namespace.
 type PVCPath struct {
+	// ClaimName is the PersistentVolumeClaim, in the Scene's namespace; it is mounted read-only.
 	// +kubebuilder:validation:MinLength=1
 	ClaimName string `json:"claimName"`
-	// Path inside the volume.
+	// Path of the folder inside the volume; empty: the volume's root.
 	// +kubebuilder:validation:Pattern=`^[^.][^\s]*$`
 	// +kubebuilder:validation:XValidation:rule="!self.contains('..')",message="path must stay inside the volume"
 	// +optional
@@ -51,21 +52,24 @@ type Asset struct {
 	// +kubebuilder:validation:MinLength=1
 	// +kubebuilder:validation:MaxLength=2048
 	Source string `json:"source"`
+	// Transform places the model in the scene; empty: at the XR origin, unrotated, at its own size.
 	// +optional
 	Transform Transform `json:"transform,omitempty"`
 }
 
 // Transform places an asset in XR "local-floor" metres.
 type Transform struct {
+	// Translation x, y, z in metres (y up, the floor at y = 0); default 0, 0, 0.
 	// +kubebuilder:validation:MinItems=3
 	// +kubebuilder:validation:MaxItems=3
 	// +optional
 	Translation []float64 `json:"translation,omitempty"`
-	// Rotation quaternion x, y, z, w.
+	// Rotation quaternion x, y, z, w (normalised when applied); default 0, 0, 0, 1.
 	// +kubebuilder:validation:MinItems=4
 	// +kubebuilder:validation:MaxItems=4
 	// +optional
 	Rotation []float64 `json:"rotation,omitempty"`
+	// Scale multiplies the model's own size (glTF metres); default 1.
 	// +kubebuilder:validation:ExclusiveMinimum=true
 	// +kubebuilder:validation:Minimum=0
 	// +optional
@@ -105,29 +109,40 @@ type Alignment struct {
 // TrainingBudget bounds training; it stops at whichever limit comes first.
 // +kubebuilder:validation:XValidation:rule="has(self.steps) || has(self.duration) || has(self.targetPSNR)",message="give at least one of steps, duration or targetPSNR"
 type TrainingBudget struct {
+	// Steps is the most optimiser steps to take (each a batch of rays).
 	// +kubebuilder:validation:Minimum=1
 	// +kubebuilder:validation:Maximum=10000000
 	// +optional
 	Steps *int64 `json:"steps,omitempty"`
-	// Wall-clock budget, e.g. "10m".
+	// Duration is the wall-clock budget of the optimisation, e.g. "10m" (loading and saving not counted).
 	// +kubebuilder:validation:XValidation:rule="duration(self) > duration('0s')",message="duration must be positive"
 	// +optional
 	Duration *metav1.Duration `json:"duration,omitempty"`
-	// Stop once held-out PSNR reaches this (dB).
+	// TargetPSNR stops training once the held-out photos' PSNR reaches this, in dB.
 	// +kubebuilder:validation:Minimum=1
 	// +kubebuilder:validation:Maximum=80
 	// +optional
 	TargetPSNR *float64 `json:"targetPSNR,omitempty"`
+	// Deadline bounds the train stage's Job (its activeDeadlineSeconds), loading and saving included: past it
+	// the pod is stopped and the Scene fails with DeadlineExceeded. Default: duration plus 30 minutes, else
+	// 24 hours. Changing it does not retrain a trained scene.
+	// +kubebuilder:validation:XValidation:rule="duration(self) >= duration('1m')",message="deadline must be at least 1m"
+	// +optional
+	Deadline *metav1.Duration `json:"deadline,omitempty"`
 }
 
 // StorageSpec is the volume the scene's artifacts (photos, poses, weights) live on.
 type StorageSpec struct {
+	// Size of the volume (photos, poses, weights, assets); default 10Gi.
 	// +kubebuilder:default="10Gi"
 	// +optional
 	Size resource.Quantity `json:"size,omitempty"`
+	// StorageClassName of the volume; empty: the operator's (the chart's storageClassName), else the
+	// cluster's default.
 	// +optional
 	StorageClassName *string `json:"storageClassName,omitempty"`
-	// ReadWriteOnce keeps renderers on one node; ReadWriteMany lets them spread.
+	// AccessMode of the volume: ReadWriteOnce (default) keeps renderers on one node; ReadWriteMany lets them
+	// spread.
 	// +kubebuilder:validation:Enum=ReadWriteOnce;ReadWriteMany;ReadWriteOncePod
 	// +kubebuilder:default=ReadWriteOnce
 	// +optional
@@ -136,20 +151,25 @@ type StorageSpec struct {
 
 // SceneSpec is what to build.
 type SceneSpec struct {
+	// Photos of the place: an archive URL or a folder on a volume.
 	Photos PhotoSource `json:"photos"`
+	// Assets are the glTF models standing in the scene, at most 64, each with a unique name.
 	// +kubebuilder:validation:MaxItems=64
 	// +listType=map
 	// +listMapKey=name
 	// +optional
 	Assets []Asset `json:"assets,omitempty"`
+	// Alignment corrects the scene's scale, origin and heading in the headset's world.
 	// +optional
 	Alignment *Alignment `json:"alignment,omitempty"`
+	// Training bounds the NeRF's training; default 10 minutes.
 	// +kubebuilder:default={duration:"10m"}
 	// +optional
 	Training TrainingBudget `json:"training,omitempty"`
-	// Resources of the reconstruct and train containers; GPUs as nvidia.com/gpu limits.
+	// Resources of the reconstruct and train containers (GPUs as nvidia.com/gpu limits); empty: none requested.
 	// +optional
 	Resources corev1.ResourceRequirements `json:"resources,omitempty"`
+	// Storage is the Scene's volume.
 	// +kubebuilder:default={}
 	// +optional
 	Storage StorageSpec `json:"storage,omitempty"`
@@ -178,44 +198,86 @@ const (
 
 // SceneMetrics are what training reported.
 type SceneMetrics struct {
+	// RegisteredImages is how many photos structure from motion placed (or that carried their own poses).
 	// +optional
 	RegisteredImages int32 `json:"registeredImages,omitempty"`
+	// PSNR of the held-out photos rendered by the trained scene, in dB.
 	// +optional
 	PSNR float64 `json:"psnr,omitempty"`
+	// TrainingSeconds is how long the optimisation ran.
 	// +optional
 	TrainingSeconds float64 `json:"trainingSeconds,omitempty"`
+	// Steps is how many optimiser steps it took.
 	// +optional
 	Steps int64 `json:"steps,omitempty"`
+}
+
+// TrainingProgress is what a running train pod last said (the operator reads it every ~10 s).
+type TrainingProgress struct {
+	// Step is the optimiser step reached.
+	Step int64 `json:"step"`
+	// Steps is the step budget; 0 when training is bounded by time or quality only.
+	// +optional
+	Steps int64 `json:"steps,omitempty"`
+	// PSNR of the held-out photos at the last validation, in dB; 0 before the first.
+	// +optional
+	PSNR float64 `json:"psnr,omitempty"`
+	// ElapsedSeconds of optimisation so far.
+	// +optional
+	ElapsedSeconds int64 `json:"elapsedSeconds,omitempty"`
+	// SecondsLeft is the estimate until the first budget (steps or duration) runs out; a target PSNR may end
+	// it sooner.
+	// +optional
+	SecondsLeft int64 `json:"secondsLeft,omitempty"`
+	// Updated is when the operator read this.
+	Updated metav1.Time `json:"updated"`
 }
 
 // StageStatus records a stage's last run: the hash of its inputs names its output folder, so a stage whose
 // inputs did not change is never run again.
 type StageStatus struct {
-	Name      string `json:"name"`
+	// Name of the stage: fetch, reconstruct, train or assets.
+	Name string `json:"name"`
+	// InputHash is the sha256 of the stage's inputs and every earlier stage's.
 	InputHash string `json:"inputHash"`
+	// Job that ran (or runs) it.
 	// +optional
 	Job string `json:"job,omitempty"`
+	// Done: the stage finished for these inputs.
 	// +optional
 	Done bool `json:"done,omitempty"`
+	// Skipped: nothing to do for these inputs (poses given, no assets).
 	// +optional
 	Skipped bool `json:"skipped,omitempty"`
 }
 
 // SceneStatus is what has been built.
 type SceneStatus struct {
+	// Phase is the stage running (Fetching, Reconstructing, Training, PlacingAssets), Ready or Failed; a
+	// stage's pod in trouble shows as "Pending: Unschedulable", "Training: OOMKilled" and so on.
 	// +optional
 	Phase string `json:"phase,omitempty"`
+	// Conditions: PhotosReady, PosesReady, Trained, AssetsReady, Ready and (while it holds) Failed.
 	// +listType=map
 	// +listMapKey=type
 	// +optional
 	Conditions []metav1.Condition `json:"conditions,omitempty"`
+	// ObservedGeneration is the spec generation this status describes.
 	// +optional
 	ObservedGeneration int64 `json:"observedGeneration,omitempty"`
+	// Metrics are what the last training reported.
 	// +optional
 	Metrics *SceneMetrics `json:"metrics,omitempty"`
+	// Progress of the training running now; cleared when it ends.
+	// +optional
+	Progress *TrainingProgress `json:"progress,omitempty"`
+	// Job is the Job running now, if any.
+	// +optional
+	Job string `json:"job,omitempty"`
 	// Artifact is where the trained scene is: pvc://CLAIM/PATH.
 	// +optional
 	Artifact string `json:"artifact,omitempty"`
+	// Stages are the stages' last runs, by name.
 	// +listType=map
 	// +listMapKey=name
 	// +optional
@@ -229,6 +291,10 @@ type SceneStatus struct {
 // +kubebuilder:printcolumn:name="Phase",type=string,JSONPath=`.status.phase`
 // +kubebuilder:printcolumn:name="Ready",type=string,JSONPath=`.status.conditions[?(@.type=="Ready")].status`
 // +kubebuilder:printcolumn:name="PSNR",type=number,JSONPath=`.status.metrics.psnr`,format=float
+// +kubebuilder:printcolumn:name="Step",type=integer,JSONPath=`.status.progress.step`,priority=1
+// +kubebuilder:printcolumn:name="Val-PSNR",type=number,JSONPath=`.status.progress.psnr`,format=float,priority=1
+// +kubebuilder:printcolumn:name="Left-s",type=integer,JSONPath=`.status.progress.secondsLeft`,priority=1
+// +kubebuilder:printcolumn:name="Job",type=string,JSONPath=`.status.job`,priority=1
 // +kubebuilder:printcolumn:name="Images",type=integer,JSONPath=`.status.metrics.registeredImages`,priority=1
 // +kubebuilder:printcolumn:name="Artifact",type=string,JSONPath=`.status.artifact`,priority=1
 // +kubebuilder:printcolumn:name="Age",type=date,JSONPath=`.metadata.creationTimestamp`
@@ -236,7 +302,9 @@ type Scene struct {
 	metav1.TypeMeta   `json:",inline"`
 	metav1.ObjectMeta `json:"metadata,omitempty"`
 
-	Spec   SceneSpec   `json:"spec"`
+	// Spec is what to build: photos, assets, alignment and the training budget.
+	Spec SceneSpec `json:"spec"`
+	// Status is what has been built, and what is running now.
 	Status SceneStatus `json:"status,omitempty"`
 }
 

@@ -7,6 +7,8 @@ import (
 
 // IngressSpec exposes the session's encoder outside the cluster (WebXR needs HTTPS beyond localhost).
 type IngressSpec struct {
+	// ClassName of the Ingress; empty: the operator's (the chart's ingress.className), else the cluster's
+	// default class.
 	// +optional
 	ClassName *string `json:"className,omitempty"`
 	// Host of the session's page; empty: NAME-NAMESPACE under the operator's ingress domain (the chart's
@@ -14,7 +16,8 @@ type IngressSpec struct {
 	// +kubebuilder:validation:Pattern=`^[a-z0-9]([-a-z0-9.]*[a-z0-9])?$`
 	// +optional
 	Host string `json:"host,omitempty"`
-	// Secret with the TLS certificate for the host.
+	// TLSSecretName is the Secret with the TLS certificate for the host; empty: the ingress controller's
+	// default certificate serves it (the page is always opened over https: WebXR needs it).
 	// +optional
 	TLSSecretName string `json:"tlsSecretName,omitempty"`
 }
@@ -36,15 +39,18 @@ type XRSessionSpec struct {
 	// +kubebuilder:default=640
 	// +optional
 	EyeWidth int32 `json:"eyeWidth,omitempty"`
+	// FPS is the frame rate the encoder paces the stream at; default 30.
 	// +kubebuilder:validation:Minimum=1
 	// +kubebuilder:validation:Maximum=120
 	// +kubebuilder:default=30
 	// +optional
 	FPS int32 `json:"fps,omitempty"`
+	// Stereo renders one image per eye (default); false renders one, for a desktop viewer.
 	// +kubebuilder:default=true
 	// +optional
 	Stereo *bool `json:"stereo,omitempty"`
-	// frames: whole frames alternate over renderers (throughput); tiles: each frame is split (latency).
+	// Mode is how the renderers share the work. frames (default): whole frames alternate over renderers
+	// (throughput); tiles: each frame is split among them (latency).
 	// +kubebuilder:validation:Enum=frames;tiles
 	// +kubebuilder:default=frames
 	// +optional
@@ -75,6 +81,8 @@ type XRSessionSpec struct {
 	// Resources of each renderer pod (GPUs as nvidia.com/gpu limits); the chart's defaults apply when empty.
 	// +optional
 	Resources *corev1.ResourceRequirements `json:"resources,omitempty"`
+	// Ingress exposes the session's page at an https host; without it the page is reached through
+	// `kubectl port-forward` (status.url and the Ready condition say how).
 	// +optional
 	Ingress *IngressSpec `json:"ingress,omitempty"`
 }
@@ -84,6 +92,7 @@ const (
 	SceneReady     = "SceneReady"
 	EncoderReady   = "EncoderReady"
 	RenderersReady = "RenderersReady"
+	Reachable      = "Reachable"
 )
 
 // XRSession phases.
@@ -97,24 +106,32 @@ const (
 
 // XRSessionStatus is the session as it runs.
 type XRSessionStatus struct {
+	// Phase: WaitingForScene, Starting, Ready (streaming), Idle (renderers scaled to zero) or Ended.
 	// +optional
 	Phase string `json:"phase,omitempty"`
-	// URL of the session page; the token that opens it is in the Secret named by tokenSecret (key "url" has both).
+	// URL of the session page: the Ingress's https host, else http://localhost:8080/ as `kubectl port-forward`
+	// serves it (the Reachable condition gives the command). The token that opens it is in the Secret named by
+	// tokenSecret (its key "url" has both).
 	// +optional
 	URL string `json:"url,omitempty"`
+	// TokenSecret names the Secret holding the session's tokens and its url.
 	// +optional
 	TokenSecret string `json:"tokenSecret,omitempty"`
+	// ReadyRenderers is how many renderer pods are Ready.
 	// +optional
 	ReadyRenderers int32 `json:"readyRenderers,omitempty"`
 	// Clients watching, as the encoder last said.
 	// +optional
 	Clients int32 `json:"clients,omitempty"`
+	// LastActive is when a client was last seen watching.
 	// +optional
 	LastActive *metav1.Time `json:"lastActive,omitempty"`
+	// Conditions: SceneReady, EncoderReady, RenderersReady, Reachable and Ready.
 	// +listType=map
 	// +listMapKey=type
 	// +optional
 	Conditions []metav1.Condition `json:"conditions,omitempty"`
+	// ObservedGeneration is the spec generation this status describes.
 	// +optional
 	ObservedGeneration int64 `json:"observedGeneration,omitempty"`
 }
@@ -136,7 +153,9 @@ type XRSession struct {
 	metav1.TypeMeta   `json:",inline"`
 	metav1.ObjectMeta `json:"metadata,omitempty"`
 
-	Spec   XRSessionSpec   `json:"spec"`
+	// Spec is the stream asked for: the scene, the renderers, the picture and when to stop.
+	Spec XRSessionSpec `json:"spec"`
+	// Status is the session as it runs.
 	Status XRSessionStatus `json:"status,omitempty"`
 }
 

@@ -9,10 +9,13 @@ import (
 	"instantxr.dev/operator/internal/objects"
 )
 
-// CacheOptions limits what the operator's informers hold: of Secrets, only the session token Secrets it made
-// (by label). Without this, watching Secrets cached every Secret of the cluster in the operator's memory.
+// CacheOptions limits what the operator's informers hold: of Secrets, only the session token Secrets it made,
+// and of pods only those of its own workloads (by label). Without this, watching Secrets and pods cached
+// every one of the cluster in the operator's memory.
 func CacheOptions() cache.Options {
-	own := labels.SelectorFromSet(labels.Set{objects.LabelManagedBy: objects.ManagedBy,
+	tokens := labels.SelectorFromSet(labels.Set{objects.LabelManagedBy: objects.ManagedBy,
 		objects.LabelComponent: objects.ComponentSessionToken})
-	return cache.Options{ByObject: map[client.Object]cache.ByObject{&corev1.Secret{}: {Label: own}}}
+	workloads := labels.SelectorFromSet(labels.Set{objects.LabelManagedBy: objects.ManagedBy})
+	return cache.Options{ByObject: map[client.Object]cache.ByObject{&corev1.Secret{}: {Label: tokens},
+		&corev1.Pod{}: {Label: workloads}}}
 }

@@ -11,11 +11,14 @@ import (
 	"k8s.io/apimachinery/pkg/api/meta"
 	metav1 "k8s.io/apimachinery/pkg/apis/meta/v1"
 	"k8s.io/apimachinery/pkg/runtime"
+	"k8s.io/apimachinery/pkg/types"
 	ctrl "sigs.k8s.io/controller-runtime"
 	"sigs.k8s.io/controller-runtime/pkg/client"
 	"sigs.k8s.io/controller-runtime/pkg/client/apiutil"
 	"sigs.k8s.io/controller-runtime/pkg/controller"
 	"sigs.k8s.io/controller-runtime/pkg/controller/controllerutil"
+	"sigs.k8s.io/controller-runtime/pkg/handler"
+	"sigs.k8s.io/controller-runtime/pkg/reconcile"
 )
 
 // FieldOwner is the operator's name in server-side apply.
@@ -43,6 +46,34 @@ func setCondition(conds *[]metav1.Condition, gen int64, typ string, ok bool, rea
 	}
 	return meta.SetStatusCondition(conds, metav1.Condition{Type: typ, Status: status, Reason: reason, Message: msg,
 		ObservedGeneration: gen})
+}
+
+// setUnknown sets a condition Unknown: not yet known (a stage waiting for an earlier one).
+func setUnknown(conds *[]metav1.Condition, gen int64, typ, reason, msg string) bool {
+	return meta.SetStatusCondition(conds, metav1.Condition{Type: typ, Status: metav1.ConditionUnknown, Reason: reason,
+		Message: msg, ObservedGeneration: gen})
+}
+
+// initConditions adds each missing condition type as Unknown: an object's conditions are all there from its
+// first reconcile, and none claims False before anything was looked at.
+func initConditions(conds *[]metav1.Condition, gen int64, types ...string) {
+	for _, t := range types {
+		if meta.FindStatusCondition(*conds, t) == nil {
+			setUnknown(conds, gen, t, "Reconciling", "not yet known")
+		}
+	}
+}
+
+// byLabel maps an object to the custom resource named by its label (in its namespace), for watches on
+// pods, which carry no owner reference to it.
+func byLabel(label string) handler.MapFunc {
+	return func(_ context.Context, o client.Object) []reconcile.Request {
+		name := o.GetLabels()[label]
+		if name == "" {
+			return nil
+		}
+		return []reconcile.Request{{NamespacedName: types.NamespacedName{Namespace: o.GetNamespace(), Name: name}}}
+	}
 }
 
 // controllerOptions: a couple of objects at once; failures are retried by the default per-item exponential

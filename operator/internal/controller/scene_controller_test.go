@@ -61,8 +61,7 @@ func finishJob(t *testing.T, job *batchv1.Job, code int32, msg string) {
 	ctx := context.Background()
 	c := job.Spec.Template.Spec.Containers[0]
 	pod := &corev1.Pod{
-		ObjectMeta: metav1.ObjectMeta{Namespace: job.Namespace, Name: job.Name + "-pod",
-			Labels: map[string]string{batchv1.JobNameLabel: job.Name}},
+		ObjectMeta: metav1.ObjectMeta{Namespace: job.Namespace, Name: job.Name + "-pod", Labels: podLabels(job)},
 		Spec: corev1.PodSpec{RestartPolicy: corev1.RestartPolicyNever,
 			Containers: []corev1.Container{{Name: c.Name, Image: c.Image}}},
 	}
@@ -91,6 +90,15 @@ func finishJob(t *testing.T, job *batchv1.Job, code int32, msg string) {
 				Message: "Job has reached the specified backoff limit", LastTransitionTime: now}}
 	}
 	must(t, k8s.Status().Update(ctx, job))
+}
+
+// podLabels are a Job pod's labels, as the Job controller sets them: the template's and the Job's name.
+func podLabels(job *batchv1.Job) map[string]string {
+	l := map[string]string{batchv1.JobNameLabel: job.Name}
+	for k, v := range job.Spec.Template.Labels {
+		l[k] = v
+	}
+	return l
 }
 
 func must(t *testing.T, err error) {

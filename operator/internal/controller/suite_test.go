@@ -36,6 +36,7 @@ var (
 	operator client.Client // as the operator's reconcilers do: through its cache
 	scheme   = runtime.NewScheme()
 	probe    = &localProbe{asked: map[string]int{}}
+	progress = &fakeProgress{said: map[string]Progress{}}
 	clock    = &testClock{}
 	noAssets bool // KUBEBUILDER_ASSETS unset: every test here says it is skipped, none passes silently
 )
@@ -72,6 +73,28 @@ func (p *localProbe) times(ns, name string) int {
 	return p.asked[ns+"/"+name]
 }
 
+// fakeProgress is what train pods say of their progress, by pod name (no kubelet runs them here).
+type fakeProgress struct {
+	mu   sync.Mutex
+	said map[string]Progress
+}
+
+func (f *fakeProgress) Progress(_ context.Context, pod *corev1.Pod) (Progress, error) {
+	f.mu.Lock()
+	defer f.mu.Unlock()
+	p, ok := f.said[pod.Namespace+"/"+pod.Name]
+	if !ok {
+		return Progress{}, fmt.Errorf("pod %s serves no progress", pod.Name)
+	}
+	return p, nil
+}
+
+func (f *fakeProgress) set(ns, pod string, p Progress) {
+	f.mu.Lock()
+	defer f.mu.Unlock()
+	f.said[ns+"/"+pod] = p
+}
+
 // testClock is the session controller's clock: real time plus what the tests skip ahead (an idle timeout
 // passes when a test says so, not after a wall-clock wait).
 type testClock struct {
@@ -100,7 +123,7 @@ func TestMain(m *testing.M) {
 	utilruntime.Must(clientgoscheme.AddToScheme(scheme))
 	utilruntime.Must(v1.AddToScheme(scheme))
 	env := &envtest.Environment{
-		CRDDirectoryPaths:     []string{filepath.Join("..", "..", "..", "charts", "instantxr", "crds")},
+		CRDDirectoryPaths:     []string{filepath.Join("..", "..", "..", "charts", "instantxr", "files", "crds")},
 		ErrorIfCRDPathMissing: true,
 	}
 	env.ControlPlane.GetAPIServer().Configure().Set("endpoint-reconciler-type", "none")
@@ -124,8 +147,8 @@ func TestMain(m *testing.M) {
 	operator = mgr.GetClient()
 	rec := mgr.GetEventRecorder("instantxr-operator")
 	conf := objects.Config{NetworkPolicies: true}.Defaults()
-	utilruntime.Must((&SceneReconciler{Client: mgr.GetClient(), Scheme: scheme, Recorder: rec, Config: conf}).
-		SetupWithManager(mgr))
+	utilruntime.Must((&SceneReconciler{Client: mgr.GetClient(), Scheme: scheme, Recorder: rec, Config: conf,
+		Progress: progress, ProgressEvery: 300 * time.Millisecond}).SetupWithManager(mgr))
 	utilruntime.Must((&XRSessionReconciler{Client: mgr.GetClient(), Scheme: scheme, Recorder: rec, Config: conf,
 		Probe: probe, Now: clock.Now, PollInterval: 200 * time.Millisecond}).SetupWithManager(mgr))
 	ctx, cancel := context.WithCancel(context.Background())

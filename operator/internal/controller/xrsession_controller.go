@@ -55,35 +55,72 @@ type XRSessionReconciler struct {
 // +kubebuilder:rbac:groups=networking.k8s.io,resources=networkpolicies,verbs=get;list;watch;create;patch
 // +kubebuilder:rbac:groups=events.k8s.io,resources=events,verbs=create;patch
 
+// sessionConditions start Unknown, until a reconcile knows better.
+var sessionConditions = []string{v1.SceneReady, v1.EncoderReady, v1.RenderersReady, v1.Reachable, v1.Ready}
+
+// Reconcile takes one step: the scene it streams, its token, its encoder, who watches, its renderers, how
+// it is reached, and the phase all that adds up to.
 func (r *XRSessionReconciler) Reconcile(ctx context.Context, req ctrl.Request) (ctrl.Result, error) {
 	var x v1.XRSession
-	if err := r.Get(ctx, req.NamespacedName, &x); err != nil {
-		if apierrors.IsNotFound(err) {
-			forget(req.Namespace, req.Name)
-		}
+	if err := r.Get(ctx, req.NamespacedName, &x); err != nil || !x.DeletionTimestamp.IsZero() {
+		forget(req.Namespace, req.Name) // deleted, or being deleted: its pods and services go with it
 		return ctrl.Result{}, client.IgnoreNotFound(err)
 	}
-	if !x.DeletionTimestamp.IsZero() {
-		forget(x.Namespace, x.Name)
-		return ctrl.Result{}, nil // being deleted: its pods and services go with it
-	}
 	before := x.Status.DeepCopy()
-	st, gen := &x.Status, x.Generation
+	st := &x.Status
 	if st.Phase == v1.PhaseEnded {
 		return ctrl.Result{}, nil // an ended session stays ended (delete it, or make a new one)
 	}
-	now := r.now()
-	if x.Spec.Ingress != nil && objects.IngressHost(&x, r.Config) == "" {
-		st.Phase = v1.PhaseStarting
-		setCondition(&st.Conditions, gen, v1.Ready, false, "NoIngressHost", "spec.ingress gives no host and the "+
-			"operator has no ingress domain to name one (the chart's ingress.domain): give spec.ingress.host")
+	initConditions(&st.Conditions, x.Generation, sessionConditions...)
+	if !r.hostKnown(&x) {
 		return r.finish(ctx, &x, before, ctrl.Result{}, nil)
 	}
+	scene, err := r.readyScene(ctx, &x)
+	if err != nil || scene == nil {
+		return r.finish(ctx, &x, before, ctrl.Result{}, err) // the Scene's changes wake us
+	}
+	if err := r.ensureSecret(ctx, &x); err != nil {
+		return ctrl.Result{}, err
+	}
+	encReady, err := r.ensureEncoder(ctx, &x)
+	if err != nil {
+		return ctrl.Result{}, err
+	}
+	idle, timeout := r.probeActivity(ctx, &x, encReady)
+	if idle && x.Spec.OnIdle == "End" {
+		return r.end(ctx, &x, before, timeout)
+	}
+	replicas, rendReady, err := r.ensureRenderers(ctx, &x, scene, idle)
+	if err != nil {
+		return ctrl.Result{}, err
+	}
+	trouble, err := r.podTrouble(ctx, &x)
+	if err != nil {
+		return ctrl.Result{}, err
+	}
+	r.setReachable(&x)
+	r.setPhase(&x, encReady, rendReady, idle, replicas, timeout, trouble)
+	return r.finish(ctx, &x, before, ctrl.Result{RequeueAfter: r.poll()}, nil)
+}
 
+// hostKnown: a session asking for an Ingress must have a host for it (its own, or the operator's domain).
+func (r *XRSessionReconciler) hostKnown(x *v1.XRSession) bool {
+	if x.Spec.Ingress == nil || objects.IngressHost(x, r.Config) != "" {
+		return true
+	}
+	x.Status.Phase = v1.PhaseStarting
+	setCondition(&x.Status.Conditions, x.Generation, v1.Ready, false, "NoIngressHost", "spec.ingress gives no host "+
+		"and the operator has no ingress domain to name one (the chart's ingress.domain): give spec.ingress.host")
+	return false
+}
+
+// readyScene is the session's Scene once it is Ready; nil (and the session waiting) before.
+func (r *XRSessionReconciler) readyScene(ctx context.Context, x *v1.XRSession) (*v1.Scene, error) {
+	st, gen := &x.Status, x.Generation
 	var scene v1.Scene
 	err := r.Get(ctx, types.NamespacedName{Namespace: x.Namespace, Name: x.Spec.SceneRef}, &scene)
 	if err != nil && !apierrors.IsNotFound(err) {
-		return ctrl.Result{}, err
+		return nil, err
 	}
 	if err != nil || !meta.IsStatusConditionTrue(scene.Status.Conditions, v1.Ready) {
 		msg := fmt.Sprintf("scene %q is not Ready yet", x.Spec.SceneRef)
@@ -93,46 +130,50 @@ func (r *XRSessionReconciler) Reconcile(ctx context.Context, req ctrl.Request) (
 		st.Phase = v1.PhaseWaitingForScene
 		setCondition(&st.Conditions, gen, v1.SceneReady, false, "SceneNotReady", msg)
 		setCondition(&st.Conditions, gen, v1.Ready, false, "WaitingForScene", msg)
-		return r.finish(ctx, &x, before, ctrl.Result{}, nil) // the Scene's changes wake us
+		return nil, nil
 	}
 	if setCondition(&st.Conditions, gen, v1.SceneReady, true, "SceneReady", "scene artifact "+scene.Status.Artifact) {
-		r.event(&x, "SceneReady", "scene %s is ready: starting the session", scene.Name)
+		r.event(x, ReasonSessionSceneReady, "scene %s is ready: starting the session", scene.Name)
 	}
+	return &scene, nil
+}
 
-	if err := r.ensureSecret(ctx, &x); err != nil {
-		return ctrl.Result{}, err
-	}
-	for _, obj := range []client.Object{objects.ShapeConfigMap(&x), objects.EncoderDeployment(&x, r.Config),
-		objects.EncoderService(&x)} {
-		if err := apply(ctx, r.Client, r.Scheme, &x, obj); err != nil {
-			return ctrl.Result{}, err
-		}
-	}
-	if err := r.ensureIngress(ctx, &x); err != nil {
-		return ctrl.Result{}, err
-	}
+// ensureEncoder applies the encoder (its shape ConfigMap, Deployment, Service, Ingress and the session's
+// network policies) and says whether it is ready.
+func (r *XRSessionReconciler) ensureEncoder(ctx context.Context, x *v1.XRSession) (bool, error) {
+	objs := []client.Object{objects.ShapeConfigMap(x), objects.EncoderDeployment(x, r.Config), objects.EncoderService(x)}
 	if r.Config.NetworkPolicies {
-		for _, np := range objects.NetworkPolicies(&x) {
-			if err := apply(ctx, r.Client, r.Scheme, &x, np); err != nil {
-				return ctrl.Result{}, err
-			}
+		for _, np := range objects.NetworkPolicies(x) {
+			objs = append(objs, np)
 		}
 	}
-
-	var enc appsv1.Deployment
-	if err := r.Get(ctx, types.NamespacedName{Namespace: x.Namespace, Name: objects.EncoderName(&x)}, &enc); err != nil {
-		return ctrl.Result{}, err
+	for _, obj := range objs {
+		if err := apply(ctx, r.Client, r.Scheme, x, obj); err != nil {
+			return false, err
+		}
 	}
-	encReady := enc.Status.ReadyReplicas > 0
-	setCondition(&st.Conditions, gen, v1.EncoderReady, encReady, map[bool]string{true: "Ready", false: "Starting"}[encReady],
-		fmt.Sprintf("%d of 1 encoder pods ready", enc.Status.ReadyReplicas))
+	if err := r.ensureIngress(ctx, x); err != nil {
+		return false, err
+	}
+	var enc appsv1.Deployment
+	if err := r.Get(ctx, types.NamespacedName{Namespace: x.Namespace, Name: objects.EncoderName(x)}, &enc); err != nil {
+		return false, err
+	}
+	ready := enc.Status.ReadyReplicas > 0
+	setCondition(&x.Status.Conditions, x.Generation, v1.EncoderReady, ready,
+		map[bool]string{true: "Ready", false: "Starting"}[ready], fmt.Sprintf("%d of 1 encoder pods ready", enc.Status.ReadyReplicas))
+	return ready, nil
+}
 
-	// Who is watching: a client keeps the session warm; none for idleTimeout and the session idles.
+// probeActivity asks the encoder who is watching: a client keeps the session warm; none for idleTimeout
+// and the session is idle.
+func (r *XRSessionReconciler) probeActivity(ctx context.Context, x *v1.XRSession, encReady bool) (bool, time.Duration) {
+	st, now := &x.Status, r.now()
 	if st.LastActive == nil {
 		st.LastActive = &metav1.Time{Time: now}
 	}
 	if encReady {
-		if a, err := r.Probe.Activity(ctx, &x); err != nil {
+		if a, err := r.Probe.Activity(ctx, x); err != nil {
 			logf.FromContext(ctx).V(1).Info("encoder status unavailable", "error", err.Error())
 		} else {
 			st.Clients = a.Clients
@@ -145,32 +186,84 @@ func (r *XRSessionReconciler) Reconcile(ctx context.Context, req ctrl.Request) (
 	if x.Spec.IdleTimeout != nil {
 		timeout = x.Spec.IdleTimeout.Duration
 	}
-	idle := st.Clients == 0 && now.Sub(st.LastActive.Time) > timeout
-	if idle && x.Spec.OnIdle == "End" {
-		return r.end(ctx, &x, before, timeout)
-	}
+	sessionClients.WithLabelValues(x.Namespace, x.Name).Set(float64(st.Clients))
+	return st.Clients == 0 && now.Sub(st.LastActive.Time) > timeout, timeout
+}
+
+// ensureRenderers sizes the renderer Deployment (zero while idle); it says how many are wanted and whether
+// they are all ready.
+func (r *XRSessionReconciler) ensureRenderers(ctx context.Context, x *v1.XRSession, scene *v1.Scene,
+	idle bool) (int32, bool, error) {
 	replicas := x.Spec.Renderers
 	if idle {
 		replicas = 0
 	}
-	rd := objects.RendererDeployment(&x, &scene, objects.SceneDirOf(scene.Status.Artifact), replicas, r.Config)
-	if err := apply(ctx, r.Client, r.Scheme, &x, rd); err != nil {
-		return ctrl.Result{}, err
+	rd := objects.RendererDeployment(x, scene, objects.SceneDirOf(scene.Status.Artifact), replicas, r.Config)
+	if err := apply(ctx, r.Client, r.Scheme, x, rd); err != nil {
+		return 0, false, err
 	}
 	var ren appsv1.Deployment
 	if err := r.Get(ctx, types.NamespacedName{Namespace: x.Namespace, Name: rd.Name}, &ren); err != nil {
-		return ctrl.Result{}, err
+		return 0, false, err
 	}
-	st.ReadyRenderers = ren.Status.ReadyReplicas
+	x.Status.ReadyRenderers = ren.Status.ReadyReplicas
 	sessionRenderers.WithLabelValues(x.Namespace, x.Name, "wanted").Set(float64(replicas))
 	sessionRenderers.WithLabelValues(x.Namespace, x.Name, "ready").Set(float64(ren.Status.ReadyReplicas))
-	sessionClients.WithLabelValues(x.Namespace, x.Name).Set(float64(st.Clients))
-	rendReady := ren.Status.ReadyReplicas >= replicas && replicas > 0
-	setCondition(&st.Conditions, gen, v1.RenderersReady, rendReady || idle,
-		map[bool]string{true: "Ready", false: "Starting"}[rendReady || idle],
+	ready := ren.Status.ReadyReplicas >= replicas && replicas > 0
+	setCondition(&x.Status.Conditions, x.Generation, v1.RenderersReady, ready || idle,
+		map[bool]string{true: "Ready", false: "Starting"}[ready || idle],
 		fmt.Sprintf("%d of %d renderer pods ready", ren.Status.ReadyReplicas, replicas))
-	st.URL = objects.ServiceURL(&x, r.Config)
-	st.TokenSecret = objects.TokenSecret(&x)
+	return replicas, ready, nil
+}
+
+// podTrouble puts an encoder or renderer pod's trouble (unschedulable, image, crash loop, memory) in its
+// condition, and returns it.
+func (r *XRSessionReconciler) podTrouble(ctx context.Context, x *v1.XRSession) (*Trouble, error) {
+	var pods corev1.PodList
+	if err := r.List(ctx, &pods, client.InNamespace(x.Namespace),
+		client.MatchingLabels{objects.LabelSession: x.Name}); err != nil {
+		return nil, err
+	}
+	byComponent := map[string][]corev1.Pod{}
+	for _, p := range pods.Items {
+		c := p.Labels[objects.LabelComponent]
+		byComponent[c] = append(byComponent[c], p)
+	}
+	var first *Trouble
+	for _, part := range []struct{ component, cond string }{{"encoder", v1.EncoderReady}, {"renderer", v1.RenderersReady}} {
+		t := podTrouble(byComponent[part.component])
+		if t == nil {
+			continue
+		}
+		if setCondition(&x.Status.Conditions, x.Generation, part.cond, false, t.Reason, t.Message) {
+			emit(r.Recorder, x, nil, true, ReasonPodTrouble, "Reconcile", "%s: %s", part.component, t.Message)
+		}
+		if first == nil {
+			first = t
+		}
+	}
+	return first, nil
+}
+
+// setReachable says how the page is reached: the Ingress's host, or the port-forward command.
+func (r *XRSessionReconciler) setReachable(x *v1.XRSession) {
+	st := &x.Status
+	st.URL, st.TokenSecret = objects.ServiceURL(x, r.Config), objects.TokenSecret(x)
+	how := fmt.Sprintf("through Ingress %s: open %s with the token in Secret %s (key url has both)",
+		objects.EncoderName(x), st.URL, st.TokenSecret)
+	reason := "Ingress"
+	if x.Spec.Ingress == nil {
+		reason = "PortForward"
+		how = fmt.Sprintf("no Ingress: run `%s`, then open %s with the token in Secret %s (key url has both)",
+			objects.PortForward(x), st.URL, st.TokenSecret)
+	}
+	setCondition(&st.Conditions, x.Generation, v1.Reachable, true, reason, how)
+}
+
+// setPhase sums the steps up in the phase and the Ready condition.
+func (r *XRSessionReconciler) setPhase(x *v1.XRSession, encReady, rendReady, idle bool, replicas int32,
+	timeout time.Duration, trouble *Trouble) {
+	st, gen := &x.Status, x.Generation
 	phase := v1.PhaseStarting
 	switch {
 	case idle:
@@ -179,15 +272,21 @@ func (r *XRSessionReconciler) Reconcile(ctx context.Context, req ctrl.Request) (
 			fmt.Sprintf("no client for %s: renderers scaled to zero until one connects", timeout))
 	case encReady && rendReady:
 		phase = v1.PhaseStreaming
-		setCondition(&st.Conditions, gen, v1.Ready, true, "Streaming", "open "+st.URL+" with the token in "+st.TokenSecret)
+		setCondition(&st.Conditions, gen, v1.Ready, true, "Streaming", meta.FindStatusCondition(st.Conditions, v1.Reachable).Message)
+	case trouble != nil:
+		phase = v1.PhaseStarting + ": " + trouble.Reason
+		setCondition(&st.Conditions, gen, v1.Ready, false, trouble.Reason, trouble.Message)
 	default:
 		setCondition(&st.Conditions, gen, v1.Ready, false, "Starting", "waiting for the encoder and renderers")
 	}
 	if phase != st.Phase {
-		r.event(&x, "Phase"+phase, "%s -> %s (%d of %d renderers ready)", st.Phase, phase, st.ReadyRenderers, replicas)
+		reason, ok := phaseReason[phase]
+		if !ok {
+			reason = ReasonPhaseStarting
+		}
+		r.event(x, reason, "%s -> %s (%d of %d renderers ready)", st.Phase, phase, st.ReadyRenderers, replicas)
 		st.Phase = phase
 	}
-	return r.finish(ctx, &x, before, ctrl.Result{RequeueAfter: r.poll()}, nil)
 }
 
 // end removes the session's pods and services; the XRSession stays, Ended, until deleted.
@@ -209,14 +308,17 @@ func (r *XRSessionReconciler) end(ctx context.Context, x *v1.XRSession, before *
 	st.Phase, st.ReadyRenderers, st.URL = v1.PhaseEnded, 0, ""
 	msg := fmt.Sprintf("no client for %s: the session ended", timeout)
 	setCondition(&st.Conditions, x.Generation, v1.Ready, false, "Ended", msg)
-	r.event(x, "Ended", "%s", msg)
+	r.event(x, ReasonEnded, "%s", msg)
 	return r.finish(ctx, x, before, ctrl.Result{}, nil)
 }
 
 func (r *XRSessionReconciler) ensureSecret(ctx context.Context, x *v1.XRSession) error {
 	var s corev1.Secret
 	err := r.Get(ctx, types.NamespacedName{Namespace: x.Namespace, Name: objects.TokenSecret(x)}, &s)
-	if err == nil || !apierrors.IsNotFound(err) {
+	if err == nil {
+		return r.keepURL(ctx, x, &s)
+	}
+	if !apierrors.IsNotFound(err) {
 		return err
 	}
 	sec := objects.Secret(x, randomToken(), randomToken(), r.Config)
@@ -226,8 +328,19 @@ func (r *XRSessionReconciler) ensureSecret(ctx context.Context, x *v1.XRSession)
 	if err := r.Create(ctx, sec); err != nil && !apierrors.IsAlreadyExists(err) {
 		return err
 	}
-	r.event(x, "TokenCreated", "session token in secret %s", sec.Name)
+	r.event(x, ReasonTokenCreated, "session token in secret %s", sec.Name)
 	return nil
+}
+
+// keepURL rewrites the Secret's url when the way in changed (an Ingress added or removed); the tokens stay.
+func (r *XRSessionReconciler) keepURL(ctx context.Context, x *v1.XRSession, s *corev1.Secret) error {
+	url := objects.ServiceURL(x, r.Config) + "?token=" + string(s.Data[objects.KeyToken])
+	if string(s.Data[objects.KeyURL]) == url {
+		return nil
+	}
+	patch := client.MergeFrom(s.DeepCopy())
+	s.Data[objects.KeyURL] = []byte(url)
+	return r.Patch(ctx, s, patch)
 }
 
 func (r *XRSessionReconciler) ensureIngress(ctx context.Context, x *v1.XRSession) error {
@@ -244,8 +357,8 @@ func (r *XRSessionReconciler) finish(ctx context.Context, x *v1.XRSession, befor
 	return writeStatus(ctx, r.Client, x, before, &x.Status, res, err)
 }
 
-func (r *XRSessionReconciler) event(x *v1.XRSession, reason, note string, args ...any) {
-	r.Recorder.Eventf(x, nil, corev1.EventTypeNormal, reason, "Reconcile", note, args...)
+func (r *XRSessionReconciler) event(x *v1.XRSession, reason Reason, note string, args ...any) {
+	emit(r.Recorder, x, nil, false, reason, "Reconcile", note, args...)
 }
 
 func (r *XRSessionReconciler) now() time.Time {
@@ -299,6 +412,7 @@ func (r *XRSessionReconciler) SetupWithManager(mgr ctrl.Manager) error {
 		Owns(&corev1.Secret{}).
 		Owns(&networkingv1.Ingress{}).
 		Owns(&networkingv1.NetworkPolicy{}).
+		Watches(&corev1.Pod{}, handler.EnqueueRequestsFromMapFunc(byLabel(objects.LabelSession))).
 		Watches(&v1.Scene{}, handler.EnqueueRequestsFromMapFunc(sessionsOf)).
 		Named("xrsession").
 		WithOptions(controllerOptions()).

@@ -127,7 +127,7 @@ func TestASessionWaitsForItsSceneThenRunsScalesAndIsCleanedUp(t *testing.T) {
 	var sec corev1.Secret
 	must(t, k8s.Get(context.Background(), types.NamespacedName{Namespace: ns, Name: "demo-token"}, &sec))
 	tok := string(sec.Data["token"])
-	if len(tok) < 30 || string(sec.Data["url"]) != "http://demo-encoder."+ns+".svc:8080/?token="+tok {
+	if len(tok) < 30 || string(sec.Data["url"]) != "http://localhost:8080/?token="+tok {
 		t.Errorf("token secret %q / %q", tok, sec.Data["url"])
 	}
 
@@ -144,7 +144,7 @@ func TestASessionWaitsForItsSceneThenRunsScalesAndIsCleanedUp(t *testing.T) {
 	markReady(t, ns, "demo-encoder")
 	markReady(t, ns, "demo-renderer")
 	x = waitSession(t, ns, "demo", "Ready", func(x *v1.XRSession) bool { return x.Status.Phase == v1.PhaseStreaming })
-	if x.Status.ReadyRenderers != 2 || x.Status.URL != "http://demo-encoder."+ns+".svc:8080/" || x.Status.TokenSecret != "demo-token" {
+	if x.Status.ReadyRenderers != 2 || x.Status.URL != "http://localhost:8080/" || x.Status.TokenSecret != "demo-token" {
 		t.Errorf("status %+v", x.Status)
 	}
 	if tok2 := string(sec.Data["token"]); tok2 != tok {
@@ -395,7 +395,7 @@ func TestAnIngressWithoutAHostSaysSoUntilItHasOne(t *testing.T) {
 		return k8s.Update(context.Background(), &cur)
 	})
 	waitSession(t, ns, "walk", "its URL through the Ingress", func(x *v1.XRSession) bool {
-		return x.Status.URL == "http://walk.xr.example.org/"
+		return x.Status.URL == "https://walk.xr.example.org/"
 	})
 	eventually(t, 10*time.Second, "the Ingress", func() error {
 		var ing networkingv1.Ingress

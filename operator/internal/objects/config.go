@@ -3,10 +3,15 @@
 package objects
 
 import (
+	"fmt"
+	"maps"
+	"reflect"
+	"slices"
 	"strings"
 
 	corev1 "k8s.io/api/core/v1"
 	"k8s.io/apimachinery/pkg/api/resource"
+	metav1 "k8s.io/apimachinery/pkg/apis/meta/v1"
 )
 
 // Config is the operator's deployment-wide configuration (the Helm chart's values, as a file).
@@ -34,8 +39,86 @@ type Config struct {
 	// FetchAllowPrivate lets Scenes' photo and asset URLs reach private addresses (an in-cluster object
 	// store); loopback and link-local (cloud metadata) are refused whatever this says.
 	FetchAllowPrivate bool `json:"fetchAllowPrivateNetworks,omitempty"`
+	// OperatorNamespace is where the operator runs (read from its pod when not given): Scenes' network policies
+	// let only the operator's pods there read a train pod's progress.
+	OperatorNamespace string `json:"operatorNamespace,omitempty"`
 	// ServiceAccount the workload pods run as ("" = their namespace's default; tokens are never mounted).
 	ServiceAccount string `json:"workloadServiceAccount,omitempty"`
+
+	// What every workload pod (stage Jobs, encoders, renderers) gets. Pull secrets are looked up in the pod's
+	// own namespace, so each namespace with Scenes or XRSessions needs its copy.
+	ImagePullSecrets []corev1.LocalObjectReference `json:"imagePullSecrets,omitempty"`
+	PodAnnotations   map[string]string             `json:"podAnnotations,omitempty"`
+	// PodLabels are added to the pods' own; the operator's keys (app.kubernetes.io/*, instantxr.dev/*: its
+	// selectors and NetworkPolicies find pods by them) are refused by Validate and never overridden.
+	PodLabels map[string]string `json:"podLabels,omitempty"`
+	// PodSecurityContext and SecurityContext (every container's), when given, replace the restrictive
+	// defaults (podSecurity, containerSecurity) whole: a cluster's policy may need its own uid or profile.
+	PodSecurityContext *corev1.PodSecurityContext `json:"podSecurityContext,omitempty"`
+	SecurityContext    *corev1.SecurityContext    `json:"securityContext,omitempty"`
+	// Workloads: resources and placement per kind of pod. What a kind leaves empty comes from the flat keys
+	// above (rendererResources, encoderResources, nodeSelector, tolerations), which keep their meaning.
+	Workloads Workloads `json:"workloads,omitempty"`
+}
+
+// Workloads is the configuration of each kind of workload pod.
+type Workloads struct {
+	Encoder  Workload `json:"encoder,omitempty"`
+	Renderer Workload `json:"renderer,omitempty"`
+	// Jobs are the Scenes' stage Jobs. Their resources apply to the fetch and assets stages and to the init
+	// steps (import-poses, align); reconstruct and train take the Scene's spec.resources.
+	Jobs Workload `json:"jobs,omitempty"`
+}
+
+// Workload is where one kind of pod runs and what its containers get.
+type Workload struct {
+	// Resources: a renderer's XRSession may give its own.
+	Resources    corev1.ResourceRequirements `json:"resources,omitempty"`
+	NodeSelector map[string]string           `json:"nodeSelector,omitempty"`
+	Tolerations  []corev1.Toleration         `json:"tolerations,omitempty"`
+}
+
+// or fills what w leaves empty: the flat keys' resources, node selector and tolerations.
+func (w Workload) or(res corev1.ResourceRequirements, c Config) Workload {
+	if len(w.Resources.Limits) == 0 && len(w.Resources.Requests) == 0 && len(w.Resources.Claims) == 0 {
+		w.Resources = res
+	}
+	if len(w.NodeSelector) == 0 {
+		w.NodeSelector = c.NodeSelector
+	}
+	if len(w.Tolerations) == 0 {
+		w.Tolerations = c.Tolerations
+	}
+	return w
+}
+
+// workloads is Workloads with the flat keys filled in (they applied to every kind of pod, and still do
+// where a kind says nothing).
+func (c Config) workloads() Workloads {
+	return Workloads{Encoder: c.Workloads.Encoder.or(c.EncoderResources, c),
+		Renderer: c.Workloads.Renderer.or(c.RendererResources, c),
+		Jobs:     c.Workloads.Jobs.or(corev1.ResourceRequirements{}, c)}
+}
+
+// reservedLabel: a key of the operator's own labels, which the configuration may not set.
+func reservedLabel(k string) bool {
+	return strings.HasPrefix(k, "app.kubernetes.io/") || strings.HasPrefix(k, "instantxr.dev/")
+}
+
+// Validate refuses what the file's types allow but the operator cannot honour.
+func (c Config) Validate() error {
+	var bad []string
+	for k := range c.PodLabels {
+		if reservedLabel(k) {
+			bad = append(bad, k)
+		}
+	}
+	if len(bad) > 0 {
+		slices.Sort(bad)
+		return fmt.Errorf("podLabels: %s: app.kubernetes.io/* and instantxr.dev/* are the operator's own labels",
+			strings.Join(bad, ", "))
+	}
+	return nil
 }
 
 // Defaults fills what a config file left out.
@@ -52,6 +135,7 @@ func (c Config) Defaults() Config {
 	if c.RendererDevice == "" {
 		c.RendererDevice = "auto"
 	}
+	c.Workloads = c.workloads() // so that --check-config shows what each kind of pod gets
 	return c
 }
 
@@ -91,6 +175,47 @@ func labels(component string, extra map[string]string) map[string]string {
 }
 
 func ptr[T any](v T) *T { return &v }
+
+// podMeta is a workload pod template's metadata: the configuration's labels under the operator's own (which
+// always win) and its annotations.
+func podMeta(cfg Config, own map[string]string) metav1.ObjectMeta {
+	l := map[string]string{}
+	for k, v := range cfg.PodLabels {
+		if !reservedLabel(k) {
+			l[k] = v
+		}
+	}
+	maps.Copy(l, own)
+	return metav1.ObjectMeta{Labels: l, Annotations: maps.Clone(cfg.PodAnnotations)}
+}
+
+// podSpec is what every workload pod shares: pull secrets, security, its service account without a token,
+// and where its kind runs.
+func podSpec(cfg Config, w Workload, containers []corev1.Container, vols []corev1.Volume) corev1.PodSpec {
+	sec := podSecurity()
+	if given(cfg.PodSecurityContext) {
+		sec = cfg.PodSecurityContext.DeepCopy() // a copy: every object owns its own
+	}
+	return corev1.PodSpec{
+		Containers: containers, Volumes: vols, SecurityContext: sec, ImagePullSecrets: slices.Clone(cfg.ImagePullSecrets),
+		ServiceAccountName: cfg.ServiceAccount, AutomountServiceAccountToken: ptr(false),
+		NodeSelector: w.NodeSelector, Tolerations: w.Tolerations,
+	}
+}
+
+// securityOf is a workload container's security context: the configuration's, else the restrictive default.
+func securityOf(cfg Config) *corev1.SecurityContext {
+	if given(cfg.SecurityContext) {
+		return cfg.SecurityContext.DeepCopy()
+	}
+	return containerSecurity(true)
+}
+
+// given: set and not empty (an empty context in a file is no reason to drop the defaults' restrictions).
+func given[T any](p *T) bool {
+	var zero T
+	return p != nil && !reflect.DeepEqual(*p, zero)
+}
 
 // podSecurity: non-root, no privilege escalation, no capabilities, the runtime's default seccomp profile.
 func podSecurity() *corev1.PodSecurityContext {

@@ -9,6 +9,7 @@ import (
 	corev1 "k8s.io/api/core/v1"
 	"k8s.io/apimachinery/pkg/api/resource"
 	metav1 "k8s.io/apimachinery/pkg/apis/meta/v1"
+	"sigs.k8s.io/yaml"
 
 	v1 "instantxr.dev/operator/api/v1alpha1"
 )
@@ -180,7 +181,7 @@ func TestSessionObjects(t *testing.T) {
 	if g := RendererDeployment(x, scene(), "/d", 1, cfg).Spec.Template.Spec.Containers[0].Resources.Limits["nvidia.com/gpu"]; g != resource.MustParse("2") {
 		t.Error("the session's resources override the chart's defaults")
 	}
-	if ServiceURL(x, cfg) != "http://s-encoder.ns.svc:8080/" {
+	if ServiceURL(x, cfg) != "http://localhost:8080/" || PortForward(x) != "kubectl -n ns port-forward svc/s-encoder 8080:8080" {
 		t.Error(ServiceURL(x, cfg))
 	}
 	x.Spec.Ingress = &v1.IngressSpec{Host: "xr.example.com", TLSSecretName: "tls"}
@@ -274,5 +275,169 @@ func TestSceneJobsAreBoundedInTimeAndNetwork(t *testing.T) {
 	}
 	if open := strings.Join(SceneNetworkPolicy(s, Config{FetchAllowPrivate: true}).Spec.Egress[1].To[0].IPBlock.Except, " "); strings.Contains(open, "10.0.0.0/8") || !strings.Contains(open, "169.254.0.0/16") {
 		t.Errorf("with private networks allowed, only loopback and link-local stay blocked: %s", open)
+	}
+}
+
+// podsOf are the pod templates of every kind of workload pod: each stage's Job (the train pod with its pose
+// import, the assets pod with its align step), the encoder and the renderers.
+func podsOf(cfg Config) map[string]corev1.PodTemplateSpec {
+	s := scene()
+	s.Spec.Photos.HasPoses = true
+	s.Spec.Assets = []v1.Asset{{Name: "cube", Source: "https://x/cube.glb"}}
+	plan := Plan(s)
+	x := &v1.XRSession{ObjectMeta: metav1.ObjectMeta{Name: "s", Namespace: "ns"}, Spec: v1.XRSessionSpec{SceneRef: "room"}}
+	return map[string]corev1.PodTemplateSpec{
+		"fetch": StageJob(s, plan, 0, cfg).Spec.Template, "train": StageJob(s, plan, 2, cfg).Spec.Template,
+		"assets": StageJob(s, plan, 3, cfg).Spec.Template, "encoder": EncoderDeployment(x, cfg).Spec.Template,
+		"renderer": RendererDeployment(x, s, "/data/scene-abc", 1, cfg).Spec.Template,
+	}
+}
+
+func TestTheConfigurationReachesEveryWorkloadPod(t *testing.T) {
+	cfg := Config{
+		ImagePullSecrets: []corev1.LocalObjectReference{{Name: "regcred"}},
+		PodAnnotations:   map[string]string{"prometheus.io/scrape": "true"},
+		// the operator's own keys: its selectors and NetworkPolicies find pods by them
+		PodLabels: map[string]string{"team": "xr", LabelComponent: "mine", LabelSession: "other",
+			"app.kubernetes.io/part-of": "mine"},
+		PodSecurityContext: &corev1.PodSecurityContext{RunAsUser: ptr(int64(4242)), FSGroup: ptr(int64(4242))},
+		SecurityContext:    &corev1.SecurityContext{ReadOnlyRootFilesystem: ptr(false)},
+		Workloads: Workloads{
+			Encoder: Workload{NodeSelector: map[string]string{"pool": "cpu"},
+				Resources: corev1.ResourceRequirements{Requests: corev1.ResourceList{corev1.ResourceCPU: resource.MustParse("1")}}},
+			Renderer: Workload{NodeSelector: map[string]string{"pool": "gpu"},
+				Tolerations: []corev1.Toleration{{Key: "nvidia.com/gpu", Operator: corev1.TolerationOpExists}}},
+			Jobs: Workload{NodeSelector: map[string]string{"pool": "batch"},
+				Resources: corev1.ResourceRequirements{Limits: corev1.ResourceList{corev1.ResourceMemory: resource.MustParse("2Gi")}}},
+		},
+	}.Defaults()
+	pool := map[string]string{"fetch": "batch", "train": "batch", "assets": "batch", "encoder": "cpu", "renderer": "gpu"}
+	for kind, pod := range podsOf(cfg) {
+		ps := pod.Spec
+		if len(ps.ImagePullSecrets) != 1 || ps.ImagePullSecrets[0].Name != "regcred" {
+			t.Errorf("%s: pull secrets %v", kind, ps.ImagePullSecrets)
+		}
+		if pod.Annotations["prometheus.io/scrape"] != "true" {
+			t.Errorf("%s: annotations %v", kind, pod.Annotations)
+		}
+		l := pod.Labels
+		if l["team"] != "xr" || l[LabelComponent] == "mine" || l[LabelSession] == "other" || l[LabelName] != "instantxr" ||
+			l["app.kubernetes.io/part-of"] != "" {
+			t.Errorf("%s: the configuration's labels are added, never the operator's own: %v", kind, l)
+		}
+		if *ps.SecurityContext.RunAsUser != 4242 || ps.SecurityContext.RunAsNonRoot != nil {
+			t.Errorf("%s: the configured pod security context replaces the default: %+v", kind, ps.SecurityContext)
+		}
+		for _, c := range append(ps.InitContainers, ps.Containers...) {
+			if *c.SecurityContext.ReadOnlyRootFilesystem || c.SecurityContext.Capabilities != nil {
+				t.Errorf("%s/%s: the configured security context replaces the default: %+v", kind, c.Name, c.SecurityContext)
+			}
+		}
+		if ps.NodeSelector["pool"] != pool[kind] || (kind == "renderer") != (len(ps.Tolerations) == 1) {
+			t.Errorf("%s: runs where its kind is placed: %v %v", kind, ps.NodeSelector, ps.Tolerations)
+		}
+	}
+	pods := podsOf(cfg)
+	if c := pods["encoder"].Spec.Containers[0]; c.Resources.Requests.Cpu().Value() != 1 {
+		t.Errorf("encoder resources %+v", c.Resources)
+	}
+	for _, kind := range []string{"fetch", "assets", "train"} {
+		for _, c := range pods[kind].Spec.InitContainers {
+			if c.Resources.Limits.Memory().String() != "2Gi" {
+				t.Errorf("%s/%s: init steps take the Jobs' resources: %+v", kind, c.Name, c.Resources)
+			}
+		}
+	}
+	if pods["fetch"].Spec.Containers[0].Resources.Limits.Memory().String() != "2Gi" ||
+		pods["assets"].Spec.Containers[0].Resources.Limits.Memory().String() != "2Gi" {
+		t.Error("fetch and assets take the Jobs' resources")
+	}
+	if r := pods["train"].Spec.Containers[0].Resources; len(r.Limits) != 0 {
+		t.Errorf("training takes the Scene's resources (here none), not the light stages': %+v", r)
+	}
+	// every object owns its security contexts: a change to one pod's is no change to the configuration's
+	*pods["encoder"].Spec.SecurityContext.RunAsUser = 1
+	if *cfg.PodSecurityContext.RunAsUser != 4242 || *podsOf(cfg)["renderer"].Spec.SecurityContext.RunAsUser != 4242 {
+		t.Error("the pods share the configuration's security context")
+	}
+}
+
+func TestWithoutPodSettingsThePodsAreWhatTheyWere(t *testing.T) {
+	// An operator upgrade that configures nothing new must change no pod (a new template restarts sessions),
+	// and empty security contexts in a file drop none of the defaults' restrictions.
+	empty := Config{PodSecurityContext: &corev1.PodSecurityContext{}, SecurityContext: &corev1.SecurityContext{}}
+	for _, cfg := range []Config{Config{}.Defaults(), empty.Defaults()} {
+		for kind, pod := range podsOf(cfg) {
+			ps := pod.Spec
+			if !reflect.DeepEqual(ps.SecurityContext, podSecurity()) || ps.ImagePullSecrets != nil || pod.Annotations != nil {
+				t.Errorf("%s: %+v %v %v", kind, ps.SecurityContext, ps.ImagePullSecrets, pod.Annotations)
+			}
+			for _, c := range append(ps.InitContainers, ps.Containers...) {
+				if !reflect.DeepEqual(c.SecurityContext, containerSecurity(true)) {
+					t.Errorf("%s/%s: %+v", kind, c.Name, c.SecurityContext)
+				}
+			}
+		}
+	}
+}
+
+func TestTheFlatKeysStillApplyWhereAKindSaysNothing(t *testing.T) {
+	gpu := corev1.ResourceRequirements{Limits: corev1.ResourceList{"nvidia.com/gpu": resource.MustParse("1")}}
+	cpu := corev1.ResourceRequirements{Requests: corev1.ResourceList{corev1.ResourceCPU: resource.MustParse("500m")}}
+	tol := []corev1.Toleration{{Key: "gpu", Operator: corev1.TolerationOpExists}}
+	old := Config{NodeSelector: map[string]string{"gpu": "yes"}, Tolerations: tol, RendererResources: gpu,
+		EncoderResources: cpu}
+	for _, cfg := range []Config{old, old.Defaults()} { // the builders do not depend on Defaults
+		pods := podsOf(cfg)
+		for kind, pod := range pods {
+			if pod.Spec.NodeSelector["gpu"] != "yes" || len(pod.Spec.Tolerations) != 1 {
+				t.Errorf("%s: nodeSelector and tolerations apply to every kind of pod: %v", kind, pod.Spec.NodeSelector)
+			}
+		}
+		if pods["renderer"].Spec.Containers[0].Resources.Limits["nvidia.com/gpu"] != resource.MustParse("1") ||
+			pods["encoder"].Spec.Containers[0].Resources.Requests.Cpu().MilliValue() != 500 {
+			t.Error("rendererResources and encoderResources apply")
+		}
+	}
+	cfg := old
+	cfg.Workloads.Encoder.NodeSelector = map[string]string{"pool": "cpu"}
+	cfg.Workloads.Renderer.Resources = corev1.ResourceRequirements{Limits: corev1.ResourceList{"nvidia.com/gpu": resource.MustParse("2")}}
+	pods := podsOf(cfg)
+	if ns := pods["encoder"].Spec.NodeSelector; ns["pool"] != "cpu" || ns["gpu"] != "" || pods["renderer"].Spec.NodeSelector["gpu"] != "yes" {
+		t.Errorf("a kind's own node selector replaces the flat one for that kind only: %v", ns)
+	}
+	if g := pods["renderer"].Spec.Containers[0].Resources.Limits["nvidia.com/gpu"]; g != resource.MustParse("2") {
+		t.Errorf("workloads.renderer.resources wins over rendererResources: %v", g)
+	}
+	if got := cfg.Defaults().Workloads.Jobs.NodeSelector["gpu"]; got != "yes" {
+		t.Error("the configuration as the operator prints it (--check-config) shows what each kind gets")
+	}
+}
+
+func TestTheConfigurationFileIsReadStrictly(t *testing.T) {
+	file := `
+imagePullSecrets: [{name: regcred}]
+podAnnotations: {a: b}
+podLabels: {team: xr}
+podSecurityContext: {runAsUser: 4242}
+securityContext: {readOnlyRootFilesystem: false}
+workloads:
+  encoder: {nodeSelector: {pool: cpu}, tolerations: [], resources: {requests: {cpu: 500m}}}
+  renderer: {resources: {limits: {nvidia.com/gpu: 1}}}
+  jobs: {resources: {limits: {memory: 2Gi}}}
+`
+	var cfg Config
+	if err := yaml.UnmarshalStrict([]byte(file), &cfg); err != nil || cfg.Validate() != nil {
+		t.Fatal(err)
+	}
+	if cfg.Workloads.Jobs.Resources.Limits.Memory().String() != "2Gi" || *cfg.PodSecurityContext.RunAsUser != 4242 {
+		t.Errorf("%+v", cfg)
+	}
+	if err := yaml.UnmarshalStrict([]byte("workloads: {encoder: {nodeSelectors: {a: b}}}"), &cfg); err == nil {
+		t.Error("a mistyped key inside workloads is refused")
+	}
+	bad := Config{PodLabels: map[string]string{"team": "xr", LabelSession: "x", "app.kubernetes.io/part-of": "y"}}
+	if err := bad.Validate(); err == nil || !strings.Contains(err.Error(), "app.kubernetes.io/part-of, instantxr.dev/session") {
+		t.Errorf("the operator's own label keys are refused: %v", err)
 	}
 }

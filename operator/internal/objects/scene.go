@@ -50,7 +50,9 @@ func Plan(s *v1.Scene) []Stage {
 	ph := s.Spec.Photos
 	fetch := digest("fetch/1", ph.URL, ph.SHA256, ph.PVC)
 	recon := digest("reconstruct/1", fetch, ph.HasPoses)
-	train := digest("train/1", recon, s.Spec.Training)
+	budget := s.Spec.Training
+	budget.Deadline = nil // bounds the Job, not what it makes: a new deadline retrains nothing
+	train := digest("train/1", recon, budget)
 	assets := digest("assets/1", train, s.Spec.Assets, s.Spec.Alignment)
 	return []Stage{
 		{Name: StageFetch, Hash: fetch},
@@ -117,6 +119,9 @@ func DataPVC(s *v1.Scene, cfg Config) *corev1.PersistentVolumeClaim {
 	return pvc
 }
 
+// ProgressPort is where a train pod serves GET /progress (step, PSNR, time left) for the operator to read.
+const ProgressPort = 8082
+
 // ReportPath is where every stage writes its one-line JSON result (the container's termination message).
 const ReportPath = "/dev/termination-log"
 
@@ -144,6 +149,7 @@ func SceneNetworkPolicy(s *v1.Scene, cfg Config) *networkingv1.NetworkPolicy {
 		Spec: networkingv1.NetworkPolicySpec{
 			PodSelector: metav1.LabelSelector{MatchLabels: map[string]string{LabelScene: s.Name}},
 			PolicyTypes: []networkingv1.PolicyType{networkingv1.PolicyTypeIngress, networkingv1.PolicyTypeEgress},
+			Ingress:     operatorIngress(cfg, ProgressPort),
 			Egress: []networkingv1.NetworkPolicyEgressRule{
 				{Ports: dns},
 				{To: []networkingv1.NetworkPolicyPeer{{IPBlock: &networkingv1.IPBlock{CIDR: "0.0.0.0/0", Except: except4}},
@@ -152,6 +158,24 @@ func SceneNetworkPolicy(s *v1.Scene, cfg Config) *networkingv1.NetworkPolicy {
 			},
 		},
 	}
+}
+
+// operatorIngress lets the operator's pods (and nothing else) reach port: where the operator's namespace is
+// known (it runs in a pod), only from there; none without it.
+func operatorIngress(cfg Config, port int32) []networkingv1.NetworkPolicyIngressRule {
+	if cfg.OperatorNamespace == "" {
+		return nil
+	}
+	tcp := corev1.ProtocolTCP
+	return []networkingv1.NetworkPolicyIngressRule{{
+		From: []networkingv1.NetworkPolicyPeer{{
+			NamespaceSelector: &metav1.LabelSelector{MatchLabels: map[string]string{
+				"kubernetes.io/metadata.name": cfg.OperatorNamespace}},
+			PodSelector: &metav1.LabelSelector{MatchLabels: map[string]string{LabelName: "instantxr",
+				LabelComponent: "operator"}},
+		}},
+		Ports: []networkingv1.NetworkPolicyPort{{Protocol: &tcp, Port: ptr(intstr.FromInt32(port))}},
+	}}
 }
 
 // StageJob is the Job that runs one stage with the renderer image's `instantxr` commands.
@@ -163,7 +187,9 @@ func StageJob(s *v1.Scene, plan []Stage, i int, cfg Config) *batchv1.Job {
 	vols = append(vols, corev1.Volume{Name: "tmp", VolumeSource: corev1.VolumeSource{EmptyDir: &corev1.EmptyDirVolumeSource{}}})
 	var init []corev1.Container
 	var args []string
-	resources := corev1.ResourceRequirements{}
+	// The light stages and init steps take the chart's Job resources; reconstruct and train the Scene's.
+	w := cfg.workloads().Jobs
+	resources := w.Resources
 	deadline := ptr(int64(stageDeadline[st.Name].Seconds()))
 	switch st.Name {
 	case StageFetch:
@@ -186,17 +212,21 @@ func StageJob(s *v1.Scene, plan []Stage, i int, cfg Config) *batchv1.Job {
 	case StageTrain:
 		if s.Spec.Photos.HasPoses { // the photos' own poses, imported (no SfM) before training, in the same pod
 			init = append(init, workload("import-poses", cfg, []string{"reconstruct", photosDir(plan), posesDir(plan),
-				"--require-poses"}, mounts, corev1.ResourceRequirements{}))
+				"--require-poses"}, mounts, w.Resources))
 		}
 		args = append([]string{"train", posesDir(plan), SceneDir(plan)}, trainArgs(s.Spec.Training)...)
+		args = append(args, "--progress-port", strconv.Itoa(ProgressPort))
 		resources = s.Spec.Resources
 		if d := s.Spec.Training.Duration; d != nil {
 			deadline = ptr(int64(d.Seconds()) + 1800) // the budget, plus loading and saving
 		}
+		if d := s.Spec.Training.Deadline; d != nil {
+			deadline = ptr(int64(d.Seconds()))
+		}
 	case StageAssets:
 		// The alignment first (scene.json: where the scene stands), then the assets (in metres) placed in it.
 		init = append(init, workload("align", cfg, append([]string{"align", SceneDir(plan)},
-			alignArgs(s.Spec.Alignment)...), mounts, corev1.ResourceRequirements{}))
+			alignArgs(s.Spec.Alignment)...), mounts, w.Resources))
 		spec, _ := json.Marshal(s.Spec.Assets)
 		if s.Spec.Assets == nil {
 			spec = []byte("[]")
@@ -208,6 +238,11 @@ func StageJob(s *v1.Scene, plan []Stage, i int, cfg Config) *batchv1.Job {
 	}
 	args = append(args, "--report", ReportPath)
 	c := workload(st.Name, cfg, args, mounts, resources)
+	if st.Name == StageTrain {
+		c.Ports = []corev1.ContainerPort{{Name: "progress", ContainerPort: ProgressPort}}
+	}
+	pod := podSpec(cfg, w, []corev1.Container{c}, vols)
+	pod.RestartPolicy, pod.InitContainers = corev1.RestartPolicyNever, init
 	return &batchv1.Job{
 		ObjectMeta: metav1.ObjectMeta{Name: JobName(s, st), Namespace: s.Namespace,
 			Labels:      labels("scene-"+st.Name, map[string]string{LabelScene: s.Name, LabelStage: st.Name}),
@@ -216,18 +251,8 @@ func StageJob(s *v1.Scene, plan []Stage, i int, cfg Config) *batchv1.Job {
 			BackoffLimit:          ptr(int32(2)), // the Job controller retries a failed pod with exponential backoff
 			ActiveDeadlineSeconds: deadline,
 			Template: corev1.PodTemplateSpec{
-				ObjectMeta: metav1.ObjectMeta{Labels: labels("scene-"+st.Name, map[string]string{LabelScene: s.Name})},
-				Spec: corev1.PodSpec{
-					RestartPolicy:                corev1.RestartPolicyNever,
-					InitContainers:               init,
-					Containers:                   []corev1.Container{c},
-					Volumes:                      vols,
-					SecurityContext:              podSecurity(),
-					ServiceAccountName:           cfg.ServiceAccount,
-					AutomountServiceAccountToken: ptr(false),
-					NodeSelector:                 cfg.NodeSelector,
-					Tolerations:                  cfg.Tolerations,
-				},
+				ObjectMeta: podMeta(cfg, labels("scene-"+st.Name, map[string]string{LabelScene: s.Name})),
+				Spec:       pod,
 			},
 		},
 	}
@@ -239,7 +264,7 @@ func workload(nm string, cfg Config, args []string, mounts []corev1.VolumeMount,
 		Name: nm, Image: cfg.RendererImage, ImagePullPolicy: cfg.PullPolicy,
 		Command: []string{"instantxr"}, Args: args, VolumeMounts: mounts, Resources: res,
 		TerminationMessagePath: ReportPath, TerminationMessagePolicy: corev1.TerminationMessageFallbackToLogsOnError,
-		SecurityContext: containerSecurity(true),
+		SecurityContext: securityOf(cfg),
 		Env:             []corev1.EnvVar{{Name: "HOME", Value: "/tmp"}}, // caches (torch, matplotlib) go to the emptyDir
 	}
 }

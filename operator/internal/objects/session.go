@@ -60,16 +60,22 @@ func IngressHost(x *v1.XRSession, cfg Config) string {
 	return ""
 }
 
-// ServiceURL is how the session page is reached: through the Ingress when there is one, else in-cluster.
+// LocalPort is where `kubectl port-forward` serves a session without an Ingress: localhost is a secure
+// context, so the page may decode video and enter VR there (an http cluster address may not).
+const LocalPort = 8080
+
+// ServiceURL is how the session page is reached: the Ingress's host over https (the ingress controller
+// terminates TLS: WebXR needs it), else localhost through `kubectl port-forward` (PortForward).
 func ServiceURL(x *v1.XRSession, cfg Config) string {
-	if in := x.Spec.Ingress; in != nil {
-		scheme := "http"
-		if in.TLSSecretName != "" {
-			scheme = "https"
-		}
-		return fmt.Sprintf("%s://%s/", scheme, IngressHost(x, cfg))
+	if x.Spec.Ingress != nil {
+		return fmt.Sprintf("https://%s/", IngressHost(x, cfg))
 	}
-	return fmt.Sprintf("http://%s.%s.svc:%d/", EncoderName(x), x.Namespace, EncoderPort)
+	return fmt.Sprintf("http://localhost:%d/", LocalPort)
+}
+
+// PortForward is the command that makes ServiceURL work for a session without an Ingress.
+func PortForward(x *v1.XRSession) string {
+	return fmt.Sprintf("kubectl -n %s port-forward svc/%s %d:%d", x.Namespace, EncoderName(x), LocalPort, EncoderPort)
 }
 
 // Secret holds the session's tokens, made once by the reconciler.
@@ -86,14 +92,6 @@ func Secret(x *v1.XRSession, token, rendererToken string, cfg Config) *corev1.Se
 func secretEnv(x *v1.XRSession, env, key string) corev1.EnvVar {
 	return corev1.EnvVar{Name: env, ValueFrom: &corev1.EnvVarSource{SecretKeyRef: &corev1.SecretKeySelector{
 		LocalObjectReference: corev1.LocalObjectReference{Name: TokenSecret(x)}, Key: key}}}
-}
-
-func sessionPodSpec(cfg Config, c corev1.Container, vols []corev1.Volume) corev1.PodSpec {
-	return corev1.PodSpec{
-		Containers: []corev1.Container{c}, Volumes: vols, SecurityContext: podSecurity(),
-		ServiceAccountName: cfg.ServiceAccount, AutomountServiceAccountToken: ptr(false),
-		NodeSelector: cfg.NodeSelector, Tolerations: cfg.Tolerations,
-	}
 }
 
 func httpProbe(path string, port int32, period, timeout, failures int32) *corev1.Probe {
@@ -123,6 +121,7 @@ func EncoderDeployment(x *v1.XRSession, cfg Config) *appsv1.Deployment {
 	}
 	// Readiness decides traffic and may be quick to fail; liveness restarts the pod (ending the session for
 	// every viewer), so it waits out a busy node: 6 misses of 5 s each.
+	w := cfg.workloads().Encoder
 	ready := httpProbe("/healthz", EncoderPort, 5, 3, 3)
 	live := httpProbe("/healthz", EncoderPort, 10, 5, 6)
 	c := corev1.Container{
@@ -131,10 +130,10 @@ func EncoderDeployment(x *v1.XRSession, cfg Config) *appsv1.Deployment {
 		Env: []corev1.EnvVar{secretEnv(x, EnvToken, KeyToken), secretEnv(x, EnvRendererToken, KeyRendererToken),
 			{Name: "HOME", Value: "/tmp"}},
 		Ports:          []corev1.ContainerPort{{Name: "http", ContainerPort: EncoderPort}},
-		ReadinessProbe: ready, LivenessProbe: live, Resources: cfg.EncoderResources,
+		ReadinessProbe: ready, LivenessProbe: live, Resources: w.Resources,
 		VolumeMounts: []corev1.VolumeMount{{Name: "tmp", MountPath: "/tmp"},
 			{Name: "shape", MountPath: shapeDir, ReadOnly: true}},
-		SecurityContext: containerSecurity(true),
+		SecurityContext: securityOf(cfg),
 	}
 	vols := []corev1.Volume{{Name: "tmp", VolumeSource: corev1.VolumeSource{EmptyDir: &corev1.EmptyDirVolumeSource{}}},
 		{Name: "shape", VolumeSource: corev1.VolumeSource{ConfigMap: &corev1.ConfigMapVolumeSource{
@@ -145,8 +144,8 @@ func EncoderDeployment(x *v1.XRSession, cfg Config) *appsv1.Deployment {
 			Replicas: ptr(int32(1)), // one encoder per session: it owns the stream's order
 			Selector: &metav1.LabelSelector{MatchLabels: sel},
 			Strategy: appsv1.DeploymentStrategy{Type: appsv1.RecreateDeploymentStrategyType},
-			Template: corev1.PodTemplateSpec{ObjectMeta: metav1.ObjectMeta{Labels: labels("encoder", sel)},
-				Spec: sessionPodSpec(cfg, c, vols)},
+			Template: corev1.PodTemplateSpec{ObjectMeta: podMeta(cfg, labels("encoder", sel)),
+				Spec: podSpec(cfg, w, []corev1.Container{c}, vols)},
 		},
 	}
 }
@@ -164,7 +163,8 @@ func EncoderService(x *v1.XRSession) *corev1.Service {
 // RendererDeployment is N renderer daemons dialling the encoder, the Scene's volume mounted read-only.
 func RendererDeployment(x *v1.XRSession, scene *v1.Scene, sceneDir string, replicas int32, cfg Config) *appsv1.Deployment {
 	sel := map[string]string{LabelSession: x.Name, LabelComponent: "renderer"}
-	res := cfg.RendererResources
+	w := cfg.workloads().Renderer
+	res := w.Resources
 	if x.Spec.Resources != nil {
 		res = *x.Spec.Resources
 	}
@@ -180,7 +180,7 @@ func RendererDeployment(x *v1.XRSession, scene *v1.Scene, sceneDir string, repli
 		ReadinessProbe: probe, Resources: res,
 		VolumeMounts: []corev1.VolumeMount{{Name: "data", MountPath: DataMount, ReadOnly: true},
 			{Name: "tmp", MountPath: "/tmp"}},
-		SecurityContext: containerSecurity(true),
+		SecurityContext: securityOf(cfg),
 	}
 	vols := []corev1.Volume{
 		{Name: "data", VolumeSource: corev1.VolumeSource{PersistentVolumeClaim: &corev1.PersistentVolumeClaimVolumeSource{
@@ -192,8 +192,8 @@ func RendererDeployment(x *v1.XRSession, scene *v1.Scene, sceneDir string, repli
 		Spec: appsv1.DeploymentSpec{
 			Replicas: ptr(replicas),
 			Selector: &metav1.LabelSelector{MatchLabels: sel},
-			Template: corev1.PodTemplateSpec{ObjectMeta: metav1.ObjectMeta{Labels: labels("renderer", sel)},
-				Spec: sessionPodSpec(cfg, c, vols)},
+			Template: corev1.PodTemplateSpec{ObjectMeta: podMeta(cfg, labels("renderer", sel)),
+				Spec: podSpec(cfg, w, []corev1.Container{c}, vols)},
 		},
 	}
 }

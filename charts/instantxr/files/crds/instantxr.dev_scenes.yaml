@@ -29,6 +29,23 @@ spec:
       jsonPath: .status.metrics.psnr
       name: PSNR
       type: number
+    - jsonPath: .status.progress.step
+      name: Step
+      priority: 1
+      type: integer
+    - format: float
+      jsonPath: .status.progress.psnr
+      name: Val-PSNR
+      priority: 1
+      type: number
+    - jsonPath: .status.progress.secondsLeft
+      name: Left-s
+      priority: 1
+      type: integer
+    - jsonPath: .status.job
+      name: Job
+      priority: 1
+      type: string
     - jsonPath: .status.metrics.registeredImages
       name: Images
       priority: 1
@@ -64,13 +81,12 @@ spec:
           metadata:
             type: object
           spec:
-            description: SceneSpec is what to build.
+            description: 'Spec is what to build: photos, assets, alignment and the
+              training budget.'
             properties:
               alignment:
-                description: |-
-                  Alignment corrects where the scene stands in the headset's world (XR "local-floor" metres, floor at y = 0).
-                  It is applied to the trained artifact's scene.json: structure from motion and training do not rerun, and
-                  assets, placed in metres, keep their real size. Without it the scene stands as reconstruct found it.
+                description: Alignment corrects the scene's scale, origin and heading
+                  in the headset's world.
                 properties:
                   cameraHeight:
                     description: |-
@@ -105,6 +121,8 @@ spec:
                 - message: give cameraHeight or metresPerUnit, not both
                   rule: '!(has(self.cameraHeight) && has(self.metresPerUnit))'
               assets:
+                description: Assets are the glTF models standing in the scene, at
+                  most 64, each with a unique name.
                 items:
                   description: Asset is a glTF model placed in the scene.
                   properties:
@@ -121,20 +139,26 @@ spec:
                       minLength: 1
                       type: string
                     transform:
-                      description: Transform places an asset in XR "local-floor" metres.
+                      description: 'Transform places the model in the scene; empty:
+                        at the XR origin, unrotated, at its own size.'
                       properties:
                         rotation:
-                          description: Rotation quaternion x, y, z, w.
+                          description: Rotation quaternion x, y, z, w (normalised
+                            when applied); default 0, 0, 0, 1.
                           items:
                             type: number
                           maxItems: 4
                           minItems: 4
                           type: array
                         scale:
+                          description: Scale multiplies the model's own size (glTF
+                            metres); default 1.
                           exclusiveMinimum: true
                           minimum: 0
                           type: number
                         translation:
+                          description: Translation x, y, z in metres (y up, the floor
+                            at y = 0); default 0, 0, 0.
                           items:
                             type: number
                           maxItems: 3
@@ -151,21 +175,25 @@ spec:
                 - name
                 x-kubernetes-list-type: map
               photos:
-                description: 'PhotoSource is where the photos come from: an archive
-                  to download or a folder on a volume, never both.'
+                description: 'Photos of the place: an archive URL or a folder on a
+                  volume.'
                 properties:
                   hasPoses:
                     description: 'HasPoses says the photo set carries its camera poses
                       (transforms.json): structure from motion is skipped.'
                     type: boolean
                   pvc:
-                    description: PVC holding the photo folder already.
+                    description: PVC holding the photo folder already (a folder of
+                      images, optionally with transforms.json).
                     properties:
                       claimName:
+                        description: ClaimName is the PersistentVolumeClaim, in the
+                          Scene's namespace; it is mounted read-only.
                         minLength: 1
                         type: string
                       path:
-                        description: Path inside the volume.
+                        description: 'Path of the folder inside the volume; empty:
+                          the volume''s root.'
                         pattern: ^[^.][^\s]*$
                         type: string
                         x-kubernetes-validations:
@@ -192,8 +220,8 @@ spec:
                 - message: an archive url needs its sha256
                   rule: '!has(self.url) || has(self.sha256)'
               resources:
-                description: Resources of the reconstruct and train containers; GPUs
-                  as nvidia.com/gpu limits.
+                description: 'Resources of the reconstruct and train containers (GPUs
+                  as nvidia.com/gpu limits); empty: none requested.'
                 properties:
                   claims:
                     description: |-
@@ -253,13 +281,13 @@ spec:
                 type: object
               storage:
                 default: {}
-                description: StorageSpec is the volume the scene's artifacts (photos,
-                  poses, weights) live on.
+                description: Storage is the Scene's volume.
                 properties:
                   accessMode:
                     default: ReadWriteOnce
-                    description: ReadWriteOnce keeps renderers on one node; ReadWriteMany
-                      lets them spread.
+                    description: |-
+                      AccessMode of the volume: ReadWriteOnce (default) keeps renderers on one node; ReadWriteMany lets them
+                      spread.
                     enum:
                     - ReadWriteOnce
                     - ReadWriteMany
@@ -270,30 +298,47 @@ spec:
                     - type: integer
                     - type: string
                     default: 10Gi
+                    description: Size of the volume (photos, poses, weights, assets);
+                      default 10Gi.
                     pattern: ^(\+|-)?(([0-9]+(\.[0-9]*)?)|(\.[0-9]+))(([KMGTPE]i)|[numkMGTPE]|([eE](\+|-)?(([0-9]+(\.[0-9]*)?)|(\.[0-9]+))))?$
                     x-kubernetes-int-or-string: true
                   storageClassName:
+                    description: |-
+                      StorageClassName of the volume; empty: the operator's (the chart's storageClassName), else the
+                      cluster's default.
                     type: string
                 type: object
               training:
                 default:
                   duration: 10m
-                description: TrainingBudget bounds training; it stops at whichever
-                  limit comes first.
+                description: Training bounds the NeRF's training; default 10 minutes.
                 properties:
+                  deadline:
+                    description: |-
+                      Deadline bounds the train stage's Job (its activeDeadlineSeconds), loading and saving included: past it
+                      the pod is stopped and the Scene fails with DeadlineExceeded. Default: duration plus 30 minutes, else
+                      24 hours. Changing it does not retrain a trained scene.
+                    type: string
+                    x-kubernetes-validations:
+                    - message: deadline must be at least 1m
+                      rule: duration(self) >= duration('1m')
                   duration:
-                    description: Wall-clock budget, e.g. "10m".
+                    description: Duration is the wall-clock budget of the optimisation,
+                      e.g. "10m" (loading and saving not counted).
                     type: string
                     x-kubernetes-validations:
                     - message: duration must be positive
                       rule: duration(self) > duration('0s')
                   steps:
+                    description: Steps is the most optimiser steps to take (each a
+                      batch of rays).
                     format: int64
                     maximum: 10000000
                     minimum: 1
                     type: integer
                   targetPSNR:
-                    description: Stop once held-out PSNR reaches this (dB).
+                    description: TargetPSNR stops training once the held-out photos'
+                      PSNR reaches this, in dB.
                     maximum: 80
                     minimum: 1
                     type: number
@@ -305,12 +350,14 @@ spec:
             - photos
             type: object
           status:
-            description: SceneStatus is what has been built.
+            description: Status is what has been built, and what is running now.
             properties:
               artifact:
                 description: 'Artifact is where the trained scene is: pvc://CLAIM/PATH.'
                 type: string
               conditions:
+                description: 'Conditions: PhotosReady, PosesReady, Trained, AssetsReady,
+                  Ready and (while it holds) Failed.'
                 items:
                   description: Condition contains details for one aspect of the current
                     state of this API Resource.
@@ -369,40 +416,98 @@ spec:
                 x-kubernetes-list-map-keys:
                 - type
                 x-kubernetes-list-type: map
+              job:
+                description: Job is the Job running now, if any.
+                type: string
               metrics:
-                description: SceneMetrics are what training reported.
+                description: Metrics are what the last training reported.
                 properties:
                   psnr:
+                    description: PSNR of the held-out photos rendered by the trained
+                      scene, in dB.
                     type: number
                   registeredImages:
+                    description: RegisteredImages is how many photos structure from
+                      motion placed (or that carried their own poses).
                     format: int32
                     type: integer
                   steps:
+                    description: Steps is how many optimiser steps it took.
                     format: int64
                     type: integer
                   trainingSeconds:
+                    description: TrainingSeconds is how long the optimisation ran.
                     type: number
                 type: object
               observedGeneration:
+                description: ObservedGeneration is the spec generation this status
+                  describes.
                 format: int64
                 type: integer
               phase:
+                description: |-
+                  Phase is the stage running (Fetching, Reconstructing, Training, PlacingAssets), Ready or Failed; a
+                  stage's pod in trouble shows as "Pending: Unschedulable", "Training: OOMKilled" and so on.
                 type: string
+              progress:
+                description: Progress of the training running now; cleared when it
+                  ends.
+                properties:
+                  elapsedSeconds:
+                    description: ElapsedSeconds of optimisation so far.
+                    format: int64
+                    type: integer
+                  psnr:
+                    description: PSNR of the held-out photos at the last validation,
+                      in dB; 0 before the first.
+                    type: number
+                  secondsLeft:
+                    description: |-
+                      SecondsLeft is the estimate until the first budget (steps or duration) runs out; a target PSNR may end
+                      it sooner.
+                    format: int64
+                    type: integer
+                  step:
+                    description: Step is the optimiser step reached.
+                    format: int64
+                    type: integer
+                  steps:
+                    description: Steps is the step budget; 0 when training is bounded
+                      by time or quality only.
+                    format: int64
+                    type: integer
+                  updated:
+                    description: Updated is when the operator read this.
+                    format: date-time
+                    type: string
+                required:
+                - step
+                - updated
+                type: object
               stages:
+                description: Stages are the stages' last runs, by name.
                 items:
                   description: |-
                     StageStatus records a stage's last run: the hash of its inputs names its output folder, so a stage whose
                     inputs did not change is never run again.
                   properties:
                     done:
+                      description: 'Done: the stage finished for these inputs.'
                       type: boolean
                     inputHash:
+                      description: InputHash is the sha256 of the stage's inputs and
+                        every earlier stage's.
                       type: string
                     job:
+                      description: Job that ran (or runs) it.
                       type: string
                     name:
+                      description: 'Name of the stage: fetch, reconstruct, train or
+                        assets.'
                       type: string
                     skipped:
+                      description: 'Skipped: nothing to do for these inputs (poses
+                        given, no assets).'
                       type: boolean
                   required:
                   - inputHash

@@ -68,7 +68,8 @@ spec:
           metadata:
             type: object
           spec:
-            description: XRSessionSpec is one live stream of a Scene.
+            description: 'Spec is the stream asked for: the scene, the renderers,
+              the picture and when to stop.'
             properties:
               dynamicResolution:
                 description: |-
@@ -96,6 +97,8 @@ spec:
                 type: string
               fps:
                 default: 30
+                description: FPS is the frame rate the encoder paces the stream at;
+                  default 30.
                 format: int32
                 maximum: 120
                 minimum: 1
@@ -106,10 +109,14 @@ spec:
                   does what onIdle says.'
                 type: string
               ingress:
-                description: IngressSpec exposes the session's encoder outside the
-                  cluster (WebXR needs HTTPS beyond localhost).
+                description: |-
+                  Ingress exposes the session's page at an https host; without it the page is reached through
+                  `kubectl port-forward` (status.url and the Ready condition say how).
                 properties:
                   className:
+                    description: |-
+                      ClassName of the Ingress; empty: the operator's (the chart's ingress.className), else the cluster's
+                      default class.
                     type: string
                   host:
                     description: |-
@@ -118,13 +125,16 @@ spec:
                     pattern: ^[a-z0-9]([-a-z0-9.]*[a-z0-9])?$
                     type: string
                   tlsSecretName:
-                    description: Secret with the TLS certificate for the host.
+                    description: |-
+                      TLSSecretName is the Secret with the TLS certificate for the host; empty: the ingress controller's
+                      default certificate serves it (the page is always opened over https: WebXR needs it).
                     type: string
                 type: object
               mode:
                 default: frames
-                description: 'frames: whole frames alternate over renderers (throughput);
-                  tiles: each frame is split (latency).'
+                description: |-
+                  Mode is how the renderers share the work. frames (default): whole frames alternate over renderers
+                  (throughput); tiles: each frame is split among them (latency).
                 enum:
                 - frames
                 - tiles
@@ -216,18 +226,22 @@ spec:
                 type: string
               stereo:
                 default: true
+                description: Stereo renders one image per eye (default); false renders
+                  one, for a desktop viewer.
                 type: boolean
             required:
             - sceneRef
             type: object
           status:
-            description: XRSessionStatus is the session as it runs.
+            description: Status is the session as it runs.
             properties:
               clients:
                 description: Clients watching, as the encoder last said.
                 format: int32
                 type: integer
               conditions:
+                description: 'Conditions: SceneReady, EncoderReady, RenderersReady,
+                  Reachable and Ready.'
                 items:
                   description: Condition contains details for one aspect of the current
                     state of this API Resource.
@@ -287,21 +301,31 @@ spec:
                 - type
                 x-kubernetes-list-type: map
               lastActive:
+                description: LastActive is when a client was last seen watching.
                 format: date-time
                 type: string
               observedGeneration:
+                description: ObservedGeneration is the spec generation this status
+                  describes.
                 format: int64
                 type: integer
               phase:
+                description: 'Phase: WaitingForScene, Starting, Ready (streaming),
+                  Idle (renderers scaled to zero) or Ended.'
                 type: string
               readyRenderers:
+                description: ReadyRenderers is how many renderer pods are Ready.
                 format: int32
                 type: integer
               tokenSecret:
+                description: TokenSecret names the Secret holding the session's tokens
+                  and its url.
                 type: string
               url:
-                description: URL of the session page; the token that opens it is in
-                  the Secret named by tokenSecret (key "url" has both).
+                description: |-
+                  URL of the session page: the Ingress's https host, else http://localhost:8080/ as `kubectl port-forward`
+                  serves it (the Reachable condition gives the command). The token that opens it is in the Secret named by
+                  tokenSecret (its key "url" has both).
                 type: string
             type: object
         required:

@@ -1,0 +1,82 @@
+package controller
+
+import (
+	"context"
+	"encoding/json"
+	"fmt"
+	"io"
+	"math"
+	"net"
+	"net/http"
+	"strconv"
+	"time"
+
+	corev1 "k8s.io/api/core/v1"
+
+	"instantxr.dev/operator/internal/objects"
+)
+
+// Progress is what a train pod serves at GET /progress (instantxr train --progress-port).
+type Progress struct {
+	Step        int64    `json:"step"`
+	Steps       int64    `json:"steps"`
+	PSNR        *float64 `json:"val_psnr"` // null before the first validation
+	Seconds     float64  `json:"seconds"`
+	SecondsLeft float64  `json:"seconds_left"`
+}
+
+// ProgressReader asks a running train pod how far it is. The operator reads (pull, at its own pace, about
+// every 10 s) rather than letting train pods write to the API server: they keep no API credentials at all,
+// and a pod that lies can only misreport its own Scene's progress, in bounds checked here.
+type ProgressReader interface {
+	Progress(ctx context.Context, pod *corev1.Pod) (Progress, error)
+}
+
+// HTTPProgress reads the pod's progress endpoint at its IP (Port: objects.ProgressPort unless set).
+type HTTPProgress struct {
+	Client *http.Client
+	Port   int
+}
+
+func (p HTTPProgress) Progress(ctx context.Context, pod *corev1.Pod) (Progress, error) {
+	if pod.Status.PodIP == "" {
+		return Progress{}, fmt.Errorf("pod %s has no IP yet", pod.Name)
+	}
+	c := p.Client
+	if c == nil {
+		c = &http.Client{Timeout: 2 * time.Second}
+	}
+	port := p.Port
+	if port == 0 {
+		port = objects.ProgressPort
+	}
+	url := "http://" + net.JoinHostPort(pod.Status.PodIP, strconv.Itoa(port)) + "/progress"
+	req, err := http.NewRequestWithContext(ctx, http.MethodGet, url, nil)
+	if err != nil {
+		return Progress{}, err
+	}
+	resp, err := c.Do(req)
+	if err != nil {
+		return Progress{}, err
+	}
+	defer resp.Body.Close()
+	if resp.StatusCode != http.StatusOK {
+		return Progress{}, fmt.Errorf("progress: HTTP %d", resp.StatusCode)
+	}
+	return ParseProgress(io.LimitReader(resp.Body, 4096))
+}
+
+// ParseProgress reads a progress report, refusing one out of bounds (negative, not finite, absurd).
+func ParseProgress(r io.Reader) (Progress, error) {
+	var pr Progress
+	if err := json.NewDecoder(r).Decode(&pr); err != nil {
+		return Progress{}, fmt.Errorf("progress: %w", err)
+	}
+	const maxSteps, maxSeconds = 1e9, 1e8
+	ok := func(v, hi float64) bool { return !math.IsNaN(v) && v >= 0 && v <= hi }
+	if !ok(float64(pr.Step), maxSteps) || !ok(float64(pr.Steps), maxSteps) || !ok(pr.Seconds, maxSeconds) ||
+		!ok(pr.SecondsLeft, maxSeconds) || (pr.PSNR != nil && !ok(*pr.PSNR, 200)) {
+		return Progress{}, fmt.Errorf("progress out of bounds: %+v", pr)
+	}
+	return pr, nil
+}
