@@ -131,7 +131,8 @@ class Session:
         self.want_key = True
         self.t0 = clock()
         self.last_client = clock()
-        self.sent: deque = deque(maxlen=512)  # (time sent, ms pose arrival to sent, x264 ms, ms release to sent, rays)
+        # (time sent, ms pose arrival to sent, x264 ms, ms release to sent, rays, render work ms)
+        self.sent: deque = deque(maxlen=512)
         self.pose_arrival: dict[tuple, tuple] = {}  # (seq, client ms) -> (monotonic, epoch, client) arrival
         self.last_seq: dict[object, int] = {}  # client -> its newest pose sequence (sequences are per client)
         self.pose_times: deque = deque(maxlen=256)  # monotonic arrival of recent poses (the pose rate)
@@ -464,17 +465,23 @@ class Session:
                                       sent=epoch * 1e3, rays=frame.rays, stride=frame.stride)
             for ws, v in list(self.viewers.items()):
                 self._deliver(v, packets[ws is owner], is_key, timing)
-            self.sent.append((now, (now - arrival) * 1e3, enc_ms, (now - released) * 1e3, frame.rays))
+            self.sent.append((now, (now - arrival) * 1e3, enc_ms, (now - released) * 1e3, frame.rays, frame.work_ms))
 
     def health(self) -> dict:
+        """Counts and rates only (no token needed): what probes, the idle check and the operator's autoscaler
+        read. frame_work_ms is the median render time per frame, summed over its parts, of the last 5 s."""
         now = self.clock()
+        recent = [s for s in self.sent if now - s[0] < 5.0]
+        span = min(5.0, now - self.t0)
+        work = sorted(s[5] for s in recent)
         return {"ok": True, "clients": len(self.viewers), "renderers": len(self.renderers),
-                "idle_seconds": 0.0 if self.viewers else round(now - self.last_client, 1)}
+                "idle_seconds": 0.0 if self.viewers else round(now - self.last_client, 1),
+                "delivered_fps": round(len(recent) / span, 2) if span > 0 else 0.0,
+                "frame_work_ms": round(work[len(work) // 2], 1) if work else 0.0}
 
     def status(self) -> dict:
         now = self.clock()
         recent = [s for s in self.sent if now - s[0] < 5.0]
-        span = min(5.0, now - self.t0)
         lat = sorted(s[1] for s in recent)
         s = self.scheduler
         poses = [t for t in self.pose_times if now - t < 2.0]
@@ -486,7 +493,6 @@ class Session:
             "poses_received": self.poses_received,
             "pose_hz": round((len(poses) - 1) / (poses[-1] - poses[0]), 1) if len(poses) > 2 else 0.0,
             "last_pose": last,
-            "delivered_fps": round(len(recent) / span, 2) if span > 0 else 0.0,
             "latency_ms_p50": round(lat[len(lat) // 2], 2) if lat else None,
             "encoder_ms_p50": round(sorted(x[2] for x in recent)[len(recent) // 2], 2) if recent else None,
             "frames": {"issued": s.issued if s else 0, "not_issued": s.not_issued if s else 0,

@@ -352,6 +352,9 @@ def _run_until_signal(main_coro_factory) -> None:
     asyncio.run(runner())
 
 
+POOL_TOKEN_ENV = "INSTANTXR_POOL_TOKEN"  # a pooled renderer's: what POST /assign must carry
+
+
 def cmd_renderer(a) -> None:
     from .daemon import Daemon, PatternBackend, SceneBackend, serve
     from .nerf.train import pick_device
@@ -366,10 +369,12 @@ def cmd_renderer(a) -> None:
     from instantxr.encoder import protocol as p
 
     try:
-        token = p.read_token(a.token_file, p.RENDERER_TOKEN_ENV)
+        if a.pool:  # a warm renderer: its session's encoder and token come later, through POST /assign
+            daemon = Daemon(backend, "", pool_token=p.read_token(None, POOL_TOKEN_ENV))
+        else:
+            daemon = Daemon(backend, a.encoder, p.read_token(a.token_file, p.RENDERER_TOKEN_ENV))
     except ValueError as e:
         raise SystemExit(f"renderer: {e}") from None
-    daemon = Daemon(backend, a.encoder, token)
     _run_until_signal(lambda stop: serve(daemon, a.host, a.port, stop))
 
 
@@ -559,7 +564,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("renderer", help="renderer daemon: joins an encoder and renders the frames it asks for")
     s.add_argument("scene", nargs="?", help="scene artifact (omit with --synthetic)")
-    s.add_argument("--encoder", required=True, help="the encoder's renderer endpoint, ws://HOST:PORT/renderers")
+    join = s.add_mutually_exclusive_group(required=True)
+    join.add_argument("--encoder", help="the encoder's renderer endpoint, ws://HOST:PORT/renderers")
+    join.add_argument("--pool", action="store_true", help="load the scene and wait to be assigned to a session "
+                      f"(POST /assign with the token in ${POOL_TOKEN_ENV})")
     s.add_argument("--token-file", help="file holding the renderer token (default: $INSTANTXR_RENDERER_TOKEN)")
     s.add_argument("--host", default="127.0.0.1", help="address of the /healthz and /metrics port")
     s.add_argument("--port", type=PORT, default=8081, help="health and metrics port (0: any free port)")

@@ -10,11 +10,17 @@ costs only what it newly needs. A malformed request is answered with an error an
 
 Beside that, an HTTP port serves /healthz (200 once the scene is loaded: readiness) and
 /metrics (Prometheus text: requests, drops, errors, render milliseconds).
+
+A pooled renderer (`--pool`: a Scene's warm renderers) loads its scene and waits, joined to nobody, until the
+operator hands it to a session: POST /assign with the pool's token, naming the session's encoder and
+renderer token. It is assigned once; it never goes back to the pool (the operator replaces it there).
 """
 
 from __future__ import annotations
 
 import asyncio
+import hmac
+import json
 import queue
 import sys
 import threading
@@ -165,10 +171,17 @@ class PatternBackend:
 @dataclass
 class Daemon:
     backend: object
-    encoder_url: str
+    encoder_url: str  # "" while a pooled renderer waits for its session
     token: str = ""
     metrics: Metrics = field(default_factory=Metrics)
     ready: bool = False
+    pool_token: str = ""  # a pooled renderer: the token POST /assign must carry
+    assigned: asyncio.Event = field(default_factory=asyncio.Event)
+
+    def assign(self, encoder_url: str, token: str) -> None:
+        """Hand a pooled renderer to its session: from now on it dials that encoder."""
+        self.encoder_url, self.token = encoder_url, token
+        self.assigned.set()
 
     def _render_loop(self, jobs: queue.Queue, loop: asyncio.AbstractEventLoop, send) -> None:
         """The one thread that owns the GL context and the model."""
@@ -217,7 +230,12 @@ class Daemon:
 
         worker = threading.Thread(target=self._render_loop, args=(jobs, loop, send), daemon=True)
         worker.start()
-        backoff = 0.2
+        if self.encoder_url:
+            self.assigned.set()
+        waiting = asyncio.ensure_future(self.assigned.wait())
+        await asyncio.wait({waiting, asyncio.ensure_future(stop.wait())}, return_when=asyncio.FIRST_COMPLETED)
+        waiting.cancel()
+        backoff, connected_once = 0.2, False
         async with ClientSession() as http:
             while not stop.is_set():
                 if not self.ready:
@@ -229,7 +247,7 @@ class Daemon:
                         headers[p.START_HEADER] = p.start_header(self.backend.start)
                     async with http.ws_connect(self.encoder_url, headers=headers, max_msg_size=1 << 20,
                                                heartbeat=10) as ws:
-                        ws_box[0], backoff = ws, 0.2
+                        ws_box[0], backoff, connected_once = ws, 0.2, True
                         self.metrics.connected = True
                         await self._serve(ws, jobs, stop)
                 except (TimeoutError, OSError, ConnectionError) as e:
@@ -245,7 +263,8 @@ class Daemon:
                             break
                 if not stop.is_set():
                     await asyncio.sleep(backoff)
-                    backoff = min(backoff * 2, 5.0)
+                    # a fresh session's encoder is often a second from up: retry briskly until first joined
+                    backoff = min(backoff * 2, 5.0 if connected_once else 1.0)
         jobs.put(None)  # the render thread finishes its frame and ends before the loop does
         await loop.run_in_executor(None, worker.join, 30)
 
@@ -281,6 +300,27 @@ class Daemon:
             stopper.cancel()
 
 
+ASSIGN_MAX_BYTES = 4096
+
+
+def parse_assignment(body: bytes) -> tuple[str, str]:
+    """POST /assign's body: {"encoder": "ws[s]://HOST:PORT/renderers", "token": "..."}. ValueError, said
+    plainly, for anything else."""
+    try:
+        a = json.loads(body)
+    except (ValueError, UnicodeDecodeError):
+        raise ValueError("the assignment is not JSON") from None
+    if not isinstance(a, dict) or set(a) != {"encoder", "token"}:
+        raise ValueError('the assignment must be {"encoder": URL, "token": TOKEN}')
+    url, token = a["encoder"], a["token"]
+    if not (isinstance(url, str) and url.startswith(("ws://", "wss://")) and 8 < len(url) <= 512
+            and url.isprintable() and " " not in url):
+        raise ValueError("encoder must be a ws:// or wss:// URL of at most 512 characters")
+    if not (isinstance(token, str) and 0 < len(token) <= 256 and token.isprintable()):
+        raise ValueError("token must be 1 to 256 printable characters")
+    return url, token
+
+
 def http_app(daemon: Daemon) -> web.Application:
     async def healthz(_):
         return web.Response(text="ok\n" if daemon.ready else "loading\n", status=200 if daemon.ready else 503)
@@ -288,8 +328,26 @@ def http_app(daemon: Daemon) -> web.Application:
     async def metrics(_):
         return web.Response(text=daemon.metrics.text(), content_type="text/plain")
 
-    app = web.Application()
+    async def assign(request: web.Request) -> web.Response:
+        given = request.headers.get("Authorization", "").removeprefix("Bearer ")
+        if not hmac.compare_digest(given.encode(), daemon.pool_token.encode()):
+            return web.Response(status=401, text="/assign needs Authorization: Bearer POOL_TOKEN\n")
+        if daemon.assigned.is_set():
+            return web.Response(status=409, text="already assigned to a session\n")
+        if (request.content_length or 0) > ASSIGN_MAX_BYTES:
+            return web.Response(status=413, text=f"an assignment is at most {ASSIGN_MAX_BYTES} bytes\n")
+        try:
+            url, token = parse_assignment(await request.content.read(ASSIGN_MAX_BYTES + 1))
+        except ValueError as e:
+            return web.Response(status=400, text=f"{e}\n")
+        daemon.assign(url, token)
+        print(f"renderer: assigned to {url}", file=sys.stderr, flush=True)  # the URL only: never the token
+        return web.json_response({"assigned": True})
+
+    app = web.Application(client_max_size=ASSIGN_MAX_BYTES)
     app.add_routes([web.get("/healthz", healthz), web.get("/metrics", metrics)])
+    if daemon.pool_token:
+        app.add_routes([web.post("/assign", assign)])
     return app
 
 

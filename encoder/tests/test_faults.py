@@ -301,7 +301,7 @@ def test_renderers_need_the_renderer_token_and_status_needs_a_token(port):  # no
 
     refused, anonymous, health, status = asyncio.run(run())
     assert refused == [401, 401] and anonymous == 401
-    assert set(health) == {"ok", "clients", "renderers", "idle_seconds"}
+    assert set(health) == {"ok", "clients", "renderers", "idle_seconds", "delivered_fps", "frame_work_ms"}
     assert "last_pose" in status
 
 

@@ -326,3 +326,24 @@ def test_the_stream_says_how_its_colours_were_made(through):
     dec = av.CodecContext.create("h264", "r")
     assert key and dec.decode(av.Packet(data)) + dec.decode(None)
     assert (dec.color_primaries, dec.color_trc, dec.colorspace, dec.color_range) == (1, 13, 6, 1)
+
+
+def test_healthz_says_the_pace_the_operator_scales_renderers_by(port):  # noqa: F811
+    """The operator's autoscaler reads /healthz (no token): the delivered fps and each frame's render work,
+    summed over its eyes. Renderers of a known speed (40 ms an eye, stereo: 80 ms a frame) are measured as
+    such, and a stream with nobody watching delivers nothing."""
+
+    async def run():
+        async with Stack(port, renderers=2, median_ms=40.0) as stack, ClientSession() as http:
+            async def health():
+                async with http.get(f"http://127.0.0.1:{port}/healthz") as r:
+                    return await r.json()
+
+            before = await health()
+            await watch(http, port, 30.0, until=lambda packets, texts: len(packets) >= 20)
+            return before, await health(), stack
+
+    before, during, _ = asyncio.run(run())
+    assert before["delivered_fps"] == 0 and before["frame_work_ms"] == 0
+    # PatternBackend sleeps its median times a lognormal jitter (sigma 0.2): the median stays 80 ms
+    assert 65 <= during["frame_work_ms"] <= 110 and during["delivered_fps"] > 0, during

@@ -81,7 +81,7 @@ func main() {
 		os.Exit(1)
 	}
 	if err := (&controller.XRSessionReconciler{Client: mgr.GetClient(), Scheme: scheme, Recorder: rec, Config: cfg,
-		Probe: controller.HTTPProbe{}}).SetupWithManager(mgr); err != nil {
+		Probe: controller.HTTPProbe{}, Assigner: controller.HTTPAssigner{}}).SetupWithManager(mgr); err != nil {
 		log.Error(err, "xrsession controller")
 		os.Exit(1)
 	}

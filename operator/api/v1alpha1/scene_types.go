@@ -169,6 +169,14 @@ type SceneSpec struct {
 	// Resources of the reconstruct and train containers (GPUs as nvidia.com/gpu limits); empty: none requested.
 	// +optional
 	Resources corev1.ResourceRequirements `json:"resources,omitempty"`
+	// WarmRenderers is how many renderer pods to keep loaded and Ready for this Scene once it is Ready: a new
+	// XRSession takes them (each serves one session, and is replaced) instead of waiting for cold ones.
+	// Default 0. They hold the renderer resources of the operator's configuration: a session that asks
+	// for its own resources starts its own renderers.
+	// +kubebuilder:validation:Minimum=0
+	// +kubebuilder:validation:Maximum=16
+	// +optional
+	WarmRenderers int32 `json:"warmRenderers,omitempty"`
 	// Storage is the Scene's volume.
 	// +kubebuilder:default={}
 	// +optional
@@ -274,6 +282,9 @@ type SceneStatus struct {
 	// Job is the Job running now, if any.
 	// +optional
 	Job string `json:"job,omitempty"`
+	// WarmRenderers is how many warm renderers are Ready for a session to take.
+	// +optional
+	WarmRenderers int32 `json:"warmRenderers,omitempty"`
 	// Artifact is where the trained scene is: pvc://CLAIM/PATH.
 	// +optional
 	Artifact string `json:"artifact,omitempty"`
@@ -291,6 +302,7 @@ type SceneStatus struct {
 // +kubebuilder:printcolumn:name="Phase",type=string,JSONPath=`.status.phase`
 // +kubebuilder:printcolumn:name="Ready",type=string,JSONPath=`.status.conditions[?(@.type=="Ready")].status`
 // +kubebuilder:printcolumn:name="PSNR",type=number,JSONPath=`.status.metrics.psnr`,format=float
+// +kubebuilder:printcolumn:name="Warm",type=integer,JSONPath=`.status.warmRenderers`,priority=1
 // +kubebuilder:printcolumn:name="Step",type=integer,JSONPath=`.status.progress.step`,priority=1
 // +kubebuilder:printcolumn:name="Val-PSNR",type=number,JSONPath=`.status.progress.psnr`,format=float,priority=1
 // +kubebuilder:printcolumn:name="Left-s",type=integer,JSONPath=`.status.progress.secondsLeft`,priority=1

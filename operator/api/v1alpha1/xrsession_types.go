@@ -22,17 +22,43 @@ type IngressSpec struct {
 	TLSSecretName string `json:"tlsSecretName,omitempty"`
 }
 
+// Autoscale sizes a session's renderers to a frame rate, from what its encoder measures.
+// +kubebuilder:validation:XValidation:rule="self.minRenderers <= self.maxRenderers",message="minRenderers must not exceed maxRenderers"
+type Autoscale struct {
+	// MinRenderers is the fewest renderer pods while a client watches; default 1.
+	// +kubebuilder:validation:Minimum=1
+	// +kubebuilder:validation:Maximum=64
+	// +kubebuilder:default=1
+	// +optional
+	MinRenderers int32 `json:"minRenderers,omitempty"`
+	// MaxRenderers is the most renderer pods the operator may run for the session.
+	// +kubebuilder:validation:Minimum=1
+	// +kubebuilder:validation:Maximum=64
+	MaxRenderers int32 `json:"maxRenderers"`
+	// TargetFPS is the frame rate to hold; default the session's fps.
+	// +kubebuilder:validation:Minimum=1
+	// +kubebuilder:validation:Maximum=120
+	// +optional
+	TargetFPS int32 `json:"targetFPS,omitempty"`
+}
+
 // XRSessionSpec is one live stream of a Scene.
 type XRSessionSpec struct {
 	// SceneRef names a Scene in the same namespace.
 	// +kubebuilder:validation:MinLength=1
 	SceneRef string `json:"sceneRef"`
-	// Renderers is the number of renderer pods; changing it scales the session live.
+	// Renderers is the number of renderer pods; changing it scales the session live. With autoscale the
+	// operator chooses instead (status.renderers).
 	// +kubebuilder:validation:Minimum=0
 	// +kubebuilder:validation:Maximum=64
 	// +kubebuilder:default=1
 	// +optional
 	Renderers int32 `json:"renderers,omitempty"`
+	// Autoscale sizes the renderers to hold a frame rate, between a minimum and a maximum, from the
+	// encoder's measure of each frame's render work. A field rather than a form of renderers: a CRD's
+	// schema cannot type one field as a number or an object.
+	// +optional
+	Autoscale *Autoscale `json:"autoscale,omitempty"`
 	// EyeWidth is the rendered width of one eye in pixels; the height follows the headset's aspect.
 	// +kubebuilder:validation:Minimum=64
 	// +kubebuilder:validation:Maximum=4096
@@ -93,6 +119,8 @@ const (
 	EncoderReady   = "EncoderReady"
 	RenderersReady = "RenderersReady"
 	Reachable      = "Reachable"
+	// ScalingLimited: the autoscaler wants more renderers than maxRenderers allows.
+	ScalingLimited = "ScalingLimited"
 )
 
 // XRSession phases.
@@ -117,6 +145,24 @@ type XRSessionStatus struct {
 	// TokenSecret names the Secret holding the session's tokens and its url.
 	// +optional
 	TokenSecret string `json:"tokenSecret,omitempty"`
+	// Renderers is how many renderer pods the session wants now: spec.renderers, the autoscaler's choice,
+	// or 0 while idle.
+	// +optional
+	Renderers int32 `json:"renderers,omitempty"`
+	// DeliveredFPS is the frame rate the encoder last sent to its clients.
+	// +optional
+	DeliveredFPS float64 `json:"deliveredFPS,omitempty"`
+	// FrameWorkMs is the renderers' time per frame, summed over its parts (eyes, tiles), as the encoder last
+	// measured it: with N renderers the stream holds at most N * 1000 / frameWorkMs fps.
+	// +optional
+	FrameWorkMs float64 `json:"frameWorkMs,omitempty"`
+	// LastScaled is when the autoscaler last changed the number of renderers.
+	// +optional
+	LastScaled *metav1.Time `json:"lastScaled,omitempty"`
+	// FewerSince is since when fewer renderers would hold the target (the autoscaler gives one back once
+	// that has lasted 30 s).
+	// +optional
+	FewerSince *metav1.Time `json:"fewerSince,omitempty"`
 	// ReadyRenderers is how many renderer pods are Ready.
 	// +optional
 	ReadyRenderers int32 `json:"readyRenderers,omitempty"`
@@ -126,7 +172,8 @@ type XRSessionStatus struct {
 	// LastActive is when a client was last seen watching.
 	// +optional
 	LastActive *metav1.Time `json:"lastActive,omitempty"`
-	// Conditions: SceneReady, EncoderReady, RenderersReady, Reachable and Ready.
+	// Conditions: SceneReady, EncoderReady, RenderersReady, Reachable, Ready and, with autoscale,
+	// ScalingLimited.
 	// +listType=map
 	// +listMapKey=type
 	// +optional
@@ -145,7 +192,8 @@ type XRSessionStatus struct {
 // +kubebuilder:printcolumn:name="Phase",type=string,JSONPath=`.status.phase`
 // +kubebuilder:printcolumn:name="Ready",type=string,JSONPath=`.status.conditions[?(@.type=="Ready")].status`
 // +kubebuilder:printcolumn:name="Renderers",type=integer,JSONPath=`.status.readyRenderers`
-// +kubebuilder:printcolumn:name="Wanted",type=integer,JSONPath=`.spec.renderers`
+// +kubebuilder:printcolumn:name="Wanted",type=integer,JSONPath=`.status.renderers`
+// +kubebuilder:printcolumn:name="FPS",type=number,JSONPath=`.status.deliveredFPS`,priority=1
 // +kubebuilder:printcolumn:name="Clients",type=integer,JSONPath=`.status.clients`,priority=1
 // +kubebuilder:printcolumn:name="URL",type=string,JSONPath=`.status.url`
 // +kubebuilder:printcolumn:name="Age",type=date,JSONPath=`.metadata.creationTimestamp`

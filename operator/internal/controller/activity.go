@@ -5,6 +5,7 @@ import (
 	"encoding/json"
 	"fmt"
 	"io"
+	"math"
 	"net/http"
 	"time"
 
@@ -12,11 +13,14 @@ import (
 	"instantxr.dev/operator/internal/objects"
 )
 
-// Activity is what a session's encoder says of its viewers (its GET /healthz: counts only, no token needed).
+// Activity is what a session's encoder says of its viewers and its pace (its GET /healthz: counts and
+// rates only, no token needed).
 type Activity struct {
-	Clients     int32   `json:"clients"`
-	Renderers   int32   `json:"renderers"`
-	IdleSeconds float64 `json:"idle_seconds"`
+	Clients      int32   `json:"clients"`
+	Renderers    int32   `json:"renderers"`
+	IdleSeconds  float64 `json:"idle_seconds"`
+	DeliveredFPS float64 `json:"delivered_fps"`
+	FrameWorkMs  float64 `json:"frame_work_ms"`
 }
 
 // ActivityProbe asks a session's encoder who is watching.
@@ -60,6 +64,11 @@ func (p HTTPProbe) Activity(ctx context.Context, x *v1.XRSession) (Activity, err
 	var a Activity
 	if err := json.NewDecoder(io.LimitReader(resp.Body, 1<<20)).Decode(&a); err != nil {
 		return Activity{}, fmt.Errorf("encoder status: %w", err)
+	}
+	ok := func(v, hi float64) bool { return !math.IsNaN(v) && v >= 0 && v <= hi }
+	if !ok(float64(a.Clients), 1e6) || !ok(float64(a.Renderers), 1e4) || !ok(a.DeliveredFPS, 1000) ||
+		!ok(a.FrameWorkMs, 1e7) {
+		return Activity{}, fmt.Errorf("encoder status out of bounds: %+v", a)
 	}
 	return a, nil
 }

@@ -25,6 +25,8 @@ const (
 	ReasonTokenCreated      Reason = "TokenCreated"
 	ReasonPodTrouble        Reason = "PodTrouble" // an encoder or renderer pod is stuck
 	ReasonEnded             Reason = "Ended"
+	ReasonScaled            Reason = "Scaled"  // the autoscaler changed the number of renderers
+	ReasonClaimed           Reason = "Claimed" // a warm renderer of the Scene's pool joined the session
 	ReasonPhaseReady        Reason = "PhaseReady"
 	ReasonPhaseIdle         Reason = "PhaseIdle"
 	ReasonPhaseStarting     Reason = "PhaseStarting"

@@ -6,6 +6,7 @@ import (
 	"math"
 	"time"
 
+	appsv1 "k8s.io/api/apps/v1"
 	batchv1 "k8s.io/api/batch/v1"
 	corev1 "k8s.io/api/core/v1"
 	networkingv1 "k8s.io/api/networking/v1"
@@ -50,6 +51,8 @@ var stageCondition = map[string]struct{ cond, phase string }{
 // +kubebuilder:rbac:groups=instantxr.dev,resources=scenes,verbs=get;list;watch
 // +kubebuilder:rbac:groups=instantxr.dev,resources=scenes/status,verbs=get;update;patch
 // +kubebuilder:rbac:groups=batch,resources=jobs,verbs=get;list;watch;create;patch;delete
+// +kubebuilder:rbac:groups=apps,resources=replicasets,verbs=get;list;watch;create;patch;delete
+// +kubebuilder:rbac:groups="",resources=secrets,verbs=get;list;watch;create
 // +kubebuilder:rbac:groups="",resources=pods,verbs=get;list;watch
 // +kubebuilder:rbac:groups="",resources=persistentvolumeclaims,verbs=get;list;watch;create;patch
 // +kubebuilder:rbac:groups=events.k8s.io,resources=events,verbs=create;patch
@@ -74,12 +77,15 @@ func (r *SceneReconciler) Reconcile(ctx context.Context, req ctrl.Request) (ctrl
 			continue
 		}
 		result, err := r.runStage(ctx, &s, plan, i)
+		if err == nil {
+			err = r.ensurePool(ctx, &s) // a scene being rebuilt keeps no warm renderers of its old artifact
+		}
 		if err != nil || result != nil {
 			return r.finish(ctx, &s, before, result, err)
 		}
 	}
 	r.markReady(&s, plan)
-	return r.finish(ctx, &s, before, nil, nil)
+	return r.finish(ctx, &s, before, nil, r.ensurePool(ctx, &s))
 }
 
 // ensureVolume applies the Scene's volume (and its Jobs' network policy).
@@ -137,6 +143,9 @@ func (r *SceneReconciler) runStage(ctx context.Context, s *v1.Scene, plan []obje
 	setStage(&s.Status, v1.StageStatus{Name: stage.Name, InputHash: stage.Hash, Job: job.Name})
 	switch jobState(&job) {
 	case batchv1.JobComplete:
+		if _, msg := r.report(ctx, &job, true); msg == "" && r.reportMayCome(&job) {
+			return &ctrl.Result{RequeueAfter: time.Second}, nil // its pod's last status is not in the cache yet
+		}
 		r.stageSucceeded(ctx, s, stage, &job)
 		return nil, nil
 	case batchv1.JobFailed:
@@ -164,6 +173,13 @@ func (r *SceneReconciler) startStage(ctx context.Context, s *v1.Scene, plan []ob
 	stageJobs.WithLabelValues(stage.Name, "started").Inc()
 	emit(r.Recorder, s, job, false, ReasonStageStarted, "CreateJob", "%s: job %s", objects.Describe(stage), job.Name)
 	return &ctrl.Result{}, nil
+}
+
+// reportMayCome: a Job that completed moments ago may be seen before its pod's final status is (two
+// informers); its report is waited for a little, then done without.
+func (r *SceneReconciler) reportMayCome(job *batchv1.Job) bool {
+	t := job.Status.CompletionTime
+	return t != nil && r.now().Sub(t.Time) < 30*time.Second
 }
 
 func (r *SceneReconciler) stageSucceeded(ctx context.Context, s *v1.Scene, stage objects.Stage, job *batchv1.Job) {
@@ -411,6 +427,7 @@ func (r *SceneReconciler) SetupWithManager(mgr ctrl.Manager) error {
 	return ctrl.NewControllerManagedBy(mgr).
 		For(&v1.Scene{}).
 		Owns(&batchv1.Job{}).
+		Owns(&appsv1.ReplicaSet{}). // its warm renderers' readiness
 		// a stage's pod in trouble (unschedulable, image, memory) is seen at once, not when the Job gives up
 		Watches(&corev1.Pod{}, handler.EnqueueRequestsFromMapFunc(byLabel(objects.LabelScene))).
 		Owns(&corev1.PersistentVolumeClaim{}).

@@ -37,6 +37,7 @@ var (
 	scheme   = runtime.NewScheme()
 	probe    = &localProbe{asked: map[string]int{}}
 	progress = &fakeProgress{said: map[string]Progress{}}
+	assigner = &fakeAssigner{}
 	clock    = &testClock{}
 	noAssets bool // KUBEBUILDER_ASSETS unset: every test here says it is skipped, none passes silently
 )
@@ -95,6 +96,41 @@ func (f *fakeProgress) set(ns, pod string, p Progress) {
 	f.said[ns+"/"+pod] = p
 }
 
+// fakeAssigner records the assignments warm renderers were given (no kubelet runs them here); a pod named
+// in fail refuses its assignment.
+type fakeAssigner struct {
+	mu   sync.Mutex
+	got  []assigned
+	fail map[string]bool
+}
+
+type assigned struct {
+	pod, poolToken string
+	a              Assignment
+}
+
+func (f *fakeAssigner) Assign(_ context.Context, pod *corev1.Pod, poolToken string, a Assignment) error {
+	f.mu.Lock()
+	defer f.mu.Unlock()
+	if f.fail[pod.Name] {
+		return fmt.Errorf("connection refused")
+	}
+	f.got = append(f.got, assigned{pod.Name, poolToken, a})
+	return nil
+}
+
+func (f *fakeAssigner) of(pod string) []assigned {
+	f.mu.Lock()
+	defer f.mu.Unlock()
+	var out []assigned
+	for _, g := range f.got {
+		if g.pod == pod {
+			out = append(out, g)
+		}
+	}
+	return out
+}
+
 // testClock is the session controller's clock: real time plus what the tests skip ahead (an idle timeout
 // passes when a test says so, not after a wall-clock wait).
 type testClock struct {
@@ -150,7 +186,7 @@ func TestMain(m *testing.M) {
 	utilruntime.Must((&SceneReconciler{Client: mgr.GetClient(), Scheme: scheme, Recorder: rec, Config: conf,
 		Progress: progress, ProgressEvery: 300 * time.Millisecond}).SetupWithManager(mgr))
 	utilruntime.Must((&XRSessionReconciler{Client: mgr.GetClient(), Scheme: scheme, Recorder: rec, Config: conf,
-		Probe: probe, Now: clock.Now, PollInterval: 200 * time.Millisecond}).SetupWithManager(mgr))
+		Probe: probe, Assigner: assigner, Now: clock.Now, PollInterval: 200 * time.Millisecond}).SetupWithManager(mgr))
 	ctx, cancel := context.WithCancel(context.Background())
 	go func() { utilruntime.Must(mgr.Start(ctx)) }()
 

@@ -37,6 +37,8 @@ type XRSessionReconciler struct {
 	Recorder events.EventRecorder
 	Config   objects.Config
 	Probe    ActivityProbe
+	// Assigner hands claimed warm renderers to their session (nil: the pool is not used).
+	Assigner Assigner
 	Now      func() time.Time
 	// PollInterval is how often a running session's encoder is asked who is watching.
 	PollInterval time.Duration
@@ -47,6 +49,8 @@ type XRSessionReconciler struct {
 // +kubebuilder:rbac:groups=instantxr.dev,resources=scenes,verbs=get;list;watch
 // +kubebuilder:rbac:groups="",resources=configmaps,verbs=create;patch
 // +kubebuilder:rbac:groups=apps,resources=deployments,verbs=get;list;watch;create;patch;delete
+// Pods: a session claims a Scene's warm renderer by relabelling it, and deletes the ones it is done with.
+// +kubebuilder:rbac:groups="",resources=pods,verbs=get;list;watch;patch;delete
 // +kubebuilder:rbac:groups="",resources=services,verbs=get;list;watch;create;patch;delete
 // Secrets: no delete (the garbage collector removes a session's with it), and the cache holds only the
 // operator's own (CacheOptions), so a cluster's other Secrets never sit in its memory.
@@ -86,11 +90,11 @@ func (r *XRSessionReconciler) Reconcile(ctx context.Context, req ctrl.Request) (
 	if err != nil {
 		return ctrl.Result{}, err
 	}
-	idle, timeout := r.probeActivity(ctx, &x, encReady)
+	idle, timeout, load := r.probeActivity(ctx, &x, encReady)
 	if idle && x.Spec.OnIdle == "End" {
 		return r.end(ctx, &x, before, timeout)
 	}
-	replicas, rendReady, err := r.ensureRenderers(ctx, &x, scene, idle)
+	replicas, rendReady, err := r.ensureRenderers(ctx, &x, scene, r.wantedRenderers(&x, idle, load))
 	if err != nil {
 		return ctrl.Result{}, err
 	}
@@ -141,9 +145,9 @@ func (r *XRSessionReconciler) readyScene(ctx context.Context, x *v1.XRSession) (
 // ensureEncoder applies the encoder (its shape ConfigMap, Deployment, Service, Ingress and the session's
 // network policies) and says whether it is ready.
 func (r *XRSessionReconciler) ensureEncoder(ctx context.Context, x *v1.XRSession) (bool, error) {
-	objs := []client.Object{objects.ShapeConfigMap(x), objects.EncoderDeployment(x, r.Config), objects.EncoderService(x)}
+	objs := []client.Object{objects.EncoderDeployment(x, r.Config), objects.EncoderService(x)}
 	if r.Config.NetworkPolicies {
-		for _, np := range objects.NetworkPolicies(x) {
+		for _, np := range objects.NetworkPolicies(x, r.Config) {
 			objs = append(objs, np)
 		}
 	}
@@ -165,13 +169,14 @@ func (r *XRSessionReconciler) ensureEncoder(ctx context.Context, x *v1.XRSession
 	return ready, nil
 }
 
-// probeActivity asks the encoder who is watching: a client keeps the session warm; none for idleTimeout
-// and the session is idle.
-func (r *XRSessionReconciler) probeActivity(ctx context.Context, x *v1.XRSession, encReady bool) (bool, time.Duration) {
+// probeActivity asks the encoder who is watching and how fast the stream goes: a client keeps the session
+// warm; none for idleTimeout and the session is idle.
+func (r *XRSessionReconciler) probeActivity(ctx context.Context, x *v1.XRSession, encReady bool) (bool, time.Duration, Load) {
 	st, now := &x.Status, r.now()
 	if st.LastActive == nil {
 		st.LastActive = &metav1.Time{Time: now}
 	}
+	var load Load
 	if encReady {
 		if a, err := r.Probe.Activity(ctx, x); err != nil {
 			logf.FromContext(ctx).V(1).Info("encoder status unavailable", "error", err.Error())
@@ -180,6 +185,8 @@ func (r *XRSessionReconciler) probeActivity(ctx context.Context, x *v1.XRSession
 			if a.Clients > 0 {
 				st.LastActive = &metav1.Time{Time: now}
 			}
+			load = Load{DeliveredFPS: a.DeliveredFPS, FrameWorkMs: a.FrameWorkMs, Renderers: a.Renderers}
+			st.DeliveredFPS, st.FrameWorkMs = a.DeliveredFPS, a.FrameWorkMs
 		}
 	}
 	timeout := 5 * time.Minute
@@ -187,33 +194,102 @@ func (r *XRSessionReconciler) probeActivity(ctx context.Context, x *v1.XRSession
 		timeout = x.Spec.IdleTimeout.Duration
 	}
 	sessionClients.WithLabelValues(x.Namespace, x.Name).Set(float64(st.Clients))
-	return st.Clients == 0 && now.Sub(st.LastActive.Time) > timeout, timeout
+	return st.Clients == 0 && now.Sub(st.LastActive.Time) > timeout, timeout, load
 }
 
-// ensureRenderers sizes the renderer Deployment (zero while idle); it says how many are wanted and whether
-// they are all ready.
-func (r *XRSessionReconciler) ensureRenderers(ctx context.Context, x *v1.XRSession, scene *v1.Scene,
-	idle bool) (int32, bool, error) {
-	replicas := x.Spec.Renderers
-	if idle {
-		replicas = 0
+// wantedRenderers is how many renderers the session runs now: none while idle, else spec.renderers, or
+// the autoscaler's choice from the encoder's load.
+func (r *XRSessionReconciler) wantedRenderers(x *v1.XRSession, idle bool, load Load) int32 {
+	st, a := &x.Status, x.Spec.Autoscale
+	switch {
+	case idle:
+		st.Renderers = 0
+	case a == nil:
+		st.Renderers = x.Spec.Renderers
+		meta.RemoveStatusCondition(&st.Conditions, v1.ScalingLimited)
+	default:
+		d := decide(*a, x.Spec.FPS, st.Renderers, load, timeOf(st.LastScaled), timeOf(st.FewerSince), r.now())
+		if d.Changed {
+			r.event(x, ReasonScaled, "%d -> %d renderers: %s", st.Renderers, d.Renderers, d.Reason)
+			st.Renderers, st.LastScaled = d.Renderers, &metav1.Time{Time: r.now()}
+		}
+		st.FewerSince = nil
+		if !d.FewerSince.IsZero() {
+			st.FewerSince = &metav1.Time{Time: d.FewerSince}
+		}
+		limited := d.Needed > a.MaxRenderers
+		msg := d.Reason
+		if limited && load.FrameWorkMs > 0 {
+			msg = fmt.Sprintf("%s; maxRenderers %d holds about %.1f fps", d.Reason, a.MaxRenderers,
+				float64(a.MaxRenderers)*1000/load.FrameWorkMs*UpUtilisation)
+		}
+		setCondition(&st.Conditions, x.Generation, v1.ScalingLimited, limited,
+			map[bool]string{true: "MaxRenderers", false: "WithinBounds"}[limited], msg)
 	}
-	rd := objects.RendererDeployment(x, scene, objects.SceneDirOf(scene.Status.Artifact), replicas, r.Config)
-	if err := apply(ctx, r.Client, r.Scheme, x, rd); err != nil {
+	return st.Renderers
+}
+
+// ensureRenderers runs replicas renderers (and tells the encoder how many to expect): warm ones claimed from
+// the Scene's pool where it has them, the rest from the session's Deployment. It says whether they are all
+// ready.
+func (r *XRSessionReconciler) ensureRenderers(ctx context.Context, x *v1.XRSession, scene *v1.Scene,
+	replicas int32) (int32, bool, error) {
+	idle := replicas == 0
+	pooled, err := r.sizePooled(ctx, x, scene, replicas)
+	if err != nil {
 		return 0, false, err
+	}
+	cold := replicas - int32(len(pooled))
+	rd := objects.RendererDeployment(x, scene, objects.SceneDirOf(scene.Status.Artifact), cold, r.Config)
+	expected := replicas // what the page says ("N of M renderers"); while idle, what a client brings back
+	if idle {
+		expected = x.Spec.Renderers
+		if a := x.Spec.Autoscale; a != nil {
+			expected = max(a.MinRenderers, 1)
+		}
+	}
+	for _, obj := range []client.Object{objects.ShapeConfigMap(x, expected), rd} {
+		if err := apply(ctx, r.Client, r.Scheme, x, obj); err != nil {
+			return 0, false, err
+		}
 	}
 	var ren appsv1.Deployment
 	if err := r.Get(ctx, types.NamespacedName{Namespace: x.Namespace, Name: rd.Name}, &ren); err != nil {
 		return 0, false, err
 	}
-	x.Status.ReadyRenderers = ren.Status.ReadyReplicas
+	readyN := ren.Status.ReadyReplicas + countReady(pooled)
+	x.Status.ReadyRenderers = readyN
 	sessionRenderers.WithLabelValues(x.Namespace, x.Name, "wanted").Set(float64(replicas))
-	sessionRenderers.WithLabelValues(x.Namespace, x.Name, "ready").Set(float64(ren.Status.ReadyReplicas))
-	ready := ren.Status.ReadyReplicas >= replicas && replicas > 0
+	sessionRenderers.WithLabelValues(x.Namespace, x.Name, "ready").Set(float64(readyN))
+	ready := readyN >= replicas && replicas > 0
+	msg := fmt.Sprintf("%d of %d renderer pods ready", readyN, replicas)
+	if len(pooled) > 0 {
+		msg += fmt.Sprintf(" (%d of them warm from the scene's pool)", len(pooled))
+	}
 	setCondition(&x.Status.Conditions, x.Generation, v1.RenderersReady, ready || idle,
-		map[bool]string{true: "Ready", false: "Starting"}[ready || idle],
-		fmt.Sprintf("%d of %d renderer pods ready", ren.Status.ReadyReplicas, replicas))
+		map[bool]string{true: "Ready", false: "Starting"}[ready || idle], msg)
 	return replicas, ready, nil
+}
+
+// sizePooled keeps the session's claimed warm renderers within replicas, and claims warm ones for the
+// renderers it gains (never in place of cold ones already running).
+func (r *XRSessionReconciler) sizePooled(ctx context.Context, x *v1.XRSession, scene *v1.Scene,
+	replicas int32) ([]corev1.Pod, error) {
+	pooled, err := r.pooledRenderers(ctx, x)
+	if err != nil {
+		return nil, err
+	}
+	if int32(len(pooled)) >= replicas {
+		return r.releasePooled(ctx, pooled, int(replicas))
+	}
+	running := int32(0)
+	var cur appsv1.Deployment
+	if err := r.Get(ctx, types.NamespacedName{Namespace: x.Namespace, Name: objects.RendererName(x)}, &cur); err == nil &&
+		cur.Spec.Replicas != nil {
+		running = *cur.Spec.Replicas
+	}
+	claimed, err := r.claimWarm(ctx, x, scene, int(replicas-int32(len(pooled))-running))
+	return append(pooled, claimed...), err
 }
 
 // podTrouble puts an encoder or renderer pod's trouble (unschedulable, image, crash loop, memory) in its
@@ -303,6 +379,11 @@ func (r *XRSessionReconciler) end(ctx context.Context, x *v1.XRSession, before *
 			return ctrl.Result{}, err
 		}
 	}
+	if pooled, err := r.pooledRenderers(ctx, x); err != nil {
+		return ctrl.Result{}, err
+	} else if _, err := r.releasePooled(ctx, pooled, 0); err != nil {
+		return ctrl.Result{}, err
+	}
 	forget(x.Namespace, x.Name)
 	st := &x.Status
 	st.Phase, st.ReadyRenderers, st.URL = v1.PhaseEnded, 0, ""
@@ -366,6 +447,13 @@ func (r *XRSessionReconciler) now() time.Time {
 		return r.Now()
 	}
 	return time.Now()
+}
+
+func timeOf(t *metav1.Time) time.Time {
+	if t == nil {
+		return time.Time{}
+	}
+	return t.Time
 }
 
 func (r *XRSessionReconciler) poll() time.Duration {

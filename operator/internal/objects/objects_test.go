@@ -152,7 +152,7 @@ func TestSessionObjects(t *testing.T) {
 	// "N of M renderers": M from a mounted ConfigMap the encoder re-reads, so scaling never restarts it
 	if !strings.Contains(a, "--renderers-expected-file /etc/instantxr/shape/renderers-expected") ||
 		enc.Spec.Template.Spec.Volumes[1].ConfigMap.Name != "s-shape" ||
-		ShapeConfigMap(x).Data[KeyRenderersExpected] != "3" {
+		ShapeConfigMap(x, 3).Data[KeyRenderersExpected] != "3" {
 		t.Errorf("the encoder reads the renderer count from the shape ConfigMap: %q", a)
 	}
 	x2 := x.DeepCopy()
@@ -215,7 +215,7 @@ func TestReports(t *testing.T) {
 
 func TestASessionsRenderersTalkOnlyToItsEncoder(t *testing.T) {
 	x := &v1.XRSession{ObjectMeta: metav1.ObjectMeta{Name: "s", Namespace: "ns"}}
-	nps := NetworkPolicies(x)
+	nps := NetworkPolicies(x, Config{})
 	ren, enc := nps[0].Spec, nps[1].Spec
 	if ren.PodSelector.MatchLabels[LabelComponent] != "renderer" || ren.PodSelector.MatchLabels[LabelSession] != "s" {
 		t.Errorf("renderer policy selects %v", ren.PodSelector.MatchLabels)

@@ -27,11 +27,11 @@ const (
 )
 
 // ShapeConfigMap holds what the page says of the session ("N of M renderers joined").
-func ShapeConfigMap(x *v1.XRSession) *corev1.ConfigMap {
+func ShapeConfigMap(x *v1.XRSession, renderers int32) *corev1.ConfigMap {
 	return &corev1.ConfigMap{
 		ObjectMeta: metav1.ObjectMeta{Name: ShapeConfig(x), Namespace: x.Namespace,
 			Labels: labels("encoder", map[string]string{LabelSession: x.Name})},
-		Data: map[string]string{KeyRenderersExpected: strconv.Itoa(int(x.Spec.Renderers))},
+		Data: map[string]string{KeyRenderersExpected: strconv.Itoa(int(renderers))},
 	}
 }
 
@@ -164,20 +164,33 @@ func EncoderService(x *v1.XRSession) *corev1.Service {
 func RendererDeployment(x *v1.XRSession, scene *v1.Scene, sceneDir string, replicas int32, cfg Config) *appsv1.Deployment {
 	sel := map[string]string{LabelSession: x.Name, LabelComponent: "renderer"}
 	w := cfg.workloads().Renderer
-	res := w.Resources
 	if x.Spec.Resources != nil {
-		res = *x.Spec.Resources
+		w.Resources = *x.Spec.Resources
 	}
-	probe := httpProbe("/healthz", RendererPort, 5, 3, 3)
+	join := []string{"--encoder", fmt.Sprintf("ws://%s:%d/renderers", EncoderName(x), EncoderPort)}
+	return &appsv1.Deployment{
+		ObjectMeta: metav1.ObjectMeta{Name: RendererName(x), Namespace: x.Namespace, Labels: labels("renderer", sel)},
+		Spec: appsv1.DeploymentSpec{
+			Replicas: ptr(replicas),
+			Selector: &metav1.LabelSelector{MatchLabels: sel},
+			Template: rendererPod(scene, sceneDir, cfg, w, labels("renderer", sel), join,
+				secretEnv(x, EnvRendererToken, KeyRendererToken)),
+		},
+	}
+}
+
+// rendererPod is a renderer daemon's pod: the scene's volume read-only, health and metrics on RendererPort;
+// join says whom it renders for (--encoder URL, or --pool) and env carries its token.
+func rendererPod(scene *v1.Scene, sceneDir string, cfg Config, w Workload, own map[string]string, join []string,
+	env corev1.EnvVar) corev1.PodTemplateSpec {
+	args := append([]string{"renderer", sceneDir}, join...)
 	c := corev1.Container{
 		Name: "renderer", Image: cfg.RendererImage, ImagePullPolicy: cfg.PullPolicy,
-		Command: []string{"instantxr"},
-		Args: []string{"renderer", sceneDir, "--encoder",
-			fmt.Sprintf("ws://%s:%d/renderers", EncoderName(x), EncoderPort),
-			"--host", "0.0.0.0", "--port", strconv.Itoa(RendererPort), "--device", cfg.RendererDevice},
-		Env:            []corev1.EnvVar{secretEnv(x, EnvRendererToken, KeyRendererToken), {Name: "HOME", Value: "/tmp"}},
+		Command:        []string{"instantxr"},
+		Args:           append(args, "--host", "0.0.0.0", "--port", strconv.Itoa(RendererPort), "--device", cfg.RendererDevice),
+		Env:            []corev1.EnvVar{env, {Name: "HOME", Value: "/tmp"}},
 		Ports:          []corev1.ContainerPort{{Name: "metrics", ContainerPort: RendererPort}},
-		ReadinessProbe: probe, Resources: res,
+		ReadinessProbe: httpProbe("/healthz", RendererPort, 5, 3, 3), Resources: w.Resources,
 		VolumeMounts: []corev1.VolumeMount{{Name: "data", MountPath: DataMount, ReadOnly: true},
 			{Name: "tmp", MountPath: "/tmp"}},
 		SecurityContext: securityOf(cfg),
@@ -187,20 +200,13 @@ func RendererDeployment(x *v1.XRSession, scene *v1.Scene, sceneDir string, repli
 			ClaimName: DataClaim(scene), ReadOnly: true}}},
 		{Name: "tmp", VolumeSource: corev1.VolumeSource{EmptyDir: &corev1.EmptyDirVolumeSource{}}},
 	}
-	return &appsv1.Deployment{
-		ObjectMeta: metav1.ObjectMeta{Name: RendererName(x), Namespace: x.Namespace, Labels: labels("renderer", sel)},
-		Spec: appsv1.DeploymentSpec{
-			Replicas: ptr(replicas),
-			Selector: &metav1.LabelSelector{MatchLabels: sel},
-			Template: corev1.PodTemplateSpec{ObjectMeta: podMeta(cfg, labels("renderer", sel)),
-				Spec: podSpec(cfg, w, []corev1.Container{c}, vols)},
-		},
-	}
+	return corev1.PodTemplateSpec{ObjectMeta: podMeta(cfg, own), Spec: podSpec(cfg, w, []corev1.Container{c}, vols)}
 }
 
-// NetworkPolicies fence a session: its renderers take traffic only from its encoder and reach only that
-// encoder's port (and DNS); the encoder takes traffic only on its client port.
-func NetworkPolicies(x *v1.XRSession) []*networkingv1.NetworkPolicy {
+// NetworkPolicies fence a session: its renderers take traffic only from its encoder (and the operator, on
+// their control port) and reach only that encoder's port (and DNS); the encoder takes traffic only on its
+// client port.
+func NetworkPolicies(x *v1.XRSession, cfg Config) []*networkingv1.NetworkPolicy {
 	enc := map[string]string{LabelSession: x.Name, LabelComponent: "encoder"}
 	ren := map[string]string{LabelSession: x.Name, LabelComponent: "renderer"}
 	port := func(n int32, proto corev1.Protocol) networkingv1.NetworkPolicyPort {
@@ -214,7 +220,9 @@ func NetworkPolicies(x *v1.XRSession) []*networkingv1.NetworkPolicy {
 		{ObjectMeta: meta(RendererName(x)), Spec: networkingv1.NetworkPolicySpec{
 			PodSelector: metav1.LabelSelector{MatchLabels: ren},
 			PolicyTypes: []networkingv1.PolicyType{networkingv1.PolicyTypeIngress, networkingv1.PolicyTypeEgress},
-			Ingress:     []networkingv1.NetworkPolicyIngressRule{{From: fromEncoder}},
+			// the operator hands a claimed warm renderer its session on its control port
+			Ingress: append([]networkingv1.NetworkPolicyIngressRule{{From: fromEncoder}},
+				operatorIngress(cfg, RendererPort)...),
 			Egress: []networkingv1.NetworkPolicyEgressRule{
 				{To: fromEncoder, Ports: []networkingv1.NetworkPolicyPort{port(EncoderPort, corev1.ProtocolTCP)}},
 				{Ports: []networkingv1.NetworkPolicyPort{port(53, corev1.ProtocolUDP), port(53, corev1.ProtocolTCP)}},

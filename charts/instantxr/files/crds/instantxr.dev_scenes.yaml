@@ -29,6 +29,10 @@ spec:
       jsonPath: .status.metrics.psnr
       name: PSNR
       type: number
+    - jsonPath: .status.warmRenderers
+      name: Warm
+      priority: 1
+      type: integer
     - jsonPath: .status.progress.step
       name: Step
       priority: 1
@@ -346,6 +350,16 @@ spec:
                 x-kubernetes-validations:
                 - message: give at least one of steps, duration or targetPSNR
                   rule: has(self.steps) || has(self.duration) || has(self.targetPSNR)
+              warmRenderers:
+                description: |-
+                  WarmRenderers is how many renderer pods to keep loaded and Ready for this Scene once it is Ready: a new
+                  XRSession takes them (each serves one session, and is replaced) instead of waiting for cold ones.
+                  Default 0. They hold the renderer resources of the operator's configuration: a session that asks
+                  for its own resources starts its own renderers.
+                format: int32
+                maximum: 16
+                minimum: 0
+                type: integer
             required:
             - photos
             type: object
@@ -517,6 +531,11 @@ spec:
                 x-kubernetes-list-map-keys:
                 - name
                 x-kubernetes-list-type: map
+              warmRenderers:
+                description: WarmRenderers is how many warm renderers are Ready for
+                  a session to take.
+                format: int32
+                type: integer
             type: object
         required:
         - spec

@@ -27,8 +27,10 @@ rules:
   resources:
   - pods
   verbs:
+  - delete
   - get
   - list
+  - patch
   - watch
 - apiGroups:
   - ""
@@ -45,6 +47,7 @@ rules:
   - apps
   resources:
   - deployments
+  - replicasets
   verbs:
   - create
   - delete
