@@ -155,12 +155,6 @@ def wait_scene_ready(timeout: float) -> dict:
     return wait_for("Scene Ready", ready, timeout, 2, events)
 
 
-def session_ready() -> dict | None:
-    x = get("xrsession", "walk") or {}
-    st = x.get("status", {})
-    return x if st.get("phase") == "Ready" and st.get("readyRenderers") == 2 else None
-
-
 def check_unschedulable() -> None:
     """The GPU Scene's train pod cannot be scheduled: the Scene says so (phase and condition, the scheduler's
     own message), instead of "Training"."""
@@ -261,7 +255,7 @@ def main() -> None:
 
         with stage("session"):
             kubectl("apply", "-f", "-", input=SESSION.format(ns=NS, w=EYE[0]))
-            x = wait_for("XRSession Ready with 2 renderers", session_ready, 600, 2, events)
+            x = wait_for("XRSession Ready with 2 renderers", session_streaming("walk", 2), 600, 0.25, events)
         pods = json.loads(kubectl("-n", NS, "get", "pods", "-l", "instantxr.dev/session=walk", "-o", "json"))
         ready = [p["metadata"]["name"] for p in pods["items"] if any(
             c["type"] == "Ready" and c["status"] == "True" for c in p["status"].get("conditions", []))]
@@ -270,7 +264,7 @@ def main() -> None:
             raise Failed(f"e2e: expected an encoder and 2 renderers Ready, got {ready}")
 
         with stage("stream"):
-            url, service = check_stream(x, work)
+            url, service = check_stream(x)
         with stage("browser"):
             check_browser(url, service)
         pods = json.loads(kubectl("-n", NS, "get", "pods", "-l", "instantxr.dev/session=walk", "-o", "json"))
@@ -278,6 +272,10 @@ def main() -> None:
                     for p in pods["items"]}
         if any(restarts.values()):
             raise Failed(f"e2e: session pods restarted while streaming: {restarts}\n{events()}")
+        with stage("warm start"):
+            time_warm_start()
+        with stage("autoscale"):
+            check_autoscale()
     finally:
         if server:
             server.terminate()
@@ -292,41 +290,63 @@ def main() -> None:
     print(f"e2e: passed in {times['total']} s; nothing left behind; times in {OUT / 'e2e.json'}", file=sys.stderr)
 
 
-def check_stream(x: dict, work: Path) -> tuple[str, str]:
-    """The session URL from the token Secret, reached at the Service's address (this test's own namespace has
-    no cluster DNS: pods resolve the name, the host does not), and what it streams against the artifact."""
+def client_spec(session: str, frames: int, timeout: float) -> dict:
+    """What session_client.py needs to watch a session: its URL from the token Secret, at the Service's address
+    (this test's own namespace has no cluster DNS: pods resolve the name, the host does not), looking from
+    the scene's first camera."""
     import base64
 
     from instantxr.renderer.artifact import read_manifest, read_transforms
     from instantxr.renderer.camera import gl_projection
-    from instantxr.renderer.compose import HybridScene
-    from instantxr.renderer.daemon import scene_pose, start_view
+    from instantxr.renderer.daemon import scene_pose
 
-    secret = get("secret", x["status"]["tokenSecret"])
-    url = base64.b64decode(secret["data"]["url"]).decode()
-    svc_name = x["metadata"]["name"] + "-encoder"
-    reach = next(c for c in x["status"]["conditions"] if c["type"] == "Reachable")
-    if x["status"]["url"] != "http://localhost:8080/" or not url.startswith(x["status"]["url"]) or \
-            f"kubectl -n {NS} port-forward svc/{svc_name} 8080:8080" not in reach["message"]:
-        raise Failed(f"e2e: the session does not say how to reach it: url {x['status']['url']}, {reach}")
-    ip = get("service", svc_name)["spec"]["clusterIP"]
+    x = get("xrsession", session)
+    url = base64.b64decode(get("secret", x["status"]["tokenSecret"])["data"]["url"]).decode()
+    ip = get("service", session + "-encoder")["spec"]["clusterIP"]
     url = url.replace(url.split("//")[1].split("/")[0], f"{ip}:8080")
-
-    claim, folder = get("scene", "room")["status"]["artifact"].removeprefix("pvc://").split("/", 1)
-    scene = volume_path(claim) / folder  # the volume's folder on this node: the artifact the pods render
+    scene = scene_folder()
     poses = read_transforms(scene / "transforms.json")
-    k = poses.intrinsics.scaled(*EYE)
-    c2w_scene = poses.frames[0].c2w
-    c2w_xr = scene_pose(c2w_scene, np.linalg.inv(read_manifest(scene).scene_from_xr))
+    c2w_xr = scene_pose(poses.frames[0].c2w, np.linalg.inv(read_manifest(scene).scene_from_xr))
     col = lambda m: np.asarray(m).T.reshape(-1).tolist()  # noqa: E731
-    spec = {"url": url, "eye": list(EYE), "projection": col(gl_projection(k, 0.05, 100.0)), "c2w": col(c2w_xr),
-            "frames": 10, "timeout": 300}  # a budget: CPU renderers are a slideshow
-    (work / "spec.json").write_text(json.dumps(spec))
-    r = subprocess.run(in_ns(sys.executable, str(Path(__file__).parent / "session_client.py"),
-                             str(work / "spec.json"), str(OUT / "client")), capture_output=True, text=True)
+    return {"url": url, "eye": list(EYE), "projection": col(gl_projection(poses.intrinsics.scaled(*EYE), 0.05, 100.0)),
+            "c2w": col(c2w_xr), "frames": frames, "timeout": timeout}
+
+
+def scene_folder() -> Path:
+    claim, folder = get("scene", "room")["status"]["artifact"].removeprefix("pvc://").split("/", 1)
+    return volume_path(claim) / folder  # the volume's folder on this node: the artifact the pods render
+
+
+def client(spec: dict, out: Path, background: bool = False):
+    """Runs session_client.py inside the cluster's network namespace: its result, or (background) the process."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "spec.json").write_text(json.dumps(spec))
+    cmd = in_ns(sys.executable, str(Path(__file__).parent / "session_client.py"), str(out / "spec.json"), str(out))
+    if background:
+        return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    r = subprocess.run(cmd, capture_output=True, text=True)
     if r.returncode != 0:
         raise Failed(f"e2e: the session client failed: {r.stdout}{r.stderr}")
-    res = json.loads((OUT / "client" / "result.json").read_text())
+    return json.loads((out / "result.json").read_text())
+
+
+def check_stream(x: dict) -> tuple[str, str]:
+    """The session streams what the artifact shows, and says how to reach it."""
+    from instantxr.renderer.artifact import read_transforms
+    from instantxr.renderer.compose import HybridScene
+    from instantxr.renderer.daemon import start_view
+
+    svc_name = x["metadata"]["name"] + "-encoder"
+    reach = next(c for c in x["status"]["conditions"] if c["type"] == "Reachable")
+    if x["status"]["url"] != "http://localhost:8080/" or \
+            f"kubectl -n {NS} port-forward svc/{svc_name} 8080:8080" not in reach["message"]:
+        raise Failed(f"e2e: the session does not say how to reach it: url {x['status']['url']}, {reach}")
+    spec = client_spec(x["metadata"]["name"], 10, 300)  # a budget: CPU renderers are a slideshow
+    res = client(spec, OUT / "client")
+    url = spec["url"]
+    scene = scene_folder()
+    poses = read_transforms(scene / "transforms.json")
+    k, c2w_scene = poses.intrinsics.scaled(*EYE), poses.frames[0].c2w
     print(f"e2e: client: {res}", file=sys.stderr)
     times["client"] = res
     if res["page_status"] != 200 or res["decoded"] < 10 or res["key_frames"] < 1:
@@ -342,6 +362,98 @@ def check_stream(x: dict, work: Path) -> tuple[str, str]:
     # the renderers choose with the trained field (the first camera a person fits under), as here
     times["start view"] = start_view(scene, hybrid.field)
     return url, svc_name
+
+
+WARM_SESSION = """apiVersion: instantxr.dev/v1alpha1
+kind: XRSession
+metadata: {{name: warm, namespace: {ns}}}
+spec: {{sceneRef: room, renderers: 2, eyeWidth: {w}, fps: 10}}
+"""
+
+# Renderers of a known speed (a test pattern, 110 ms an eye: 220 ms of work a stereo frame): 10 fps takes
+# 3 of them (13.6 fps; 2 give 9.1), and the autoscaler must find that.
+AUTO_SESSION = """apiVersion: instantxr.dev/v1alpha1
+kind: XRSession
+metadata:
+  name: auto
+  namespace: {ns}
+  annotations: {{instantxr.dev/test-pattern-ms: "110"}}
+spec:
+  sceneRef: room
+  eyeWidth: {w}
+  fps: 10
+  autoscale: {{minRenderers: 1, maxRenderers: 4, targetFPS: 10}}
+"""
+
+
+def session_streaming(name: str, n: int):
+    def ok():
+        x = get("xrsession", name) or {}
+        st = x.get("status", {})
+        return x if st.get("phase") == "Ready" and st.get("readyRenderers") == n else None
+    return ok
+
+
+def time_warm_start() -> None:
+    """A session on a Scene with warm renderers, its time to Ready and to its first frame, beside the cold
+    session's; the pool replaces what it gave."""
+    kubectl("-n", NS, "patch", "scene", "room", "--type", "merge", "-p", '{"spec": {"warmRenderers": 2}}')
+    wait_for("2 warm renderers Ready", lambda: (get("scene", "room") or {}).get("status", {}).get(
+        "warmRenderers") == 2, 300, 1, events)
+    t0 = time.monotonic()
+    kubectl("apply", "-f", "-", input=WARM_SESSION.format(ns=NS, w=EYE[0]))
+    wait_for("the warm session Ready", session_streaming("warm", 2), 120, 0.25, events)
+    ready_s = time.monotonic() - t0
+    res = client(client_spec("warm", 1, 120), OUT / "warm-client")
+    claimed = kubectl("-n", NS, "get", "pods", "-o", "name", "-l",
+                      "instantxr.dev/session=warm,instantxr.dev/pooled=true")
+    if len(claimed.split()) != 2 or res["decoded"] < 1:
+        raise Failed(f"e2e: the warm session did not run on 2 warm renderers: {claimed!r}, {res}")
+    warm = {"ready_s": round(ready_s, 2), "first_frame_s": res["first_frame_s"],
+            "total_s": round(ready_s + res["first_frame_s"], 2)}
+    cold = {"ready_s": times["session"], "first_frame_s": times["client"]["first_frame_s"],
+            "total_s": round(times["session"] + times["client"]["first_frame_s"], 2)}
+    times["start"] = {"warm": warm, "cold": cold}
+    print(f"e2e: a session to its first frame: warm {warm}, cold {cold}", file=sys.stderr)
+    kubectl("-n", NS, "delete", "xrsession", "warm", "--wait=true")
+    wait_for("the pool replaced what it gave", lambda: (get("scene", "room") or {}).get("status", {}).get(
+        "warmRenderers") == 2, 300, 1, events)
+    kubectl("-n", NS, "patch", "scene", "room", "--type", "merge", "-p", '{"spec": {"warmRenderers": 0}}')
+
+
+def check_autoscale() -> None:
+    """Renderers of a known speed: the autoscaler converges on the fewest that hold 10 fps (3), stays, and with
+    a maximum too small runs the maximum and says what the target needs."""
+    kubectl("apply", "-f", "-", input=AUTO_SESSION.format(ns=NS, w=EYE[0]))
+    wait_for("the autoscaled session's first renderer", session_streaming("auto", 1), 120, 0.5, events)
+    viewer = client(client_spec("auto", 10**6, 240), OUT / "auto-client", background=True)
+    seen, t0 = [], time.monotonic()
+
+    def renderers():
+        st = get("xrsession", "auto")["status"]
+        n = (st.get("renderers"), st.get("readyRenderers"), st.get("deliveredFPS"))
+        if not seen or seen[-1][1:] != n:
+            seen.append((round(time.monotonic() - t0, 1), *n))
+        return st
+    try:
+        wait_for("the autoscaler at 3 renderers", lambda: renderers().get("readyRenderers") == 3, 180, 1, events)
+        deadline = time.monotonic() + 45  # a while at the target: no more, no fewer
+        while time.monotonic() < deadline:
+            st = renderers()
+            time.sleep(1)
+        if st.get("renderers") != 3 or st.get("deliveredFPS", 0) < 9:
+            raise Failed(f"e2e: the autoscaler did not hold 10 fps with 3 renderers: {seen}")
+        kubectl("-n", NS, "patch", "xrsession", "auto", "--type", "merge", "-p",
+                '{"spec": {"autoscale": {"maxRenderers": 2}}}')
+        limited = wait_for("ScalingLimited", lambda: next((c for c in renderers().get("conditions", [])
+                                                           if c["type"] == "ScalingLimited" and c["status"] == "True"),
+                                                          None), 90, 1, events)
+        wait_for("2 renderers at the maximum", lambda: renderers().get("readyRenderers") == 2, 90, 1, events)
+    finally:
+        viewer.kill()
+    times["autoscale"] = {"trajectory (s, wanted, ready, fps)": seen, "limited": limited["message"]}
+    print(f"e2e: autoscale (s, wanted, ready, fps): {seen}; at max: {limited['message']}", file=sys.stderr)
+    kubectl("-n", NS, "delete", "xrsession", "auto", "--wait=true")
 
 
 def drive(url: str, scenario: str, *extra: str) -> dict:

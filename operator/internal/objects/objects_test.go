@@ -441,3 +441,20 @@ workloads:
 		t.Errorf("the operator's own label keys are refused: %v", err)
 	}
 }
+
+func TestATestPatternAnnotationGivesRenderersOfAKnownSpeed(t *testing.T) {
+	x := &v1.XRSession{ObjectMeta: metav1.ObjectMeta{Name: "s", Namespace: "ns",
+		Annotations: map[string]string{AnnotationTestPattern: "120"}}}
+	args := func() string {
+		return strings.Join(RendererDeployment(x, scene(), "/d", 1, Config{}.Defaults()).Spec.Template.Spec.Containers[0].Args, " ")
+	}
+	if !strings.Contains(args(), "--encoder ws://s-encoder:8080/renderers --synthetic 120") {
+		t.Errorf("renderer args %q", args())
+	}
+	for _, bad := range []string{"NaN", "-5", "1e9", "fast"} {
+		x.Annotations[AnnotationTestPattern] = bad
+		if strings.Contains(args(), "--synthetic") {
+			t.Errorf("%q: renderer args %q", bad, args())
+		}
+	}
+}

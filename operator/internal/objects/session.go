@@ -122,7 +122,8 @@ func EncoderDeployment(x *v1.XRSession, cfg Config) *appsv1.Deployment {
 	// Readiness decides traffic and may be quick to fail; liveness restarts the pod (ending the session for
 	// every viewer), so it waits out a busy node: 6 misses of 5 s each.
 	w := cfg.workloads().Encoder
-	ready := httpProbe("/healthz", EncoderPort, 5, 3, 3)
+	// (every second, so a new session is Ready a second after its encoder listens; 10 misses to fall out)
+	ready := httpProbe("/healthz", EncoderPort, 1, 3, 10)
 	live := httpProbe("/healthz", EncoderPort, 10, 5, 6)
 	c := corev1.Container{
 		Name: "encoder", Image: cfg.EncoderImage, ImagePullPolicy: cfg.PullPolicy,
@@ -168,6 +169,9 @@ func RendererDeployment(x *v1.XRSession, scene *v1.Scene, sceneDir string, repli
 		w.Resources = *x.Spec.Resources
 	}
 	join := []string{"--encoder", fmt.Sprintf("ws://%s:%d/renderers", EncoderName(x), EncoderPort)}
+	if ms, ok := testPattern(x); ok {
+		join = append(join, "--synthetic", ms)
+	}
 	return &appsv1.Deployment{
 		ObjectMeta: metav1.ObjectMeta{Name: RendererName(x), Namespace: x.Namespace, Labels: labels("renderer", sel)},
 		Spec: appsv1.DeploymentSpec{
@@ -177,6 +181,23 @@ func RendererDeployment(x *v1.XRSession, scene *v1.Scene, sceneDir string, repli
 				secretEnv(x, EnvRendererToken, KeyRendererToken)),
 		},
 	}
+}
+
+// AnnotationTestPattern makes a session's renderers draw a test pattern taking this many milliseconds an
+// eye instead of rendering the scene: renderers of a known speed, for load tests and capacity planning
+// (how many renderers a frame rate takes) without GPUs.
+const AnnotationTestPattern = "instantxr.dev/test-pattern-ms"
+
+func testPattern(x *v1.XRSession) (string, bool) {
+	v, ok := x.Annotations[AnnotationTestPattern]
+	if !ok {
+		return "", false
+	}
+	ms, err := strconv.ParseFloat(v, 64)
+	if err != nil || !(ms > 0 && ms <= 60000) {
+		return "", false // the renderer would refuse it; render the scene instead
+	}
+	return strconv.FormatFloat(ms, 'f', -1, 64), true
 }
 
 // rendererPod is a renderer daemon's pod: the scene's volume read-only, health and metrics on RendererPort;
