@@ -218,7 +218,9 @@ def test_the_cluster_role_is_the_generated_one(tmp_path):
     assert find(render(), "ClusterRole")["rules"] == role["rules"]
     verbs = {(g, r): set(rule["verbs"]) for rule in role["rules"] for g in rule["apiGroups"] for r in rule["resources"]}
     assert verbs[("instantxr.dev", "scenes")] == {"get", "list", "watch"}, "scenes are read; only status is written"
-    assert "delete" not in verbs[("", "pods")] and "create" not in verbs[("", "pods")]
+    # pods: never created (Jobs, ReplicaSets and Deployments do that); patched and deleted only to claim a
+    # Scene's warm renderer for a session and to delete it when the session is done with it
+    assert "create" not in verbs[("", "pods")] and "escalate" not in verbs[("", "pods")]
     assert "delete" not in verbs[("", "secrets")], "the garbage collector deletes a session's token Secret"
     assert not any("*" in r["verbs"] or "*" in r["resources"] for r in role["rules"])
 

@@ -142,6 +142,10 @@ spec:
       jsonPath: .status.metrics.psnr
       name: PSNR
       type: number
+    - jsonPath: .status.warmRenderers
+      name: Warm
+      priority: 1
+      type: integer
     - jsonPath: .status.progress.step
       name: Step
       priority: 1
@@ -459,6 +463,16 @@ spec:
                 x-kubernetes-validations:
                 - message: give at least one of steps, duration or targetPSNR
                   rule: has(self.steps) || has(self.duration) || has(self.targetPSNR)
+              warmRenderers:
+                description: |-
+                  WarmRenderers is how many renderer pods to keep loaded and Ready for this Scene once it is Ready: a new
+                  XRSession takes them (each serves one session, and is replaced) instead of waiting for cold ones.
+                  Default 0. They hold the renderer resources of the operator's configuration: a session that asks
+                  for its own resources starts its own renderers.
+                format: int32
+                maximum: 16
+                minimum: 0
+                type: integer
             required:
             - photos
             type: object
@@ -630,6 +644,11 @@ spec:
                 x-kubernetes-list-map-keys:
                 - name
                 x-kubernetes-list-type: map
+              warmRenderers:
+                description: WarmRenderers is how many warm renderers are Ready for
+                  a session to take.
+                format: int32
+                type: integer
             type: object
         required:
         - spec
@@ -681,9 +700,13 @@ spec:
     - jsonPath: .status.readyRenderers
       name: Renderers
       type: integer
-    - jsonPath: .spec.renderers
+    - jsonPath: .status.renderers
       name: Wanted
       type: integer
+    - jsonPath: .status.deliveredFPS
+      name: FPS
+      priority: 1
+      type: number
     - jsonPath: .status.clients
       name: Clients
       priority: 1
@@ -721,6 +744,40 @@ spec:
             description: 'Spec is the stream asked for: the scene, the renderers,
               the picture and when to stop.'
             properties:
+              autoscale:
+                description: |-
+                  Autoscale sizes the renderers to hold a frame rate, between a minimum and a maximum, from the
+                  encoder's measure of each frame's render work. A field rather than a form of renderers: a CRD's
+                  schema cannot type one field as a number or an object.
+                properties:
+                  maxRenderers:
+                    description: MaxRenderers is the most renderer pods the operator
+                      may run for the session.
+                    format: int32
+                    maximum: 64
+                    minimum: 1
+                    type: integer
+                  minRenderers:
+                    default: 1
+                    description: MinRenderers is the fewest renderer pods while a
+                      client watches; default 1.
+                    format: int32
+                    maximum: 64
+                    minimum: 1
+                    type: integer
+                  targetFPS:
+                    description: TargetFPS is the frame rate to hold; default the
+                      session's fps.
+                    format: int32
+                    maximum: 120
+                    minimum: 1
+                    type: integer
+                required:
+                - maxRenderers
+                type: object
+                x-kubernetes-validations:
+                - message: minRenderers must not exceed maxRenderers
+                  rule: self.minRenderers <= self.maxRenderers
               dynamicResolution:
                 description: |-
                   DynamicResolution holds fps by coarsening the surround (the whole image with foveation off) while the
@@ -799,8 +856,9 @@ spec:
                 type: string
               renderers:
                 default: 1
-                description: Renderers is the number of renderer pods; changing it
-                  scales the session live.
+                description: |-
+                  Renderers is the number of renderer pods; changing it scales the session live. With autoscale the
+                  operator chooses instead (status.renderers).
                 format: int32
                 maximum: 64
                 minimum: 0
@@ -890,8 +948,9 @@ spec:
                 format: int32
                 type: integer
               conditions:
-                description: 'Conditions: SceneReady, EncoderReady, RenderersReady,
-                  Reachable and Ready.'
+                description: |-
+                  Conditions: SceneReady, EncoderReady, RenderersReady, Reachable, Ready and, with autoscale,
+                  ScalingLimited.
                 items:
                   description: Condition contains details for one aspect of the current
                     state of this API Resource.
@@ -950,8 +1009,28 @@ spec:
                 x-kubernetes-list-map-keys:
                 - type
                 x-kubernetes-list-type: map
+              deliveredFPS:
+                description: DeliveredFPS is the frame rate the encoder last sent
+                  to its clients.
+                type: number
+              fewerSince:
+                description: |-
+                  FewerSince is since when fewer renderers would hold the target (the autoscaler gives one back once
+                  that has lasted 30 s).
+                format: date-time
+                type: string
+              frameWorkMs:
+                description: |-
+                  FrameWorkMs is the renderers' time per frame, summed over its parts (eyes, tiles), as the encoder last
+                  measured it: with N renderers the stream holds at most N * 1000 / frameWorkMs fps.
+                type: number
               lastActive:
                 description: LastActive is when a client was last seen watching.
+                format: date-time
+                type: string
+              lastScaled:
+                description: LastScaled is when the autoscaler last changed the number
+                  of renderers.
                 format: date-time
                 type: string
               observedGeneration:
@@ -965,6 +1044,12 @@ spec:
                 type: string
               readyRenderers:
                 description: ReadyRenderers is how many renderer pods are Ready.
+                format: int32
+                type: integer
+              renderers:
+                description: |-
+                  Renderers is how many renderer pods the session wants now: spec.renderers, the autoscaler's choice,
+                  or 0 while idle.
                 format: int32
                 type: integer
               tokenSecret:
@@ -1026,8 +1111,10 @@ rules:
     resources:
     - pods
     verbs:
+    - delete
     - get
     - list
+    - patch
     - watch
   - apiGroups:
     - ""
@@ -1044,6 +1131,7 @@ rules:
     - apps
     resources:
     - deployments
+    - replicasets
     verbs:
     - create
     - delete

@@ -76,7 +76,7 @@ func TestAnAutoscaledSessionConvergesAndSaysWhenMaxIsTooSmall(t *testing.T) {
 		return condition(x.Status.Conditions, v1.ScalingLimited).Status == metav1.ConditionTrue
 	})
 	if c := condition(s.Status.Conditions, v1.ScalingLimited); c.Reason != "MaxRenderers" ||
-		!strings.Contains(c.Message, "needs 3 renderers") || !strings.Contains(c.Message, "maxRenderers 2 holds about 6.8 fps") {
+		!strings.Contains(c.Message, "needs 3 renderers") || !strings.Contains(c.Message, "maxRenderers 2 make at most 8.0 fps") {
 		t.Errorf("ScalingLimited %+v", c)
 	}
 }

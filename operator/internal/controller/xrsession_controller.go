@@ -220,8 +220,8 @@ func (r *XRSessionReconciler) wantedRenderers(x *v1.XRSession, idle bool, load L
 		limited := d.Needed > a.MaxRenderers
 		msg := d.Reason
 		if limited && load.FrameWorkMs > 0 {
-			msg = fmt.Sprintf("%s; maxRenderers %d holds about %.1f fps", d.Reason, a.MaxRenderers,
-				float64(a.MaxRenderers)*1000/load.FrameWorkMs*UpUtilisation)
+			msg = fmt.Sprintf("%s; maxRenderers %d make at most %.1f fps", d.Reason, a.MaxRenderers,
+				float64(a.MaxRenderers)*1000/load.FrameWorkMs)
 		}
 		setCondition(&st.Conditions, x.Generation, v1.ScalingLimited, limited,
 			map[bool]string{true: "MaxRenderers", false: "WithinBounds"}[limited], msg)
