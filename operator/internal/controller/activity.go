@@ -2,10 +2,7 @@ package controller
 
 import (
 	"context"
-	"encoding/json"
 	"fmt"
-	"io"
-	"math"
 	"net/http"
 	"time"
 
@@ -41,33 +38,16 @@ func ClusterURL(x *v1.XRSession) string {
 }
 
 func (p HTTPProbe) Activity(ctx context.Context, x *v1.XRSession) (Activity, error) {
-	c := p.Client
-	if c == nil {
-		c = &http.Client{Timeout: 3 * time.Second}
-	}
 	base := p.BaseURL
 	if base == nil {
 		base = ClusterURL
 	}
-	req, err := http.NewRequestWithContext(ctx, http.MethodGet, base(x)+"/healthz", nil)
-	if err != nil {
-		return Activity{}, err
-	}
-	resp, err := c.Do(req)
-	if err != nil {
-		return Activity{}, err
-	}
-	defer resp.Body.Close()
-	if resp.StatusCode != http.StatusOK {
-		return Activity{}, fmt.Errorf("encoder status: HTTP %d", resp.StatusCode)
-	}
 	var a Activity
-	if err := json.NewDecoder(io.LimitReader(resp.Body, 1<<20)).Decode(&a); err != nil {
+	if err := getJSON(ctx, p.Client, 3*time.Second, base(x)+"/healthz", 1<<20, &a); err != nil {
 		return Activity{}, fmt.Errorf("encoder status: %w", err)
 	}
-	ok := func(v, hi float64) bool { return !math.IsNaN(v) && v >= 0 && v <= hi }
-	if !ok(float64(a.Clients), 1e6) || !ok(float64(a.Renderers), 1e4) || !ok(a.DeliveredFPS, 1000) ||
-		!ok(a.FrameWorkMs, 1e7) {
+	if !within(float64(a.Clients), 1e6) || !within(float64(a.Renderers), 1e4) || !within(a.DeliveredFPS, 1000) ||
+		!within(a.FrameWorkMs, 1e7) {
 		return Activity{}, fmt.Errorf("encoder status out of bounds: %+v", a)
 	}
 	return a, nil

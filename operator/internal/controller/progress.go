@@ -2,10 +2,7 @@ package controller
 
 import (
 	"context"
-	"encoding/json"
 	"fmt"
-	"io"
-	"math"
 	"net"
 	"net/http"
 	"strconv"
@@ -42,40 +39,23 @@ func (p HTTPProgress) Progress(ctx context.Context, pod *corev1.Pod) (Progress, 
 	if pod.Status.PodIP == "" {
 		return Progress{}, fmt.Errorf("pod %s has no IP yet", pod.Name)
 	}
-	c := p.Client
-	if c == nil {
-		c = &http.Client{Timeout: 2 * time.Second}
-	}
 	port := p.Port
 	if port == 0 {
 		port = objects.ProgressPort
 	}
-	url := "http://" + net.JoinHostPort(pod.Status.PodIP, strconv.Itoa(port)) + "/progress"
-	req, err := http.NewRequestWithContext(ctx, http.MethodGet, url, nil)
-	if err != nil {
-		return Progress{}, err
-	}
-	resp, err := c.Do(req)
-	if err != nil {
-		return Progress{}, err
-	}
-	defer resp.Body.Close()
-	if resp.StatusCode != http.StatusOK {
-		return Progress{}, fmt.Errorf("progress: HTTP %d", resp.StatusCode)
-	}
-	return ParseProgress(io.LimitReader(resp.Body, 4096))
-}
-
-// ParseProgress reads a progress report, refusing one out of bounds (negative, not finite, absurd).
-func ParseProgress(r io.Reader) (Progress, error) {
 	var pr Progress
-	if err := json.NewDecoder(r).Decode(&pr); err != nil {
+	url := "http://" + net.JoinHostPort(pod.Status.PodIP, strconv.Itoa(port)) + "/progress"
+	if err := getJSON(ctx, p.Client, 2*time.Second, url, 4096, &pr); err != nil {
 		return Progress{}, fmt.Errorf("progress: %w", err)
 	}
+	return checkProgress(pr)
+}
+
+// checkProgress refuses a progress report out of bounds (negative, not finite, absurd).
+func checkProgress(pr Progress) (Progress, error) {
 	const maxSteps, maxSeconds = 1e9, 1e8
-	ok := func(v, hi float64) bool { return !math.IsNaN(v) && v >= 0 && v <= hi }
-	if !ok(float64(pr.Step), maxSteps) || !ok(float64(pr.Steps), maxSteps) || !ok(pr.Seconds, maxSeconds) ||
-		!ok(pr.SecondsLeft, maxSeconds) || (pr.PSNR != nil && !ok(*pr.PSNR, 200)) {
+	if !within(float64(pr.Step), maxSteps) || !within(float64(pr.Steps), maxSteps) || !within(pr.Seconds, maxSeconds) ||
+		!within(pr.SecondsLeft, maxSeconds) || (pr.PSNR != nil && !within(*pr.PSNR, 200)) {
 		return Progress{}, fmt.Errorf("progress out of bounds: %+v", pr)
 	}
 	return pr, nil
