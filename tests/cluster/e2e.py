@@ -230,6 +230,12 @@ def main() -> None:
                      "-f", str(Path(__file__).parent / "e2e-values.yaml"), "--wait", "--timeout", "3m", check=False)
             if r.returncode != 0:
                 raise Failed(f"e2e: helm install failed: {r.stderr}\n{events(SYSTEM)}")
+        with stage("helm upgrade"):  # the CRDs are templates: an upgrade applies them (crds/ never would)
+            r = helm("upgrade", RELEASE, str(ROOT / "charts/instantxr"), "-n", SYSTEM, "-f",
+                     str(Path(__file__).parent / "e2e-values.yaml"), "--wait", "--timeout", "3m", check=False)
+            crd = json.loads(kubectl("get", "crd", "xrsessions.instantxr.dev", "-o", "json"))
+            if r.returncode != 0 or crd["metadata"]["annotations"].get("meta.helm.sh/release-name") != RELEASE:
+                raise Failed(f"e2e: helm upgrade failed or left the CRDs out: {r.stderr}")
         with stage("photos"):
             tgz, sha = photo_archive(work)
             _, posed_sha = photo_archive(work, posed=True)
@@ -526,6 +532,9 @@ def delete_everything() -> None:
         "-n", NS, "get", "jobs,pods,pvc", "-o", "name"), 120)
     helm("uninstall", RELEASE, "-n", SYSTEM, "--wait", "--timeout", "2m")
     # helm leaves the CRDs (the chart's crds.keep: a reinstall keeps everyone's Scenes); a full removal deletes them
+    kept = [c for c in kubectl("get", "crd", "-o", "name").split() if c.endswith(".instantxr.dev")]
+    if len(kept) != 2:
+        raise Failed(f"e2e: helm uninstall took the CRDs (crds.keep): {kept}")
     for crd in kubectl("get", "crd", "-o", "name").split():
         if crd.endswith(".instantxr.dev"):
             kubectl("delete", crd, "--wait=true")
