@@ -63,7 +63,8 @@ func (h HTTPAssigner) Assign(ctx context.Context, pod *corev1.Pod, poolToken str
 		return err
 	}
 	defer resp.Body.Close()
-	if resp.StatusCode != http.StatusOK {
+	// 409: assigned already, by this claim's earlier try whose answer was lost (only a claim assigns)
+	if resp.StatusCode != http.StatusOK && resp.StatusCode != http.StatusConflict {
 		return fmt.Errorf("assign %s: HTTP %d", pod.Name, resp.StatusCode)
 	}
 	return nil
@@ -149,13 +150,7 @@ func (r *XRSessionReconciler) claimWarm(ctx context.Context, x *v1.XRSession, sc
 	if err := r.List(ctx, &pods, client.InNamespace(x.Namespace), client.MatchingLabels(objects.PoolSelector(scene))); err != nil {
 		return nil, err
 	}
-	poolToken, rendererToken, err := r.tokens(ctx, x, scene)
-	if err != nil {
-		return nil, err
-	}
 	owner := *metav1.NewControllerRef(x, v1.GroupVersion.WithKind("XRSession"))
-	a := Assignment{Encoder: fmt.Sprintf("ws://%s:%d/renderers", objects.EncoderName(x), objects.EncoderPort),
-		Token: rendererToken}
 	var claimed []corev1.Pod
 	for i := range pods.Items {
 		pod := &pods.Items[i]
@@ -173,15 +168,38 @@ func (r *XRSessionReconciler) claimWarm(ctx context.Context, x *v1.XRSession, sc
 			}
 			return claimed, err
 		}
-		if err := r.Assigner.Assign(ctx, pod, poolToken, a); err != nil {
-			emit(r.Recorder, x, nil, true, ReasonPodTrouble, "Assign", "warm renderer %s: %v; replaced", pod.Name, err)
-			_ = r.Delete(ctx, pod)
-			continue
+		if r.assign(ctx, x, scene, pod) {
+			r.event(x, ReasonClaimed, "warm renderer %s of scene %s joins the session", pod.Name, scene.Name)
+			claimed = append(claimed, *pod)
 		}
-		r.event(x, ReasonClaimed, "warm renderer %s of scene %s joins the session", pod.Name, scene.Name)
-		claimed = append(claimed, *pod)
 	}
 	return claimed, nil
+}
+
+// assign tells a claimed warm renderer its session, and marks it told; one that cannot be told is deleted
+// (the session's Deployment makes up for it). A claim whose assignment was never marked (the operator
+// stopped in between) is told again on the next pass: the renderer answers a repeat as already done.
+func (r *XRSessionReconciler) assign(ctx context.Context, x *v1.XRSession, scene *v1.Scene, pod *corev1.Pod) bool {
+	if r.Assigner == nil {
+		return false
+	}
+	poolToken, rendererToken, err := r.tokens(ctx, x, scene)
+	if err == nil {
+		a := Assignment{Encoder: fmt.Sprintf("ws://%s:%d/renderers", objects.EncoderName(x), objects.EncoderPort),
+			Token: rendererToken}
+		err = r.Assigner.Assign(ctx, pod, poolToken, a)
+	}
+	if err == nil {
+		patch := client.MergeFrom(pod.DeepCopy())
+		metav1.SetMetaDataAnnotation(&pod.ObjectMeta, objects.AnnotationAssigned, "true")
+		err = r.Patch(ctx, pod, patch)
+	}
+	if err != nil {
+		emit(r.Recorder, x, nil, true, ReasonPodTrouble, "Assign", "warm renderer %s: %v; replaced", pod.Name, err)
+		_ = r.Delete(ctx, pod)
+		return false
+	}
+	return true
 }
 
 func (r *XRSessionReconciler) tokens(ctx context.Context, x *v1.XRSession, scene *v1.Scene) (string, string, error) {

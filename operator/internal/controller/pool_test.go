@@ -91,7 +91,7 @@ func TestANewSessionTakesWarmRenderersAndTheyAreNeverShared(t *testing.T) {
 			owner.Name != "fast" || owner.Kind != "XRSession" {
 			t.Errorf("warm pod %s after the claim: labels %v, owner %+v", p.Name, cur.Labels, owner)
 		}
-		got := assigner.of(p.Name)
+		got := assigner.of(ns, p.Name)
 		if len(got) != 1 || got[0].a.Encoder != "ws://fast-encoder:8080/renderers" ||
 			got[0].a.Token != string(sec.Data[objects.KeyRendererToken]) || len(got[0].poolToken) < 30 {
 			t.Errorf("warm pod %s was assigned %+v", p.Name, got)
@@ -125,7 +125,7 @@ func TestANewSessionTakesWarmRenderersAndTheyAreNeverShared(t *testing.T) {
 		}
 		return nil
 	})
-	if got := assigner.of(last.Name); len(got) != 1 {
+	if got := assigner.of(ns, last.Name); len(got) != 1 {
 		t.Errorf("the last warm renderer was assigned %d times: %+v", len(got), got)
 	}
 }
@@ -137,7 +137,7 @@ func TestAWarmRendererThatRefusesItsAssignmentIsReplacedByAColdOne(t *testing.T)
 	scene := warmScene(t, ns, "room", 1)
 	bad := podsOf(t, ns, objects.PoolSelector(scene))[0].Name
 	assigner.mu.Lock()
-	assigner.fail = map[string]bool{bad: true}
+	assigner.fail = map[string]bool{ns + "/" + bad: true}
 	assigner.mu.Unlock()
 	must(t, k8s.Create(context.Background(), newSession(ns, "s", "room", 1)))
 	replicas(t, ns, "s-renderer", 1)
@@ -148,4 +148,36 @@ func TestAWarmRendererThatRefusesItsAssignmentIsReplacedByAColdOne(t *testing.T)
 		}
 		return nil
 	})
+}
+
+func TestAClaimNeverAssignedIsAssignedOnTheNextPass(t *testing.T) {
+	needEnvtest(t)
+	ns := namespace(t)
+	probe.url = ""
+	scene := warmScene(t, ns, "room", 1)
+	warm := podsOf(t, ns, objects.PoolSelector(scene))[0].Name
+	x := newSession(ns, "s", "room", 1)
+	x.Spec.Resources = &corev1.ResourceRequirements{} // its own resources: it takes no warm renderer itself
+	must(t, k8s.Create(context.Background(), x))
+	replicas(t, ns, "s-renderer", 1)
+	x = getSession(t, ns, "s")
+	// what an operator that stopped between a claim and its assignment leaves: claimed, not told
+	rs := &appsv1.ReplicaSet{}
+	must(t, k8s.Get(context.Background(), client.ObjectKey{Namespace: ns, Name: objects.PoolName(scene)}, rs))
+	pod := warmPod(t, rs, "claimed-untold")
+	patch := client.MergeFrom(pod.DeepCopy())
+	objects.Claim(pod, x, *metav1.NewControllerRef(x, v1.GroupVersion.WithKind("XRSession")))
+	must(t, k8s.Patch(context.Background(), pod, patch))
+	eventually(t, 10*time.Second, "the claim told its session", func() error {
+		var cur corev1.Pod
+		must(t, k8s.Get(context.Background(), client.ObjectKey{Namespace: ns, Name: pod.Name}, &cur))
+		if len(assigner.of(ns, pod.Name)) != 1 || cur.Annotations[objects.AnnotationAssigned] != "true" {
+			return fmt.Errorf("assigned %d times, annotations %v", len(assigner.of(ns, pod.Name)), cur.Annotations)
+		}
+		return nil
+	})
+	replicas(t, ns, "s-renderer", 0) // the told claim is its renderer now
+	if got := assigner.of(ns, warm); len(got) != 0 {
+		t.Errorf("a second warm renderer was taken for a session that had its one: %+v", got)
+	}
 }

@@ -97,7 +97,7 @@ func (f *fakeProgress) set(ns, pod string, p Progress) {
 }
 
 // fakeAssigner records the assignments warm renderers were given (no kubelet runs them here); a pod named
-// in fail refuses its assignment.
+// (NAMESPACE/NAME) in fail refuses its assignment.
 type fakeAssigner struct {
 	mu   sync.Mutex
 	got  []assigned
@@ -112,19 +112,19 @@ type assigned struct {
 func (f *fakeAssigner) Assign(_ context.Context, pod *corev1.Pod, poolToken string, a Assignment) error {
 	f.mu.Lock()
 	defer f.mu.Unlock()
-	if f.fail[pod.Name] {
+	if f.fail[pod.Namespace+"/"+pod.Name] {
 		return fmt.Errorf("connection refused")
 	}
-	f.got = append(f.got, assigned{pod.Name, poolToken, a})
+	f.got = append(f.got, assigned{pod.Namespace + "/" + pod.Name, poolToken, a})
 	return nil
 }
 
-func (f *fakeAssigner) of(pod string) []assigned {
+func (f *fakeAssigner) of(ns, pod string) []assigned {
 	f.mu.Lock()
 	defer f.mu.Unlock()
 	var out []assigned
 	for _, g := range f.got {
-		if g.pod == pod {
+		if g.pod == ns+"/"+pod {
 			out = append(out, g)
 		}
 	}

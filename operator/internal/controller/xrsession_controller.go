@@ -275,9 +275,15 @@ func (r *XRSessionReconciler) ensureRenderers(ctx context.Context, x *v1.XRSessi
 // renderers it gains (never in place of cold ones already running).
 func (r *XRSessionReconciler) sizePooled(ctx context.Context, x *v1.XRSession, scene *v1.Scene,
 	replicas int32) ([]corev1.Pod, error) {
-	pooled, err := r.pooledRenderers(ctx, x)
-	if err != nil {
-		return nil, err
+	all, err := r.pooledRenderers(ctx, x)
+	if err != nil || replicas == 0 {
+		return r.releasePooled(ctx, all, 0)
+	}
+	var pooled []corev1.Pod
+	for i := range all {
+		if all[i].Annotations[objects.AnnotationAssigned] == "true" || r.assign(ctx, x, scene, &all[i]) {
+			pooled = append(pooled, all[i])
+		}
 	}
 	if int32(len(pooled)) >= replicas {
 		return r.releasePooled(ctx, pooled, int(replicas))

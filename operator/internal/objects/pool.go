@@ -23,9 +23,11 @@ const (
 	LabelPool     = "instantxr.dev/pool"     // on a warm pod: the Scene it waits for
 	LabelArtifact = "instantxr.dev/artifact" // the artifact folder it has loaded (scene-HASH)
 	LabelPooled   = "instantxr.dev/pooled"   // on a claimed pod: "true"
-	ComponentPool = "renderer-pool"
-	KeyPoolToken  = "pool-token" // what POST /assign must carry; EnvPoolToken in the pods
-	EnvPoolToken  = "INSTANTXR_POOL_TOKEN"
+	// AnnotationAssigned: the claimed pod was told its session (POST /assign answered).
+	AnnotationAssigned = "instantxr.dev/assigned"
+	ComponentPool      = "renderer-pool"
+	KeyPoolToken       = "pool-token" // what POST /assign must carry; EnvPoolToken in the pods
+	EnvPoolToken       = "INSTANTXR_POOL_TOKEN"
 	// ComponentPoolToken marks the pool token Secrets (the operator's cache holds them, and session tokens).
 	ComponentPoolToken = "pool-token"
 )
