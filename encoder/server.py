@@ -131,8 +131,9 @@ class Session:
         self.want_key = True
         self.t0 = clock()
         self.last_client = clock()
-        # (time sent, ms pose arrival to sent, x264 ms, ms release to sent, rays, render work ms)
-        self.sent: deque = deque(maxlen=512)
+        # (time sent, ms pose arrival to sent, x264 ms, ms release to sent, rays, render work ms): 5 s at the
+        # highest fps a session may ask (120) and more, so the delivered fps is never capped by the window
+        self.sent: deque = deque(maxlen=1024)
         self.pose_arrival: dict[tuple, tuple] = {}  # (seq, client ms) -> (monotonic, epoch, client) arrival
         self.last_seq: dict[object, int] = {}  # client -> its newest pose sequence (sequences are per client)
         self.pose_times: deque = deque(maxlen=256)  # monotonic arrival of recent poses (the pose rate)

@@ -370,7 +370,8 @@ def cmd_renderer(a) -> None:
 
     try:
         if a.pool:  # a warm renderer: its session's encoder and token come later, through POST /assign
-            daemon = Daemon(backend, "", pool_token=p.read_token(None, POOL_TOKEN_ENV))
+            daemon = Daemon(backend, "", pool_token=p.read_token(None, POOL_TOKEN_ENV), keep=a.assignment_file)
+            daemon.resume()
         else:
             daemon = Daemon(backend, a.encoder, p.read_token(a.token_file, p.RENDERER_TOKEN_ENV))
     except ValueError as e:
@@ -568,6 +569,9 @@ def build_parser() -> argparse.ArgumentParser:
     join.add_argument("--encoder", help="the encoder's renderer endpoint, ws://HOST:PORT/renderers")
     join.add_argument("--pool", action="store_true", help="load the scene and wait to be assigned to a session "
                       f"(POST /assign with the token in ${POOL_TOKEN_ENV})")
+    s.add_argument("--assignment-file", type=Path, default=None,
+                   help="where --pool keeps its assignment, so a restarted renderer rejoins its session "
+                   "(in a pod: a file on its emptyDir)")
     s.add_argument("--token-file", help="file holding the renderer token (default: $INSTANTXR_RENDERER_TOKEN)")
     s.add_argument("--host", default="127.0.0.1", help="address of the /healthz and /metrics port")
     s.add_argument("--port", type=PORT, default=8081, help="health and metrics port (0: any free port)")

@@ -177,11 +177,24 @@ class Daemon:
     ready: bool = False
     pool_token: str = ""  # a pooled renderer: the token POST /assign must carry
     assigned: asyncio.Event = field(default_factory=asyncio.Event)
+    # where a pooled renderer keeps its assignment (the pod's own emptyDir), so that a restarted container
+    # rejoins its session instead of waiting, Ready, for an assignment that already came
+    keep: Path | None = None
 
     def assign(self, encoder_url: str, token: str) -> None:
         """Hand a pooled renderer to its session: from now on it dials that encoder."""
         self.encoder_url, self.token = encoder_url, token
+        if self.keep is not None:
+            self.keep.touch(mode=0o600)
+            self.keep.write_text(json.dumps({"encoder": encoder_url, "token": token}))
         self.assigned.set()
+
+    def resume(self) -> None:
+        """A pooled renderer's container restarted after its assignment: take it up again."""
+        if self.keep is not None and self.keep.is_file():
+            url, token = parse_assignment(self.keep.read_bytes())
+            self.encoder_url, self.token = url, token
+            self.assigned.set()
 
     def _render_loop(self, jobs: queue.Queue, loop: asyncio.AbstractEventLoop, send) -> None:
         """The one thread that owns the GL context and the model."""
@@ -332,14 +345,16 @@ def http_app(daemon: Daemon) -> web.Application:
         given = request.headers.get("Authorization", "").removeprefix("Bearer ")
         if not hmac.compare_digest(given.encode(), daemon.pool_token.encode()):
             return web.Response(status=401, text="/assign needs Authorization: Bearer POOL_TOKEN\n")
-        if daemon.assigned.is_set():
-            return web.Response(status=409, text="already assigned to a session\n")
-        if (request.content_length or 0) > ASSIGN_MAX_BYTES:
-            return web.Response(status=413, text=f"an assignment is at most {ASSIGN_MAX_BYTES} bytes\n")
         try:
-            url, token = parse_assignment(await request.content.read(ASSIGN_MAX_BYTES + 1))
+            url, token = parse_assignment(await request.read())  # whole, at most client_max_size (else 413)
         except ValueError as e:
             return web.Response(status=400, text=f"{e}\n")
+        # no await from here on: two requests cannot both pass this check
+        if daemon.assigned.is_set():
+            same = url == daemon.encoder_url and hmac.compare_digest(token.encode(), daemon.token.encode())
+            # the same assignment again (its first answer was lost) is done; another one is refused
+            return web.json_response({"assigned": True}) if same else web.Response(
+                status=409, text="already assigned to another session\n")
         daemon.assign(url, token)
         print(f"renderer: assigned to {url}", file=sys.stderr, flush=True)  # the URL only: never the token
         return web.json_response({"assigned": True})

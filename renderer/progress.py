@@ -1,13 +1,14 @@
 """A running command's progress over HTTP: GET /progress answers one small JSON object.
 
 A train pod serves it for the operator to read into the Scene's status (step, PSNR, time left): the operator
-pulls at its own pace, so the pod needs no API credentials. Read-only, no request body is read, one
-connection at a time with a short timeout (a slow client cannot hold it).
+pulls at its own pace, so the pod needs no API credentials. Read-only, no request body is read; each
+connection has its own daemon thread, so a slow client holds only itself, and closing never waits for one
+(training's end and its save do not depend on who is connected).
 """
 
 import json
 import threading
-from http.server import BaseHTTPRequestHandler, HTTPServer
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 
 class _Handler(BaseHTTPRequestHandler):
@@ -28,11 +29,16 @@ class _Handler(BaseHTTPRequestHandler):
         pass
 
 
+class _Server(ThreadingHTTPServer):
+    daemon_threads = True
+    block_on_close = False
+
+
 class ProgressServer:
     """Serves snapshot() at http://HOST:PORT/progress from a daemon thread until closed."""
 
     def __init__(self, snapshot, port: int, host: str = "0.0.0.0"):
-        self.httpd = HTTPServer((host, port), _Handler)
+        self.httpd = _Server((host, port), _Handler)
         self.httpd.snapshot = snapshot
         self.port = self.httpd.server_address[1]
         self.thread = threading.Thread(target=self.httpd.serve_forever, name="progress", daemon=True)

@@ -20,12 +20,13 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_a_pooled_renderer_waits_then_joins_the_session_it_is_assigned_to(port):  # noqa: F811
+def test_a_pooled_renderer_waits_then_joins_the_session_it_is_assigned_to(port, tmp_path):  # noqa: F811
     ctl = free_port()
 
     async def run():
         async with Stack(port, renderers=0), ClientSession() as http:
-            daemon, stop = Daemon(PatternBackend(10.0), "", pool_token=POOL), asyncio.Event()
+            keep = tmp_path / "assignment.json"
+            daemon, stop = Daemon(PatternBackend(10.0), "", pool_token=POOL, keep=keep), asyncio.Event()
             task = asyncio.create_task(serve(daemon, "127.0.0.1", ctl, stop))
             url = f"http://127.0.0.1:{ctl}/assign"
             good = json.dumps({"encoder": f"ws://127.0.0.1:{port}/renderers", "token": RTOKEN})
@@ -54,20 +55,35 @@ def test_a_pooled_renderer_waits_then_joins_the_session_it_is_assigned_to(port):
             ]
             async with http.get(f"http://127.0.0.1:{port}/healthz") as r:
                 before = (await r.json())["renderers"]
-            accepted = await post(good)
-            again = await post(good)
+            # two at once, one of them sent in pieces: exactly one session gets it
+            other = json.dumps({"encoder": "ws://127.0.0.1:1/renderers", "token": "another"})
+            first, second = await asyncio.gather(post(good), post(slowly(other)))
+            again = await post(good)  # the same assignment again (an answer lost): done
             packets, _ = await watch(http, port, 60.0, frames=5)
             stop.set()
             await task
-            return refused, before, accepted, again, len(packets)
+            return refused, before, (first, second), again, len(packets), keep
 
-    refused, before, accepted, again, frames = asyncio.run(run())
+    refused, before, (first, second), again, frames, keep = asyncio.run(run())
     codes = [c for c, _ in refused]
     assert codes == [401, 401, 400, 400, 400, 400, 413], refused
     assert "ws:// or wss://" in refused[3][1] and "1 to 256" in refused[4][1]
     assert before == 0, "a pooled renderer joined a session before it was assigned"
-    assert accepted[0] == 200 and again[0] == 409, (accepted, again)
+    assert first[0] == 200 and second[0] == 409 and again[0] == 200, (first, second, again)
     assert frames >= 5, "the assigned renderer did not render the session's frames"
+    # a restarted container (its pod's emptyDir kept the assignment) rejoins without being told again
+    assert oct(keep.stat().st_mode & 0o777) == "0o600"
+    restarted = Daemon(PatternBackend(10.0), "", pool_token=POOL, keep=keep)
+    restarted.resume()
+    assert restarted.assigned.is_set() and restarted.encoder_url.endswith("/renderers")
+
+
+async def slowly(body: str):
+    """A body in pieces, a moment apart (a read of what has arrived so far would take half of it)."""
+    half = len(body) // 2
+    yield body[:half].encode()
+    await asyncio.sleep(0.2)
+    yield body[half:].encode()
 
 
 def test_the_pool_flag_needs_its_token_and_no_encoder(tmp_path):

@@ -302,6 +302,26 @@ def test_training_serves_its_progress_while_it_runs(example_scene, tmp_path):
         urllib.request.urlopen(f"http://127.0.0.1:{port}/progress", timeout=2)
 
 
+def test_a_slow_progress_client_holds_nobody_up():
+    """A client that sends its request a byte a second neither stops others reading the progress nor holds
+    up closing (the end of training and its save)."""
+    import socket
+    import time
+    import urllib.request
+
+    from instantxr.renderer.progress import ProgressServer
+
+    server = ProgressServer(lambda: {"step": 1}, 0, "127.0.0.1")
+    slow = socket.create_connection(("127.0.0.1", server.port))
+    slow.send(b"G")  # and nothing more for now
+    t0 = time.monotonic()
+    got = json.loads(urllib.request.urlopen(f"http://127.0.0.1:{server.port}/progress", timeout=3).read())
+    assert got == {"step": 1}
+    server.close()
+    assert time.monotonic() - t0 < 2.5, "closing waited for the slow client"
+    slow.close()
+
+
 def test_an_unbounded_scene_learns_what_lies_past_its_box(example_scene, tmp_path):
     """The room with its box shrunk to the middle third: its walls, floor and furniture stand past the box, as a
     real capture's room or street does. Bounded, nothing past the box exists; contracted, it is learned. Same

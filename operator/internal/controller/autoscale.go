@@ -59,12 +59,20 @@ func decide(a v1.Autoscale, fps int32, cur int32, load Load, lastScaled, fewerSi
 	if cur < lo || cur > hi {
 		return Decision{Renderers: clamp(cur), Changed: true, Needed: clamp(cur), Reason: "bounds changed"}
 	}
-	if load.FrameWorkMs <= 0 || load.Renderers < cur {
-		return Decision{Renderers: cur, Needed: cur, Reason: "waiting for every renderer's frames", FewerSince: fewerSince}
+	if load.FrameWorkMs <= 0 {
+		return Decision{Renderers: cur, Needed: cur, Reason: "waiting for frames", FewerSince: fewerSince}
 	}
 	up := renderersFor(target, load.FrameWorkMs, UpUtilisation)
 	down := renderersFor(target, load.FrameWorkMs, DownUtilisation)
 	since := now.Sub(lastScaled)
+	if load.Renderers < cur { // some never came (unschedulable, say): judge nothing on a partial measure, but
+		// give back what the target does not need, once the last change has had its time
+		why := fmt.Sprintf("%d of %d renderers running", load.Renderers, cur)
+		if n := clamp(max(down, load.Renderers)); n < cur && since >= ScaleDownAfter {
+			return Decision{Renderers: n, Changed: true, Needed: up, Reason: why + "; fewer will do"}
+		}
+		return Decision{Renderers: cur, Needed: cur, Reason: why + ": waiting for every renderer's frames"}
+	}
 	why := fmt.Sprintf("%.0f fps needs %d renderers at %.0f ms of work per frame (delivering %.1f fps with %d)",
 		target, up, load.FrameWorkMs, load.DeliveredFPS, cur)
 	if up > cur && cur < hi {

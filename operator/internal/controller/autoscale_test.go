@@ -97,3 +97,21 @@ func TestAutoscalerStopsAtMaxAndSaysWhatTheTargetNeeds(t *testing.T) {
 		t.Errorf("minRenderers raised to 4: %+v", d)
 	}
 }
+
+func TestAutoscalerGivesBackRenderersThatNeverCameWhenTheTargetNeedsFewer(t *testing.T) {
+	a := v1.Autoscale{MinRenderers: 1, MaxRenderers: 8, TargetFPS: 10}
+	t0 := time.Unix(1e9, 0)
+	// 6 wanted, 2 never scheduled; frames got cheap (100 ms): 2 would do (at 50%), 4 are running
+	partial := Load{DeliveredFPS: 10, FrameWorkMs: 100, Renderers: 4}
+	if d := decide(a, 30, 6, partial, t0, time.Time{}, t0.Add(10*time.Second)); d.Changed {
+		t.Errorf("changed %s after the last change: %+v", 10*time.Second, d)
+	}
+	if d := decide(a, 30, 6, partial, t0, time.Time{}, t0.Add(ScaleDownAfter)); !d.Changed || d.Renderers != 4 {
+		t.Errorf("6 wanted, 4 running, 2 needed: %+v, want 4 (what runs; the rest after a full measure)", d)
+	}
+	// still needing all of them: it waits
+	busy := Load{DeliveredFPS: 6, FrameWorkMs: 500, Renderers: 4}
+	if d := decide(a, 30, 6, busy, t0, time.Time{}, t0.Add(time.Hour)); d.Changed {
+		t.Errorf("gave back renderers the target needs: %+v", d)
+	}
+}

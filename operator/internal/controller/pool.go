@@ -17,6 +17,7 @@ import (
 	"k8s.io/apimachinery/pkg/types"
 	"sigs.k8s.io/controller-runtime/pkg/client"
 	"sigs.k8s.io/controller-runtime/pkg/controller/controllerutil"
+	logf "sigs.k8s.io/controller-runtime/pkg/log"
 
 	v1 "instantxr.dev/operator/api/v1alpha1"
 	"instantxr.dev/operator/internal/objects"
@@ -45,7 +46,7 @@ func (h HTTPAssigner) Assign(ctx context.Context, pod *corev1.Pod, poolToken str
 	}
 	c, port := h.Client, h.Port
 	if c == nil {
-		c = &http.Client{Timeout: 3 * time.Second}
+		c = direct(3 * time.Second)
 	}
 	if port == 0 {
 		port = objects.RendererPort
@@ -63,8 +64,7 @@ func (h HTTPAssigner) Assign(ctx context.Context, pod *corev1.Pod, poolToken str
 		return err
 	}
 	defer resp.Body.Close()
-	// 409: assigned already, by this claim's earlier try whose answer was lost (only a claim assigns)
-	if resp.StatusCode != http.StatusOK && resp.StatusCode != http.StatusConflict {
+	if resp.StatusCode != http.StatusOK { // the same assignment again is 200; 409: someone else's
 		return fmt.Errorf("assign %s: HTTP %d", pod.Name, resp.StatusCode)
 	}
 	return nil
@@ -76,6 +76,11 @@ func (r *SceneReconciler) ensurePool(ctx context.Context, s *v1.Scene) error {
 	want := int32(0)
 	if s.Status.Phase == v1.PhaseReady && s.Status.Artifact != "" {
 		want = s.Spec.WarmRenderers
+	}
+	if want > 0 && r.Config.NetworkPolicies && r.Config.OperatorNamespace == "" {
+		// its policy could not let this operator in to assign them: warm pods would load and be thrown away
+		logf.FromContext(ctx).Info("no warm renderers: network policies are on and the operator's namespace is unknown")
+		want = 0
 	}
 	var sets appsv1.ReplicaSetList
 	if err := r.List(ctx, &sets, client.InNamespace(s.Namespace), client.MatchingLabels{objects.LabelPool: s.Name,
@@ -125,6 +130,9 @@ func (r *SceneReconciler) ensurePoolToken(ctx context.Context, s *v1.Scene) erro
 	return client.IgnoreAlreadyExists(r.Create(ctx, &sec))
 }
 
+// ClaimBudget bounds the time one reconcile spends claiming and assigning warm renderers.
+const ClaimBudget = 10 * time.Second
+
 // pooledRenderers are the warm renderers this session has claimed, still alive.
 func (r *XRSessionReconciler) pooledRenderers(ctx context.Context, x *v1.XRSession) ([]corev1.Pod, error) {
 	var pods corev1.PodList
@@ -150,11 +158,13 @@ func (r *XRSessionReconciler) claimWarm(ctx context.Context, x *v1.XRSession, sc
 	if err := r.List(ctx, &pods, client.InNamespace(x.Namespace), client.MatchingLabels(objects.PoolSelector(scene))); err != nil {
 		return nil, err
 	}
+	ctx, cancel := context.WithTimeout(ctx, ClaimBudget) // slow pods do not hold the reconciler's workers
+	defer cancel()
 	owner := *metav1.NewControllerRef(x, v1.GroupVersion.WithKind("XRSession"))
 	var claimed []corev1.Pod
 	for i := range pods.Items {
 		pod := &pods.Items[i]
-		if len(claimed) == n {
+		if len(claimed) == n || ctx.Err() != nil {
 			break
 		}
 		if pod.DeletionTimestamp != nil || !podReady(pod) {

@@ -182,7 +182,7 @@ func TestMain(m *testing.M) {
 	utilruntime.Must(err)
 	operator = mgr.GetClient()
 	rec := mgr.GetEventRecorder("instantxr-operator")
-	conf := objects.Config{NetworkPolicies: true}.Defaults()
+	conf := objects.Config{NetworkPolicies: true, OperatorNamespace: "instantxr-system"}.Defaults()
 	utilruntime.Must((&SceneReconciler{Client: mgr.GetClient(), Scheme: scheme, Recorder: rec, Config: conf,
 		Progress: progress, ProgressEvery: 300 * time.Millisecond}).SetupWithManager(mgr))
 	utilruntime.Must((&XRSessionReconciler{Client: mgr.GetClient(), Scheme: scheme, Recorder: rec, Config: conf,

@@ -68,7 +68,11 @@ func troubleOf(p *corev1.Pod) *Trouble {
 			return &Trouble{Reason: w.Reason, Message: msg, Pending: p.Status.Phase == corev1.PodPending &&
 				w.Reason != "CrashLoopBackOff"}
 		}
-		for _, t := range []*corev1.ContainerStateTerminated{cs.State.Terminated, cs.LastTerminationState.Terminated} {
+		last := cs.LastTerminationState.Terminated
+		if cs.Ready && cs.State.Running != nil {
+			last = nil // killed once, running again: past trouble, not this pod's now
+		}
+		for _, t := range []*corev1.ContainerStateTerminated{cs.State.Terminated, last} {
 			if t != nil && t.Reason == "OOMKilled" {
 				return &Trouble{Reason: "OOMKilled", Message: fmt.Sprintf("pod %s, container %s was killed for "+
 					"using more memory than its limit%s", p.Name, cs.Name, memoryLimit(p, cs.Name))}

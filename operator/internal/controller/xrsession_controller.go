@@ -86,7 +86,11 @@ func (r *XRSessionReconciler) Reconcile(ctx context.Context, req ctrl.Request) (
 	if err := r.ensureSecret(ctx, &x); err != nil {
 		return ctrl.Result{}, err
 	}
-	encReady, err := r.ensureEncoder(ctx, &x)
+	trouble, err := r.podTrouble(ctx, &x)
+	if err != nil {
+		return ctrl.Result{}, err
+	}
+	encReady, err := r.ensureEncoder(ctx, &x, trouble[v1.EncoderReady])
 	if err != nil {
 		return ctrl.Result{}, err
 	}
@@ -94,16 +98,13 @@ func (r *XRSessionReconciler) Reconcile(ctx context.Context, req ctrl.Request) (
 	if idle && x.Spec.OnIdle == "End" {
 		return r.end(ctx, &x, before, timeout)
 	}
-	replicas, rendReady, err := r.ensureRenderers(ctx, &x, scene, r.wantedRenderers(&x, idle, load))
-	if err != nil {
-		return ctrl.Result{}, err
-	}
-	trouble, err := r.podTrouble(ctx, &x)
+	replicas, rendReady, err := r.ensureRenderers(ctx, &x, scene, r.wantedRenderers(&x, idle, load),
+		trouble[v1.RenderersReady])
 	if err != nil {
 		return ctrl.Result{}, err
 	}
 	r.setReachable(&x)
-	r.setPhase(&x, encReady, rendReady, idle, replicas, timeout, trouble)
+	r.setPhase(&x, encReady, rendReady, idle, replicas, timeout, firstTrouble(trouble))
 	return r.finish(ctx, &x, before, ctrl.Result{RequeueAfter: r.poll()}, nil)
 }
 
@@ -144,7 +145,7 @@ func (r *XRSessionReconciler) readyScene(ctx context.Context, x *v1.XRSession) (
 
 // ensureEncoder applies the encoder (its shape ConfigMap, Deployment, Service, Ingress and the session's
 // network policies) and says whether it is ready.
-func (r *XRSessionReconciler) ensureEncoder(ctx context.Context, x *v1.XRSession) (bool, error) {
+func (r *XRSessionReconciler) ensureEncoder(ctx context.Context, x *v1.XRSession, trouble *Trouble) (bool, error) {
 	objs := []client.Object{objects.EncoderDeployment(x, r.Config), objects.EncoderService(x)}
 	if r.Config.NetworkPolicies {
 		for _, np := range objects.NetworkPolicies(x, r.Config) {
@@ -164,8 +165,7 @@ func (r *XRSessionReconciler) ensureEncoder(ctx context.Context, x *v1.XRSession
 		return false, err
 	}
 	ready := enc.Status.ReadyReplicas > 0
-	setCondition(&x.Status.Conditions, x.Generation, v1.EncoderReady, ready,
-		map[bool]string{true: "Ready", false: "Starting"}[ready], fmt.Sprintf("%d of 1 encoder pods ready", enc.Status.ReadyReplicas))
+	r.readiness(x, v1.EncoderReady, ready, fmt.Sprintf("%d of 1 encoder pods ready", enc.Status.ReadyReplicas), trouble)
 	return ready, nil
 }
 
@@ -233,7 +233,7 @@ func (r *XRSessionReconciler) wantedRenderers(x *v1.XRSession, idle bool, load L
 // the Scene's pool where it has them, the rest from the session's Deployment. It says whether they are all
 // ready.
 func (r *XRSessionReconciler) ensureRenderers(ctx context.Context, x *v1.XRSession, scene *v1.Scene,
-	replicas int32) (int32, bool, error) {
+	replicas int32, trouble *Trouble) (int32, bool, error) {
 	idle := replicas == 0
 	pooled, err := r.sizePooled(ctx, x, scene, replicas)
 	if err != nil {
@@ -266,8 +266,7 @@ func (r *XRSessionReconciler) ensureRenderers(ctx context.Context, x *v1.XRSessi
 	if len(pooled) > 0 {
 		msg += fmt.Sprintf(" (%d of them warm from the scene's pool)", len(pooled))
 	}
-	setCondition(&x.Status.Conditions, x.Generation, v1.RenderersReady, ready || idle,
-		map[bool]string{true: "Ready", false: "Starting"}[ready || idle], msg)
+	r.readiness(x, v1.RenderersReady, ready || idle, msg, trouble)
 	return replicas, ready, nil
 }
 
@@ -279,11 +278,17 @@ func (r *XRSessionReconciler) sizePooled(ctx context.Context, x *v1.XRSession, s
 	if err != nil || replicas == 0 {
 		return r.releasePooled(ctx, all, 0)
 	}
-	var pooled []corev1.Pod
+	var pooled, stale []corev1.Pod
 	for i := range all {
-		if all[i].Annotations[objects.AnnotationAssigned] == "true" || r.assign(ctx, x, scene, &all[i]) {
+		switch {
+		case all[i].Labels[objects.LabelArtifact] != objects.PoolSelector(scene)[objects.LabelArtifact]:
+			stale = append(stale, all[i]) // the scene was retrained: one session, one model
+		case all[i].Annotations[objects.AnnotationAssigned] == "true" || r.assign(ctx, x, scene, &all[i]):
 			pooled = append(pooled, all[i])
 		}
+	}
+	if _, err := r.releasePooled(ctx, stale, 0); err != nil {
+		return nil, err
 	}
 	if int32(len(pooled)) >= replicas {
 		return r.releasePooled(ctx, pooled, int(replicas))
@@ -298,9 +303,9 @@ func (r *XRSessionReconciler) sizePooled(ctx context.Context, x *v1.XRSession, s
 	return append(pooled, claimed...), err
 }
 
-// podTrouble puts an encoder or renderer pod's trouble (unschedulable, image, crash loop, memory) in its
-// condition, and returns it.
-func (r *XRSessionReconciler) podTrouble(ctx context.Context, x *v1.XRSession) (*Trouble, error) {
+// podTrouble is the trouble (unschedulable, image, crash loop, memory) of the session's encoder and
+// renderer pods, by the condition it belongs in.
+func (r *XRSessionReconciler) podTrouble(ctx context.Context, x *v1.XRSession) (map[string]*Trouble, error) {
 	var pods corev1.PodList
 	if err := r.List(ctx, &pods, client.InNamespace(x.Namespace),
 		client.MatchingLabels{objects.LabelSession: x.Name}); err != nil {
@@ -311,20 +316,27 @@ func (r *XRSessionReconciler) podTrouble(ctx context.Context, x *v1.XRSession) (
 		c := p.Labels[objects.LabelComponent]
 		byComponent[c] = append(byComponent[c], p)
 	}
-	var first *Trouble
-	for _, part := range []struct{ component, cond string }{{"encoder", v1.EncoderReady}, {"renderer", v1.RenderersReady}} {
-		t := podTrouble(byComponent[part.component])
-		if t == nil {
-			continue
-		}
-		if setCondition(&x.Status.Conditions, x.Generation, part.cond, false, t.Reason, t.Message) {
-			emit(r.Recorder, x, nil, true, ReasonPodTrouble, "Reconcile", "%s: %s", part.component, t.Message)
-		}
-		if first == nil {
-			first = t
-		}
+	return map[string]*Trouble{v1.EncoderReady: podTrouble(byComponent["encoder"]),
+		v1.RenderersReady: podTrouble(byComponent["renderer"])}, nil
+}
+
+func firstTrouble(t map[string]*Trouble) *Trouble {
+	if t[v1.EncoderReady] != nil {
+		return t[v1.EncoderReady]
 	}
-	return first, nil
+	return t[v1.RenderersReady]
+}
+
+// readiness sets a part's condition once a pass: its pods' trouble if they have one (an event when that is
+// new), else ready or starting.
+func (r *XRSessionReconciler) readiness(x *v1.XRSession, cond string, ok bool, msg string, t *Trouble) {
+	if t == nil {
+		setCondition(&x.Status.Conditions, x.Generation, cond, ok, map[bool]string{true: "Ready", false: "Starting"}[ok], msg)
+		return
+	}
+	if setCondition(&x.Status.Conditions, x.Generation, cond, false, t.Reason, t.Message) {
+		emit(r.Recorder, x, nil, true, ReasonPodTrouble, "Reconcile", "%s: %s", cond, t.Message)
+	}
 }
 
 // setReachable says how the page is reached: the Ingress's host, or the port-forward command.

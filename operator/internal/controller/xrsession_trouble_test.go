@@ -2,6 +2,7 @@ package controller
 
 import (
 	"context"
+	"fmt"
 	"strings"
 	"testing"
 	"time"
@@ -55,6 +56,17 @@ func TestASessionSaysWhyItsRenderersAreStuckAndHowToReachIt(t *testing.T) {
 		t.Errorf("Ready %+v", c)
 	}
 	expectEvents(t, ns, "gpu", "PodTrouble")
+	// trouble that lasts is written once: later passes change nothing (no status write, no event each time)
+	rv, asked := s.ResourceVersion, probe.times(ns, "gpu")
+	eventually(t, 10*time.Second, "more passes", func() error {
+		if probe.times(ns, "gpu") < asked+5 {
+			return fmt.Errorf("%d passes", probe.times(ns, "gpu")-asked)
+		}
+		return nil
+	})
+	if now := getSession(t, ns, "gpu"); now.ResourceVersion != rv {
+		t.Errorf("the session was rewritten while nothing changed: %s -> %s", rv, now.ResourceVersion)
+	}
 
 	// The way in: no Ingress, so the port-forward command, and the URL it serves.
 	r := condition(s.Status.Conditions, v1.Reachable)

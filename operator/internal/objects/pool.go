@@ -69,7 +69,7 @@ func PoolReplicaSet(s *v1.Scene, replicas int32, cfg Config) *appsv1.ReplicaSet 
 			Replicas: ptr(replicas),
 			Selector: &metav1.LabelSelector{MatchLabels: sel},
 			Template: rendererPod(s, SceneDirOf(s.Status.Artifact), cfg, cfg.workloads().Renderer, own,
-				[]string{"--pool"}, env),
+				[]string{"--pool", "--assignment-file", "/tmp/assignment.json"}, env), // /tmp: the pod's emptyDir
 		},
 	}
 }
