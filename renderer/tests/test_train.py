@@ -303,22 +303,24 @@ def test_training_serves_its_progress_while_it_runs(example_scene, tmp_path):
 
 
 def test_a_slow_progress_client_holds_nobody_up():
-    """A client that sends its request a byte a second neither stops others reading the progress nor holds
+    """A client that sends a byte of its request and stalls neither stops others reading the progress nor holds
     up closing (the end of training and its save)."""
     import socket
-    import time
+    import threading
     import urllib.request
 
     from instantxr.renderer.progress import ProgressServer
 
     server = ProgressServer(lambda: {"step": 1}, 0, "127.0.0.1")
     slow = socket.create_connection(("127.0.0.1", server.port))
-    slow.send(b"G")  # and nothing more for now
-    t0 = time.monotonic()
+    slow.send(b"G")  # and nothing more for now: it holds its connection open
+    # (one server thread would still be reading the slow request: this read would time out)
     got = json.loads(urllib.request.urlopen(f"http://127.0.0.1:{server.port}/progress", timeout=3).read())
     assert got == {"step": 1}
-    server.close()
-    assert time.monotonic() - t0 < 2.5, "closing waited for the slow client"
+    closing = threading.Thread(target=server.close)
+    closing.start()
+    closing.join(30)  # a hang guard, not a measure
+    assert not closing.is_alive(), "closing waits for the slow client"
     slow.close()
 
 
