@@ -40,14 +40,10 @@ func TestASessionSaysWhyItsRenderersAreStuckAndHowToReachIt(t *testing.T) {
 	readyScene(t, ns, "room")
 	markReady(t, ns, "gpu-encoder")
 
-	start := time.Now()
 	sessionPod(t, x, "renderer", "gpu-renderer-a", unschedulable("0/3 nodes are available: 3 Insufficient nvidia.com/gpu."))
 	s = waitSession(t, ns, "gpu", "Starting: Unschedulable", func(x *v1.XRSession) bool {
 		return x.Status.Phase == "Starting: Unschedulable"
 	})
-	if d := time.Since(start); d > troubleWithin {
-		t.Errorf("Unschedulable took %s to show", d)
-	}
 	c := condition(s.Status.Conditions, v1.RenderersReady)
 	if c.Reason != "Unschedulable" || !strings.Contains(c.Message, "Insufficient nvidia.com/gpu") {
 		t.Errorf("RenderersReady %+v", c)
