@@ -154,11 +154,12 @@ def _checkpoint_inputs(out: Path) -> str | None:
 
 def _run_serving_progress(trainer, a):
     """Train; with --progress-port, serve how far it is (the operator reads it into the Scene's status)."""
-    if not a.progress_port:
-        return _run_saving_on_signals(trainer, a.checkpoint_seconds)
+    from contextlib import nullcontext
+
     from .progress import ProgressServer
 
-    with ProgressServer(trainer.progress, a.progress_port, a.progress_host):
+    serving = ProgressServer(trainer.progress, a.progress_port, a.progress_host) if a.progress_port else nullcontext()
+    with serving:
         return _run_saving_on_signals(trainer, a.checkpoint_seconds)
 
 

@@ -245,9 +245,10 @@ class Daemon:
         worker.start()
         if self.encoder_url:
             self.assigned.set()
-        waiting = asyncio.ensure_future(self.assigned.wait())
-        await asyncio.wait({waiting, asyncio.ensure_future(stop.wait())}, return_when=asyncio.FIRST_COMPLETED)
-        waiting.cancel()
+        _, pending = await asyncio.wait({asyncio.ensure_future(self.assigned.wait()),
+                                         asyncio.ensure_future(stop.wait())}, return_when=asyncio.FIRST_COMPLETED)
+        for f in pending:  # a pooled renderer waits for its session, or for the end
+            f.cancel()
         backoff, connected_once = 0.2, False
         async with ClientSession() as http:
             while not stop.is_set():

@@ -12,9 +12,7 @@ import (
 
 // crdFiles are the CRDs as controller-gen writes them into the chart.
 func crdFiles(t *testing.T) []string {
-	files, _ := filepath.Glob(filepath.Join("..", "..", "..", "charts", "instantxr", "*", "crds", "instantxr.dev_*.yaml"))
-	more, _ := filepath.Glob(filepath.Join("..", "..", "..", "charts", "instantxr", "crds", "instantxr.dev_*.yaml"))
-	files = append(files, more...)
+	files, _ := filepath.Glob(filepath.Join("..", "..", "..", "charts", "instantxr", "files", "crds", "instantxr.dev_*.yaml"))
 	if len(files) != 2 {
 		t.Fatalf("want the 2 CRDs of the chart, found %v", files)
 	}

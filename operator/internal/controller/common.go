@@ -38,6 +38,15 @@ func apply(ctx context.Context, c client.Client, scheme *runtime.Scheme, owner, 
 	return c.Patch(ctx, obj, client.Apply, FieldOwner, client.ForceOwnership) //nolint:staticcheck // typed objects
 }
 
+// create makes obj, owned by owner, unless it exists already: for what is made once and then kept (tokens,
+// Jobs), where apply would rewrite it.
+func create(ctx context.Context, c client.Client, scheme *runtime.Scheme, owner, obj client.Object) error {
+	if err := controllerutil.SetControllerReference(owner, obj, scheme); err != nil {
+		return err
+	}
+	return client.IgnoreAlreadyExists(c.Create(ctx, obj))
+}
+
 // setCondition sets a condition, with the observed generation; it reports whether anything changed.
 func setCondition(conds *[]metav1.Condition, gen int64, typ string, ok bool, reason, msg string) bool {
 	status := metav1.ConditionFalse

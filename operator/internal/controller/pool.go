@@ -16,7 +16,6 @@ import (
 	metav1 "k8s.io/apimachinery/pkg/apis/meta/v1"
 	"k8s.io/apimachinery/pkg/types"
 	"sigs.k8s.io/controller-runtime/pkg/client"
-	"sigs.k8s.io/controller-runtime/pkg/controller/controllerutil"
 	logf "sigs.k8s.io/controller-runtime/pkg/log"
 
 	v1 "instantxr.dev/operator/api/v1alpha1"
@@ -123,11 +122,7 @@ func (r *SceneReconciler) ensurePoolToken(ctx context.Context, s *v1.Scene) erro
 	if !apierrors.IsNotFound(err) {
 		return err
 	}
-	sec = *objects.PoolTokenSecret(s, randomToken())
-	if err := controllerutil.SetControllerReference(s, &sec, r.Scheme); err != nil {
-		return err
-	}
-	return client.IgnoreAlreadyExists(r.Create(ctx, &sec))
+	return create(ctx, r.Client, r.Scheme, s, objects.PoolTokenSecret(s, randomToken()))
 }
 
 // ClaimBudget bounds the time one reconcile spends claiming and assigning warm renderers.

@@ -17,7 +17,6 @@ import (
 	"k8s.io/client-go/tools/events"
 	ctrl "sigs.k8s.io/controller-runtime"
 	"sigs.k8s.io/controller-runtime/pkg/client"
-	"sigs.k8s.io/controller-runtime/pkg/controller/controllerutil"
 	"sigs.k8s.io/controller-runtime/pkg/handler"
 	logf "sigs.k8s.io/controller-runtime/pkg/log"
 
@@ -77,10 +76,10 @@ func (r *SceneReconciler) Reconcile(ctx context.Context, req ctrl.Request) (ctrl
 			continue
 		}
 		result, err := r.runStage(ctx, &s, plan, i)
-		if err == nil {
-			err = r.ensurePool(ctx, &s) // a scene being rebuilt keeps no warm renderers of its old artifact
-		}
 		if err != nil || result != nil {
+			if err == nil {
+				err = r.ensurePool(ctx, &s) // a scene being rebuilt keeps no warm renderers of its old artifact
+			}
 			return r.finish(ctx, &s, before, result, err)
 		}
 	}
@@ -159,10 +158,7 @@ func (r *SceneReconciler) runStage(ctx context.Context, s *v1.Scene, plan []obje
 func (r *SceneReconciler) startStage(ctx context.Context, s *v1.Scene, plan []objects.Stage, i int) (*ctrl.Result, error) {
 	stage, st, gen := plan[i], &s.Status, s.Generation
 	job := objects.StageJob(s, plan, i, r.Config)
-	if err := controllerutil.SetControllerReference(s, job, r.Scheme); err != nil {
-		return nil, err
-	}
-	if err := r.Create(ctx, job); err != nil && !apierrors.IsAlreadyExists(err) {
+	if err := create(ctx, r.Client, r.Scheme, s, job); err != nil {
 		return nil, fmt.Errorf("%s job: %w", stage.Name, err)
 	}
 	setStage(st, v1.StageStatus{Name: stage.Name, InputHash: stage.Hash, Job: job.Name})

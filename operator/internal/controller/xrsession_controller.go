@@ -18,7 +18,6 @@ import (
 	"k8s.io/client-go/tools/events"
 	ctrl "sigs.k8s.io/controller-runtime"
 	"sigs.k8s.io/controller-runtime/pkg/client"
-	"sigs.k8s.io/controller-runtime/pkg/controller/controllerutil"
 	"sigs.k8s.io/controller-runtime/pkg/handler"
 	logf "sigs.k8s.io/controller-runtime/pkg/log"
 	"sigs.k8s.io/controller-runtime/pkg/reconcile"
@@ -98,8 +97,8 @@ func (r *XRSessionReconciler) Reconcile(ctx context.Context, req ctrl.Request) (
 	if idle && x.Spec.OnIdle == "End" {
 		return r.end(ctx, &x, before, timeout)
 	}
-	replicas, rendReady, err := r.ensureRenderers(ctx, &x, scene, r.wantedRenderers(&x, idle, load),
-		trouble[v1.RenderersReady])
+	replicas := r.wantedRenderers(&x, idle, load)
+	rendReady, err := r.ensureRenderers(ctx, &x, scene, replicas, trouble[v1.RenderersReady])
 	if err != nil {
 		return ctrl.Result{}, err
 	}
@@ -233,11 +232,11 @@ func (r *XRSessionReconciler) wantedRenderers(x *v1.XRSession, idle bool, load L
 // the Scene's pool where it has them, the rest from the session's Deployment. It says whether they are all
 // ready.
 func (r *XRSessionReconciler) ensureRenderers(ctx context.Context, x *v1.XRSession, scene *v1.Scene,
-	replicas int32, trouble *Trouble) (int32, bool, error) {
+	replicas int32, trouble *Trouble) (bool, error) {
 	idle := replicas == 0
 	pooled, err := r.sizePooled(ctx, x, scene, replicas)
 	if err != nil {
-		return 0, false, err
+		return false, err
 	}
 	cold := replicas - int32(len(pooled))
 	rd := objects.RendererDeployment(x, scene, objects.SceneDirOf(scene.Status.Artifact), cold, r.Config)
@@ -250,12 +249,12 @@ func (r *XRSessionReconciler) ensureRenderers(ctx context.Context, x *v1.XRSessi
 	}
 	for _, obj := range []client.Object{objects.ShapeConfigMap(x, expected), rd} {
 		if err := apply(ctx, r.Client, r.Scheme, x, obj); err != nil {
-			return 0, false, err
+			return false, err
 		}
 	}
 	var ren appsv1.Deployment
 	if err := r.Get(ctx, types.NamespacedName{Namespace: x.Namespace, Name: rd.Name}, &ren); err != nil {
-		return 0, false, err
+		return false, err
 	}
 	readyN := ren.Status.ReadyReplicas + countReady(pooled)
 	x.Status.ReadyRenderers = readyN
@@ -267,7 +266,7 @@ func (r *XRSessionReconciler) ensureRenderers(ctx context.Context, x *v1.XRSessi
 		msg += fmt.Sprintf(" (%d of them warm from the scene's pool)", len(pooled))
 	}
 	r.readiness(x, v1.RenderersReady, ready || idle, msg, trouble)
-	return replicas, ready, nil
+	return ready, nil
 }
 
 // sizePooled keeps the session's claimed warm renderers within replicas, and claims warm ones for the
@@ -281,7 +280,7 @@ func (r *XRSessionReconciler) sizePooled(ctx context.Context, x *v1.XRSession, s
 	var pooled, stale []corev1.Pod
 	for i := range all {
 		switch {
-		case all[i].Labels[objects.LabelArtifact] != objects.PoolSelector(scene)[objects.LabelArtifact]:
+		case all[i].Labels[objects.LabelArtifact] != objects.ArtifactID(scene):
 			stale = append(stale, all[i]) // the scene was retrained: one session, one model
 		case all[i].Annotations[objects.AnnotationAssigned] == "true" || r.assign(ctx, x, scene, &all[i]):
 			pooled = append(pooled, all[i])
@@ -421,10 +420,7 @@ func (r *XRSessionReconciler) ensureSecret(ctx context.Context, x *v1.XRSession)
 		return err
 	}
 	sec := objects.Secret(x, randomToken(), randomToken(), r.Config)
-	if err := controllerutil.SetControllerReference(x, sec, r.Scheme); err != nil {
-		return err
-	}
-	if err := r.Create(ctx, sec); err != nil && !apierrors.IsAlreadyExists(err) {
+	if err := create(ctx, r.Client, r.Scheme, x, sec); err != nil {
 		return err
 	}
 	r.event(x, ReasonTokenCreated, "session token in secret %s", sec.Name)

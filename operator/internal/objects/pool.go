@@ -33,18 +33,19 @@ const (
 )
 
 // PoolName is the ReplicaSet of a Scene's warm renderers for one artifact (a retrained scene gets a new one).
-func PoolName(s *v1.Scene) string { return name(s.Name, "pool", artifactID(s)) }
+func PoolName(s *v1.Scene) string { return name(s.Name, "pool", ArtifactID(s)) }
 
 // PoolSecret names the Secret holding a Scene's pool token.
 func PoolSecret(s *v1.Scene) string { return name(s.Name, "pool-token") }
 
-func artifactID(s *v1.Scene) string {
+// ArtifactID is the hash naming the Scene's artifact folder: what its warm renderers have loaded.
+func ArtifactID(s *v1.Scene) string {
 	return strings.TrimPrefix(path.Base(s.Status.Artifact), "scene-") // pvc://CLAIM/scene-HASH
 }
 
 // PoolSelector finds a Scene's warm pods of its current artifact.
 func PoolSelector(s *v1.Scene) map[string]string {
-	return map[string]string{LabelPool: s.Name, LabelArtifact: artifactID(s), LabelComponent: ComponentPool}
+	return map[string]string{LabelPool: s.Name, LabelArtifact: ArtifactID(s), LabelComponent: ComponentPool}
 }
 
 // PoolTokenSecret holds the token a Scene's warm renderers take assignments with, made once.
