@@ -50,10 +50,11 @@ def example_scene(example_photos, tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def trained_scene(example_scene) -> Path:
-    """The room trained for a fixed step budget (deterministic, about a minute on 2 cores)."""
+    """The room trained for a fixed step budget (deterministic, about a minute on 2 cores): 1500 steps, the
+    opaque prior's 300 steps of warm-up and then enough for the fog in front of its walls to clear."""
     from instantxr.renderer.nerf.train import TrainConfig, Trainer
 
-    t = Trainer(example_scene, TrainConfig(max_steps=400, val_every=1e9, seed=0))
+    t = Trainer(example_scene, TrainConfig(max_steps=1500, val_every=1e9, seed=0))
     t.result = t.run(on_progress=lambda s: None)
     t.save()
     return example_scene

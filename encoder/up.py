@@ -156,6 +156,7 @@ def up(scene: Path | None, renderers: int, host: str = "127.0.0.1", port: int = 
                 looked = time.monotonic()
                 watch.look()
             time.sleep(0.2)
+        watch.look()  # a viewer who came and went since the last look (within a second) is still told
         dead = [pr for pr in procs if pr.poll() is not None]
         for pr in dead:
             print(f"up: {pr.args[2]} exited with status {pr.returncode}", file=sys.stderr)

@@ -85,7 +85,8 @@ def train_config(a):
     field = FieldConfig(log2_table=a.log2_table) if a.log2_table else FieldConfig()
     return TrainConfig(max_steps=a.steps, max_seconds=a.seconds, target_psnr=a.target_psnr, seed=a.seed,
                        max_side=a.max_side, device=a.device, grid_res=a.grid_res, field=field,
-                       render=RenderConfig(n_steps=a.march_steps), appearance=a.appearance)
+                       render=RenderConfig(n_steps=a.march_steps), appearance=a.appearance,
+                       opaque_weight=a.opaque_weight)
 
 
 def cmd_train(a) -> None:
@@ -519,6 +520,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--force", action="store_true", help="retrain even if inputs and config are unchanged")
     s.add_argument("--appearance", type=bounded(int, 0, 64), default=0, metavar="N",
                    help="learn an N-number appearance per photo (exposure, white balance); 0: off (default)")
+    s.add_argument("--opaque-weight", type=bounded(float, 0, 10), default=0.05, metavar="W",
+                   help="photos without alpha: weight of the light a ray lets through (every pixel saw a surface; "
+                        "default 0.05; 0 for photos whose background is a flat colour to see through)")
     s.add_argument("--progress-port", type=bounded(int, 1, 65535), default=None, metavar="PORT",
                    help="serve GET /progress (step, validation PSNR, seconds left) as JSON on this port")
     s.add_argument("--progress-host", default="0.0.0.0", help="address --progress-port listens on (default all)")

@@ -1,8 +1,9 @@
 """`make bench-occupancy`: what each regulariser does to the samples a ray costs, and to the picture.
 
-Fog and floaters near the cameras are what keep the room's occupancy grid loose: a ray marches through them,
-so it takes 36-70 samples where lego's take 6. For each variant (the baseline, mip-NeRF 360's distortion loss,
-an opacity penalty on the air, a higher grid threshold, a faster grid decay, and combinations) the same scene
+Fog in front of the walls is what kept the room's occupancy grid loose: a ray marched through it, so it took
+36-70 samples where lego's take 6. For each variant (the baseline before the opaque prior, mip-NeRF 360's
+distortion loss, an opacity penalty on the air, a higher grid threshold, a faster grid decay, the opaque prior,
+near-camera gradient scaling, combinations, and today's defaults) the same scene
 is trained for the same step budgets (steps, not seconds: the machine is shared) and the held-out views give
 samples per ray, PSNR and, for the room (whose true depth is known), the depth's median relative error.
 Writes bench-out/occupancy/results.json and occupancy.png.
@@ -27,8 +28,11 @@ from ..nerf.train import TrainConfig, Trainer
 from . import machine
 from .nerf import prepare
 
+# What training did before the opaque prior: every other variant is this plus its own options.
+BEFORE = {"opaque_weight": 0.0, "near_gradient": 0.0, "grid_threshold": 0.01}
 VARIANTS = {
-    "baseline": {},
+    "default": None,  # today's TrainConfig, whatever it is
+    "baseline": {},  # BEFORE
     "distortion 1e-3": {"distortion_weight": 1e-3},
     "distortion 1e-2": {"distortion_weight": 1e-2},
     "sparsity 1e-3": {"sparsity_weight": 1e-3},
@@ -36,24 +40,40 @@ VARIANTS = {
     "threshold 0.05": {"grid_threshold": 0.05},
     "decay 0.8": {"grid_decay": 0.8},
     "distortion 1e-2 + sparsity 1e-2": {"distortion_weight": 1e-2, "sparsity_weight": 1e-2},
+    "near gradient": {"near_gradient": 0.5},
+    "opaque": {"opaque_weight": 0.05},
+    "opaque, from step 0": {"opaque_weight": 0.05, "opaque_after": 0},
+    "opaque + near gradient": {"opaque_weight": 0.05, "near_gradient": 0.5},
+    "opaque + near gradient + threshold 0.05": {"opaque_weight": 0.05, "near_gradient": 0.5, "grid_threshold": 0.05},
+    "opaque + near gradient + threshold 0.05 + distortion 1e-3": {
+        "opaque_weight": 0.05, "near_gradient": 0.5, "grid_threshold": 0.05, "distortion_weight": 1e-3},
 }
 
 
-def depth_error(scene: Path, trainer: Trainer, depth_dir: Path, views) -> float:
-    """Median relative error of the axis depth against the room's truth, over pixels the field hits."""
+def overrides_of(name: str) -> dict:
+    v = VARIANTS[name]
+    return {} if v is None else {**BEFORE, **v}
+
+
+def depth_error(scene: Path, trainer: Trainer, depth_dir: Path, views) -> tuple[float, float]:
+    """Median relative error of the axis depth against the room's truth, over pixels the field hits (over 90%
+    opaque: the depth test's rule), and the fraction it hits (a closed room: all)."""
     scale = read_manifest(scene).metres_to_scene
-    errs = []
+    errs, hits = [], []
     for i, name in enumerate(views.names):
         out = render_view(trainer.field, trainer.grid, trainer.cfg.render, views.cameras[i], views.c2w[i])
         gt = np.load(depth_dir / (name.rsplit("/", 1)[-1][:-4] + ".npy"))
         hit = out["opacity"].numpy() > 0.9
+        hits.append(hit.mean())
         errs.append(np.abs(out["depth"].numpy()[hit] / scale - gt[hit]) / gt[hit])
-    return float(np.median(np.concatenate(errs))) if errs else float("nan")
+    rel = np.concatenate(errs) if errs else np.zeros(0)
+    return (float(np.median(rel)) if rel.size else float("nan")), float(np.mean(hits))
 
 
-def run_variant(name: str, scene: Path, overrides: dict, steps: list[int], views: int, depth_dir) -> dict:
-    torch.manual_seed(0)
-    t = Trainer(scene, dataclasses.replace(TrainConfig(max_steps=max(steps), val_every=1e9), **overrides))
+def run_variant(name: str, scene: Path, overrides: dict, steps: list[int], views: int, depth_dir,
+                seed: int = 0) -> dict:
+    torch.manual_seed(seed)
+    t = Trainer(scene, dataclasses.replace(TrainConfig(max_steps=max(steps), val_every=1e9, seed=seed), **overrides))
     test = load_views(scene, "test", None, views)
     rows = []
     for s in steps:
@@ -65,11 +85,13 @@ def run_variant(name: str, scene: Path, overrides: dict, steps: list[int], views
                "samples_per_ray": round(r["samples_per_ray"], 2), "ms_per_frame": round(r["ms_per_frame"], 1),
                "occupied": round(float(t.grid.occupied.float().mean()), 4)}
         if depth_dir is not None:
-            row["depth_median_rel_error"] = round(depth_error(scene, t, depth_dir, test), 4)
-        print(f"{name:34s} {s:5d} steps ({time.perf_counter() - t0:5.0f} s): {json.dumps(row)}", flush=True)
+            err, hit = depth_error(scene, t, depth_dir, test)
+            row["depth_median_rel_error"], row["hit"] = round(err, 4), round(hit, 3)
+        print(f"{name:34s} seed {seed} {s:5d} steps ({time.perf_counter() - t0:5.0f} s): {json.dumps(row)}",
+              flush=True)
         rows.append(row)
         t.field.train()
-    return {"variant": name, "overrides": overrides, "evals": rows}
+    return {"variant": name, "seed": seed, "overrides": overrides, "evals": rows}
 
 
 def plot(results: dict, path: Path) -> None:
@@ -83,8 +105,8 @@ def plot(results: dict, path: Path) -> None:
         for v in run["variants"]:
             e = v["evals"][-1]
             ax.scatter(e["samples_per_ray"], e["psnr"])
-            label = v["variant"] + (f", depth {e['depth_median_rel_error']:.2f}" if "depth_median_rel_error" in e
-                                    else "")
+            depth = f", depth {e['depth_median_rel_error']:.2f}" if "depth_median_rel_error" in e else ""
+            label = f"{v['variant']} s{v.get('seed', 0)}{depth}"
             ax.annotate(label, (e["samples_per_ray"], e["psnr"]), fontsize=7)
         ax.set(xlabel="samples per ray (held-out views)", ylabel="PSNR (dB)", xscale="log",
                title=f"{run['dataset']} after {run['steps'][-1]} steps")
@@ -98,6 +120,8 @@ def main(argv=None) -> None:
     p.add_argument("--steps", default="400,1500", help="evaluate after these training steps")
     p.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated names of VARIANTS")
     p.add_argument("--views", type=int, default=4, help="first N test views")
+    p.add_argument("--seeds", default="0", help="comma-separated seeds: each variant is trained once per seed "
+                   "(the room's depth error differs several-fold between seeds at 1500 steps)")
     p.add_argument("--max-side", type=int, default=400, help="real sets: longest photo side in the artifact")
     a = p.parse_args(argv)
     out = Path(a.out)
@@ -112,7 +136,8 @@ def main(argv=None) -> None:
         run = {"dataset": ds, "steps": steps, "variants": []}
         results["runs"].append(run)
         for name in a.variants.split(","):
-            run["variants"].append(run_variant(name, scene, VARIANTS[name], steps, a.views, depth_dir))
+            for seed in (int(x) for x in a.seeds.split(",")):
+                run["variants"].append(run_variant(name, scene, overrides_of(name), steps, a.views, depth_dir, seed))
             (out / "results.json").write_text(json.dumps(results, indent=1))
             plot(results, out / "occupancy.png")
     print(f"wrote {out / 'results.json'} and {out / 'occupancy.png'}")

@@ -33,6 +33,11 @@ class Views:
     def __len__(self) -> int:
         return len(self.cameras)
 
+    @property
+    def opaque(self) -> bool:
+        """Photos without alpha: every pixel saw something."""
+        return self.pixels.shape[-1] == 3
+
     def to(self, dev) -> Views:
         return Views(self.pixels.to(dev), self.c2w.to(dev), self.cameras, self.names)
 

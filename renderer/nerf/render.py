@@ -36,6 +36,7 @@ class RayBundle:
     n_samples: int  # field evaluations spent
     distortion: Tensor | None = None  # [n] training only: mip-NeRF 360 distortion of the weights
     marched: int = 0  # training: samples marched, of which n_samples were visible and rendered
+    opacity_beyond: Tensor | None = None  # [n] training only: the opacity of what lies past `beyond` of the camera
 
 
 def step_size(aabb: Tensor, cfg: RenderConfig) -> float:
@@ -58,9 +59,14 @@ def max_steps(field: RadianceField, cfg: RenderConfig) -> int:
 
 def render_train(field: RadianceField, grid: OccupancyGrid, rays_o: Tensor, rays_d: Tensor,
                  cfg: RenderConfig, bg: Tensor, jitter: Tensor, distortion: bool = False,
-                 look: Tensor | None = None) -> RayBundle:
+                 look: Tensor | None = None, near_gradient: float = 0.0, beyond: float | None = None) -> RayBundle:
     """Differentiable render of a ray batch; samples jittered along each ray (and, if asked,
-    the distortion of each ray's weights). look [n, hidden]: each ray's photo's appearance."""
+    the distortion of each ray's weights). look [n, hidden]: each ray's photo's appearance.
+
+    near_gradient r > 0: a sample's gradients are scaled by (t / r)^2 within r of its camera ("Floaters No
+    More", Philip & Deschaintre 2023): space just in front of a camera is crossed by all of its rays, so it
+    otherwise learns fastest, and learns a screen showing that one photo. beyond: also the opacity of what
+    each ray meets past that distance (opacity_beyond)."""
     n = rays_o.shape[0]
     step = step_size(field.aabb, cfg)
     near, far = ray_bounds(field, rays_o, rays_d, cfg)
@@ -73,12 +79,30 @@ def render_train(field: RadianceField, grid: OccupancyGrid, rays_o: Tensor, rays
     if field.cfg.contract if cfg.train_early_stop is None else cfg.train_early_stop:
         ray_idx, t0, t1, t_mid, x = visible_samples(field, ray_idx, t0, t1, t_mid, x, cfg.min_transmittance)
     sigma, rgb = field(x, rays_d[ray_idx], None if look is None else look[ray_idx])
+    if near_gradient > 0:
+        scale = (t_mid / near_gradient).square().clamp(max=1.0)
+        sigma, rgb = ScaleGradient.apply(sigma, scale), ScaleGradient.apply(rgb, scale)
     w, _ = render_weight_from_density(t0, t1, sigma, ray_idx)
     opacity = accumulate(w, None, ray_idx, n)
     colour = accumulate(w, rgb, ray_idx, n) + (1 - opacity[:, None]) * bg
     depth = accumulate(w, t_mid[:, None], ray_idx, n)[:, 0] / opacity.clamp(min=1e-6)
     dist = distortion_loss(w, t_mid, t1 - t0, ray_idx, n) if distortion else None
-    return RayBundle(colour, opacity, depth, int(ray_idx.numel()), dist, marched)
+    far = None if beyond is None else accumulate(w * (t_mid > beyond), None, ray_idx, n)
+    return RayBundle(colour, opacity, depth, int(ray_idx.numel()), dist, marched, far)
+
+
+class ScaleGradient(torch.autograd.Function):
+    """The identity, with the gradient scaled per sample by `scale` [m] (no gradient to the scale)."""
+
+    @staticmethod
+    def forward(ctx, x: Tensor, scale: Tensor) -> Tensor:
+        ctx.save_for_backward(scale)
+        return x.view_as(x)
+
+    @staticmethod
+    def backward(ctx, g: Tensor):
+        (scale,) = ctx.saved_tensors
+        return g * scale.reshape(-1, *([1] * (g.dim() - 1))).to(g.dtype), None
 
 
 @torch.no_grad()

@@ -47,7 +47,19 @@ class TrainConfig:
     grid_warmup: int = 256  # steps during which every cell is refreshed
     distortion_weight: float = 0.0  # weight of mip-NeRF 360's distortion loss (against fog and floaters)
     sparsity_weight: float = 0.0  # weight of the mean opacity of one step at random points of the box (air)
-    grid_threshold: float = 0.01  # a cell is occupied when one step through it is this opaque (occupancy.py)
+    # Photos without alpha saw a surface at every pixel, which a white background lets the field fake with
+    # transparency (the room: rays a median 62% opaque after 1500 steps, fog in front of its walls).
+    # opaque_weight weighs the light of such a ray that passes all it meets beyond opaque_from camera spreads
+    # of its camera (a screen just in front of each camera would satisfy a plain opacity target), from step
+    # opaque_after on (forced from the start, it builds those screens anyway). near_gradient: the radius, in
+    # camera spreads, within which a sample's gradient is scaled by its squared distance (render_train); without
+    # it the prior builds them too. With surfaces opaque, a cell of 5% opacity a step is kept, where fog of 1%
+    # was before. bench-occupancy measures each; 0 turns one off.
+    opaque_weight: float = 0.05
+    opaque_after: int = 300
+    opaque_from: float = 0.25
+    near_gradient: float = 0.5
+    grid_threshold: float = 0.05  # a cell is occupied when one step through it is this opaque (occupancy.py)
     grid_decay: float = 0.95  # each refresh keeps this much of a cell's density estimate
     appearance: int = 0  # dimensions of each photo's learned appearance (exposure, white balance); 0: none
     val_every: float = 20.0  # seconds of training between validations
@@ -103,6 +115,7 @@ class Trainer:
             [{"params": grid_params, "weight_decay": 0.0}, {"params": mlp_params, "weight_decay": 1e-6}],
             lr=cfg.lr, betas=(0.9, 0.99), eps=1e-15,
         )
+        self.spread = camera_spread(self.train_views.c2w[:, :3, 3])
         self.step, self.train_seconds, self.n_rays = 0, 0.0, cfg.init_rays
         self.curve: list[dict] = []
         self.model_path = self.scene / "model.pt"
@@ -155,11 +168,15 @@ class Trainer:
             self.grid.update(self.field.density, step_size(self.field.aabb, cfg.render), frac, self.gen)
         o, d, bg, target, look = self._batch()
         jitter = torch.rand(o.shape[0], device=self.dev, generator=self.gen)
+        opaque = cfg.opaque_weight > 0 and self.step >= cfg.opaque_after and self.train_views.opaque
         with torch.autocast(self.dev.type, dtype=torch.bfloat16, enabled=self.dev.type == "cuda"):
-            out = render_train(self.field, self.grid, o, d, cfg.render, bg, jitter, cfg.distortion_weight > 0, look)
+            out = render_train(self.field, self.grid, o, d, cfg.render, bg, jitter, cfg.distortion_weight > 0, look,
+                               cfg.near_gradient * self.spread, cfg.opaque_from * self.spread if opaque else None)
         loss = F.smooth_l1_loss(out.rgb, target)
         if out.distortion is not None:
             loss = loss + cfg.distortion_weight * out.distortion.mean()
+        if out.opacity_beyond is not None:
+            loss = loss + cfg.opaque_weight * (1 - out.opacity_beyond).clamp(min=0).mean()
         if cfg.sparsity_weight > 0:
             loss = loss + cfg.sparsity_weight * self._air_opacity(o.shape[0])
         for g in self.opt.param_groups:
@@ -302,13 +319,20 @@ class Trainer:
                         inputs_sha256=self.inputs_sha256, train_config=json.loads(config_json(self.cfg)))
 
 
+def camera_spread(positions: torch.Tensor) -> float:
+    """The median distance of the cameras from their centre: the scale of a capture, in scene units (1 for a
+    single camera)."""
+    d = (positions - positions.mean(0)).norm(dim=1)
+    return max(float(d.median()), 1e-3) if len(d) > 1 else 1.0
+
+
 def config_json(cfg: TrainConfig) -> str:
     d = dataclasses.asdict(cfg)
     # Options added since models were first saved, left out at the values that mean what came before: a scene
     # trained then is still "already trained" and its interrupted run still resumes. contract is the scene's
     # (the trainer takes it from the manifest), never a training option.
     d["field"].pop("contract", None)
-    for k, v in (("sparsity_weight", 0.0), ("grid_threshold", 0.01), ("grid_decay", 0.95)):
+    for k, v in (("sparsity_weight", 0.0), ("grid_decay", 0.95)):
         if d[k] == v:
             d.pop(k)
     if d["render"].get("train_early_stop") is None:

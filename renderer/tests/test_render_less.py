@@ -299,7 +299,7 @@ def test_reuse_never_shows_a_stale_asset_animated_or_moved(room_with_asset):
         check = cover if prev_cover is None else cover | prev_cover
         assert cover.sum() > 30
         np.testing.assert_array_equal(got[check], truth[check])
-        if i:  # the rest reused: all but the third of this 400-step field's rays that are half see-through
+        if i:  # the rest reused
             assert rays < 0.6 * k.w * k.h
         prev_cover = cover
 
@@ -314,8 +314,8 @@ def test_reuse_in_the_trained_room_is_close_to_a_fresh_render(trained_scene):
     """A small head move in the trained room: about half the pixels its last frame could vouch for (real
     surfaces or empty space, not beside a depth edge) are reused, slanted floor and table included (the rest
     land beside a pixel that depth noise marks as an edge, or are refreshed), and the frame is within a few grey
-    levels of a fresh render's (the colour is resampled, bilinear). This 400-step field is foggy: a third of its
-    rays are half see-through and never reused, so the share is of the rest."""
+    levels of a fresh render's (the colour is resampled, bilinear). A half see-through ray is never reused, so
+    the share is of the rest."""
     from instantxr.renderer.daemon import SceneBackend
 
     k = Intrinsics(48.0, 48.0, 32.0, 24.0, 64, 48)

@@ -88,4 +88,7 @@ def test_options_added_for_contraction_leave_old_artifacts_and_models_current():
     cfg = json.loads(config_json(TrainConfig()))
     assert "contract" not in cfg["field"] and "train_early_stop" not in cfg["render"]
     assert "triton" not in cfg["render"]  # an inference option: a model trained before it is still trained
-    assert not {"sparsity_weight", "grid_threshold", "grid_decay"} & set(cfg)
+    assert not {"sparsity_weight", "grid_decay"} & set(cfg)
+    # The opaque prior changed what training makes (a foggy room before it): a model trained without it is
+    # trained again.
+    assert cfg["opaque_weight"] > 0 and cfg["grid_threshold"] == 0.05

@@ -71,7 +71,8 @@ def test_up_streams_the_scene(trained_scene):
         proc.terminate()
         proc.wait(timeout=30)
     assert proc.returncode == 0, proc.stderr.read()
-    assert "up: a viewer joined (1 watching)" in proc.stdout.read()
+    # Said while it watched, or (a fast stream, 8 packets within up's one look a second) when up stopped.
+    assert re.search(r"up: a viewer joined \([01] watching\)", proc.stdout.read())
     assert len(packets) >= 8
     dec = H264Decoder()
     frame = [f for pk in packets for f in dec.decode(pk[4])][-1]
