@@ -42,7 +42,7 @@ VARIANTS = {
     "distortion 1e-2 + sparsity 1e-2": {"distortion_weight": 1e-2, "sparsity_weight": 1e-2},
     "near gradient": {"near_gradient": 0.5},
     "opaque": {"opaque_weight": 0.05},
-    "opaque, from step 0": {"opaque_weight": 0.05, "opaque_after": 0},
+    "opaque from step 0": {"opaque_weight": 0.05, "opaque_after": 0},
     "opaque + near gradient": {"opaque_weight": 0.05, "near_gradient": 0.5},
     "opaque + near gradient + threshold 0.05": {"opaque_weight": 0.05, "near_gradient": 0.5, "grid_threshold": 0.05},
     "opaque + near gradient + threshold 0.05 + distortion 1e-3": {
