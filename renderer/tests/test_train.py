@@ -65,7 +65,7 @@ def test_room_is_learned(trained_scene):
     res = evaluate(trained_scene, "test")
     print("room after 1500 steps:", json.dumps(res))
     assert res["psnr"] > 24.0  # measured 25.9 dB (20.8 before the opaque prior)
-    assert res["ssim"] > 0.3
+    assert res["ssim"] > 0.7  # measured 0.79
 
 
 def test_depth_matches_ground_truth(trained_scene, example_photos):
