@@ -48,7 +48,7 @@ class TrainConfig:
     distortion_weight: float = 0.0  # weight of mip-NeRF 360's distortion loss (against fog and floaters)
     sparsity_weight: float = 0.0  # weight of the mean opacity of one step at random points of the box (air)
     # Photos without alpha saw a surface at every pixel, which a white background lets the field fake with
-    # transparency (the room: rays a median 62% opaque after 1500 steps, fog in front of its walls).
+    # transparency (the room: a fifth of its pixels over 90% opaque after 1500 steps, fog in front of its walls).
     # opaque_weight weighs the light of such a ray that passes all it meets beyond opaque_from camera spreads
     # of its camera (a screen just in front of each camera would satisfy a plain opacity target), from step
     # opaque_after on (forced from the start, it builds those screens anyway). near_gradient: the radius, in
