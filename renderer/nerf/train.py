@@ -51,10 +51,10 @@ class TrainConfig:
     # transparency (the room: a fifth of its pixels over 90% opaque after 1500 steps, fog in front of its walls).
     # opaque_weight weighs the light of such a ray that passes all it meets beyond opaque_from camera spreads
     # of its camera (a screen just in front of each camera would satisfy a plain opacity target), from step
-    # opaque_after on (forced from the start, it builds those screens anyway). near_gradient: the radius, in
-    # camera spreads, within which a sample's gradient is scaled by its squared distance (render_train); without
-    # it the prior builds them too. With surfaces opaque, a cell of 5% opacity a step is kept, where fog of 1%
-    # was before. bench-occupancy measures each; 0 turns one off.
+    # opaque_after on (forced from the start, it builds fog anyway: 135 samples per ray). near_gradient: the
+    # radius, in camera spreads, within which a sample's gradient is scaled by its squared distance
+    # (render_train). With surfaces opaque, a cell of 5% opacity a step is kept, where fog of 1% was before.
+    # bench-occupancy measures each; 0 turns one off.
     opaque_weight: float = 0.05
     opaque_after: int = 300
     opaque_from: float = 0.25
