@@ -3,10 +3,10 @@
 Fog in front of the walls is what kept the room's occupancy grid loose: a ray marched through it, so it took
 36-70 samples where lego's take 6. For each variant (the baseline before the opaque prior, mip-NeRF 360's
 distortion loss, an opacity penalty on the air, a higher grid threshold, a faster grid decay, the opaque prior,
-near-camera gradient scaling, combinations, and today's defaults) the same scene
-is trained for the same step budgets (steps, not seconds: the machine is shared) and the held-out views give
-samples per ray, PSNR and, for the room (whose true depth is known), the depth's median relative error.
-Writes bench-out/occupancy/results.json and occupancy.png.
+near-camera gradient scaling, combinations, and today's defaults) and each seed, the same scene is trained for
+the same step budgets (steps, not seconds: the machine is shared) and the held-out views give samples per ray,
+PSNR and, for the room (whose true depth is known), the depth's median relative error and the share of pixels
+over 90% opaque. Writes bench-out/occupancy/results.json and occupancy.png.
 """
 
 from __future__ import annotations

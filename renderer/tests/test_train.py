@@ -64,14 +64,14 @@ def test_lpips_refuses_weights_that_are_not_the_pinned_ones(tmp_path):
 def test_room_is_learned(trained_scene):
     res = evaluate(trained_scene, "test")
     print("room after 1500 steps:", json.dumps(res))
-    assert res["psnr"] > 24.0  # measured 25.9 dB (20.8 before the opaque prior)
+    assert res["psnr"] > 24.0  # measured 25.9 dB (20.8 before the opaque prior, by hand at 1500 steps)
     assert res["ssim"] > 0.7  # measured 0.79
 
 
 def test_depth_matches_ground_truth(trained_scene, example_photos):
-    """Metric depth along the camera axis, compared with the room's true depth on held-out views. Before the
-    opaque prior, 14% of the rays were over 90% opaque (a white background showed through the walls) and fog
-    stood in front of the walls; measured since: 99.4% and a median error of 1.1%."""
+    """Metric depth along the camera axis, compared with the room's true depth on held-out views. It was a strict
+    xfail until the opaque prior: a white background showed through the walls, so few pixels were over 90%
+    opaque. Since: a median error of 1.1% (printed below)."""
     field, grid, rcfg, _ = checkpoint.load(trained_scene / "model.pt")
     views = load_views(trained_scene, "test")
     scale = read_manifest(trained_scene).metres_to_scene
