@@ -11,6 +11,8 @@ Nearly every pixel of a frame was rendered a moment ago from almost the same pos
    linear across a plane's image: a slanted floor agrees); a neighbour beside a depth edge must agree on its
    own. An edge, a surface seen at a new angle past the tolerance or a disocclusion fails. A pixel where nothing
    landed is reused only as empty space, when its ray points into empty old pixels (the sky behind lego).
+   Its colour is resampled with a Catmull-Rom cubic clamped to those neighbours' range (resample), so a pixel
+   reused frame after frame stays sharp.
 3. Only what nothing could hide in front of is vouched for: the new ray, from `min_depth` to the surface, must
    have been seen empty by the old frame (every stretch of it inside the old view and in front of the old
    surfaces around where it lands; seen_empty). So nothing out of the old view, behind an old surface, or on a
@@ -49,6 +51,7 @@ class ReuseConfig:
     # for 2 minutes has a fifth of its rays under 0.5 opaque (fog): at 0.05 they are reused too, 2.2x fewer rays
     # instead of 1.7x, but 1.6 dB worse (their expected depth is a guess; bench-render-less --reuse surface=0.05)
     empty: float = 0.02  # at most this opaque: reusable as empty space (lego's sky); between the two: never
+    cubic: bool = True  # resample the colour with a clamped Catmull-Rom cubic (False: bilinear, as before)
 
     def in_scene_units(self, metres_to_scene: float) -> ReuseConfig:
         """The same limits for a scene whose unit is not a metre (the poses and depths reuse works in)."""
@@ -162,7 +165,8 @@ def warp(old: Frame, k: Intrinsics, tile: Tile, c2w_np: np.ndarray, cfg: ReuseCo
     empty = (torch.isinf(corner_depth) | ~counts).all(-1)
     ok = inside & (corner_ok | ~counts).all(-1) & torch.where(hit, surface, empty)
     ok &= seen_empty(old, o, d, torch.where(hit, z_new, torch.inf), ok, cfg)
-    rgb = (old.rgb.reshape(-1, 3)[idx].float() * wts[..., None].float()).sum(1)
+    rgb = resample(old.rgb, u, v, idx, wts, ok) if cfg.cubic else (
+        old.rgb.reshape(-1, 3)[idx].float() * wts[..., None].float()).sum(1)
     age = old.age.reshape(-1)[idx].amax(1) + 1
     ok &= age < 2 * cfg.refresh
     # Depth at the new pose: the old surface between the corners that count (as the test above has it) carried
@@ -174,6 +178,43 @@ def warp(old: Frame, k: Intrinsics, tile: Tile, c2w_np: np.ndarray, cfg: ReuseCo
     depth = torch.where(hit, -((x - o) @ c2w[:3, 2]), torch.inf)
     return Warp(rgb.reshape(tile.h, tile.w, 3), depth.reshape(tile.h, tile.w).float(), ok.reshape(tile.h, tile.w),
                 age.reshape(tile.h, tile.w))
+
+
+def _catmull_rom_weights(t: Tensor) -> Tensor:
+    """[n, 4]: the cubic's weights of the taps at -1, 0, 1, 2 for a point t in [0, 1) past tap 0."""
+    t2, t3 = t * t, t * t * t
+    return torch.stack([-0.5 * t3 + t2 - 0.5 * t, 1.5 * t3 - 2.5 * t2 + 1, -1.5 * t3 + 2 * t2 + 0.5 * t,
+                        0.5 * t3 - 0.5 * t2], -1)
+
+
+def resample(img: Tensor, u: Tensor, v: Tensor, idx: Tensor, wts: Tensor, ok: Tensor) -> Tensor:
+    """Colour at (u, v) of the old [h, w, 3] image, for the pixels `ok` (the rest: 0).  -> [n, 3] float
+
+    A Catmull-Rom cubic, not bilinear: a pixel is resampled again every frame it is reused, and bilinear's blur
+    compounds (on the trained room its PSNR against a fresh render fell from 40 to 34 dB over 30 frames).
+    The cubic overshoots beside an edge, where its outer taps may lie on another surface; so, as temporal
+    antialiasing does, the result is clamped to the range of the four corners the depth test vouched for."""
+    h, w = img.shape[:2]
+    out = torch.zeros(len(u), 3)
+    j = ok.nonzero()[:, 0]
+    if not j.numel():
+        return out
+    uj, vj = u[j], v[j]
+    u0, v0 = uj.floor(), vj.floor()
+    wu, wv = _catmull_rom_weights(uj - u0), _catmull_rom_weights(vj - v0)
+    taps = torch.arange(-1, 3)
+    cols = (u0.long()[:, None] + taps).clamp(0, w - 1)  # [m, 4]
+    rows = (v0.long()[:, None] + taps).clamp(0, h - 1)
+    flat = img.reshape(-1, 3)
+    acc = torch.zeros(len(j), 3)
+    for r in range(4):
+        line = flat[rows[:, r, None] * w + cols].float()  # [m, 4, 3]
+        acc += wv[:, r, None].float() * (line * wu[..., None].float()).sum(1)
+    corners, counts = flat[idx[j]].float(), (wts[j] > 1e-6)[..., None]  # [m, 4, 3], [m, 4, 1]
+    lo = torch.where(counts, corners, torch.inf).amin(1)
+    hi = torch.where(counts, corners, -torch.inf).amax(1)
+    out[j] = torch.minimum(torch.maximum(acc, lo), hi)
+    return out
 
 
 def discontinuous(depth: Tensor, tolerance: float) -> Tensor:

@@ -6,8 +6,9 @@ every N-th frame, so 5 Hz is a 10 fps session on 2 renderers). Each frame is ren
 pixel a ray: the reference), foveated (encoder/resolution.py's level), reusing the renderer's last frame, and
 both. For each: rays rendered, milliseconds (the planner's own work included), and PSNR against the full render
 from the same pose, over the inset and over the whole image. One eye: the other is the same computation with its
-own history, so a stereo frame costs twice what is given per eye. Writes bench-out/render-less/results.json and
-render-less.png.
+own history, so a stereo frame costs twice what is given per eye. `--before cubic=0` adds the two reusing
+variants again with those ReuseConfig fields changed (here: bilinear resampling), side by side in one run.
+Writes bench-out/render-less/results.json and render-less.png.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from .nerf import prepare
 from .reproject import head_path, trained_room
 
 VARIANTS = ("full", "foveated", "reuse", "reuse+foveated")
+BEFORE = " (before)"
 
 
 def lego(out: Path, steps: int) -> Path | None:
@@ -61,16 +63,18 @@ def run_scene(name: str, scene: Path, a) -> dict:
     fovea = Fovea(k.cx, k.cy, radius * k.w, stride)
     inset = inset_mask(tile, fovea)
     path = head_path(start_view(scene, hybrid.field), a.seconds, a.hz)
-    cfg = ReuseConfig(**a.reuse).in_scene_units(hybrid.manifest.metres_to_scene)
-    planners = {v: Planner(cfg if v.startswith("reuse") else None) for v in VARIANTS}
+    variants = list(VARIANTS) + ([v + BEFORE for v in VARIANTS if v.startswith("reuse")] if a.before else [])
+    cfgs = {v: ReuseConfig(**(a.reuse | (a.before if v.endswith(BEFORE) else {}))).in_scene_units(
+        hybrid.manifest.metres_to_scene) for v in variants}
+    planners = {v: Planner(cfgs[v] if v.startswith("reuse") else None) for v in variants}
     full_fovea = Fovea(k.cx, k.cy, 0.0, 1.0)
     rows = []
     for i, c2w_xr in enumerate(path):
         c2w = scene_pose(c2w_xr, hybrid.manifest.scene_from_xr)
         row, ref = {"frame": i}, None
-        for v in VARIANTS:
+        for v in variants:
             t0 = time.perf_counter()
-            out = planners[v].frame(0, k, tile, c2w, fovea if v.endswith("foveated") else full_fovea,
+            out = planners[v].frame(0, k, tile, c2w, fovea if "foveated" in v else full_fovea,
                                     lambda idx, c2w=c2w: hybrid.composite(k, c2w, None, tile, idx))
             ms = (time.perf_counter() - t0) * 1e3
             ref = out.rgb if ref is None else ref
@@ -79,10 +83,10 @@ def run_scene(name: str, scene: Path, a) -> dict:
         rows.append(row)
         if i % 10 == 0:
             print(f"{name} frame {i}/{len(path)}: " + ", ".join(
-                f"{v} {row[v]['rays']} rays {row[v]['ms']:.0f} ms {row[v]['psnr']:.1f} dB" for v in VARIANTS),
+                f"{v} {row[v]['rays']} rays {row[v]['ms']:.0f} ms {row[v]['psnr']:.1f} dB" for v in variants),
                 flush=True)
     summary = {}
-    for v in VARIANTS:
+    for v in variants:
         rays = np.array([r[v]["rays"] for r in rows], float)
         summary[v] = {"rays_per_frame": float(rays.mean()), "ms_per_eye": float(np.median([r[v]["ms"] for r in rows])),
                       "ms_per_stereo_frame": 2 * float(np.median([r[v]["ms"] for r in rows])),
@@ -90,14 +94,14 @@ def run_scene(name: str, scene: Path, a) -> dict:
                       "psnr_p5": float(np.percentile([r[v]["psnr"] for r in rows], 5)),
                       "psnr_inset_mean": float(np.mean([r[v]["psnr_inset"] for r in rows]))}
     full = summary["full"]["rays_per_frame"]
-    for v in VARIANTS:
+    for v in variants:
         summary[v]["fewer_rays"] = full / max(summary[v]["rays_per_frame"], 1.0)
-        print(f"{name} {v:15s}: {summary[v]['rays_per_frame']:8.0f} rays/frame "
+        print(f"{name} {v:24s}: {summary[v]['rays_per_frame']:8.0f} rays/frame "
               f"({summary[v]['fewer_rays']:.1f}x fewer), "
               f"{summary[v]['ms_per_stereo_frame']:6.0f} ms/stereo frame, PSNR {summary[v]['psnr_mean']:.2f} dB "
               f"(5th percentile {summary[v]['psnr_p5']:.2f}, inset {summary[v]['psnr_inset_mean']:.2f})", flush=True)
     return {"scene": name, "side": a.side, "hz": a.hz, "foveation": a.foveation, "reuse": vars(ReuseConfig(**a.reuse)),
-            "summary": summary, "frames": rows}
+            "before": a.before, "summary": summary, "frames": rows}
 
 
 def plot(results: dict, path: Path) -> None:
@@ -110,7 +114,7 @@ def plot(results: dict, path: Path) -> None:
     fig, axes = plt.subplots(2, len(runs), figsize=(6.5 * len(runs), 8), squeeze=False)
     for j, run in enumerate(runs):
         a, b = axes[0][j], axes[1][j]
-        for v in VARIANTS:
+        for v in run["summary"]:
             s = run["summary"][v]
             y = s["psnr_p5"] if v != "full" else 60  # the 5th percentile: frames of open sky are exact
             a.scatter(s["rays_per_frame"], y, label=v)
@@ -125,6 +129,11 @@ def plot(results: dict, path: Path) -> None:
     machine.save_figure(fig, results, path)
 
 
+def fields(spec: str) -> dict:
+    """'tolerance=0.1,cubic=0' -> ReuseConfig fields (numbers; 0 / 1 for the switches)."""
+    return {k: float(v) for k, v in (kv.split("=") for kv in spec.split(",") if kv)}
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--out", default="bench-out/render-less")
@@ -136,8 +145,9 @@ def main(argv=None) -> None:
     ap.add_argument("--train-seconds", type=float, default=120.0, help="the room's training budget, untrained")
     ap.add_argument("--lego-steps", type=int, default=2000)
     ap.add_argument("--reuse", default="", metavar="K=V,...", help="ReuseConfig fields to change (tolerance=0.1)")
+    ap.add_argument("--before", default="", metavar="K=V,...", help="also run the reusing variants so (cubic=0)")
     a = ap.parse_args(argv)
-    a.reuse = {k: float(v) for k, v in (kv.split("=") for kv in a.reuse.split(",") if kv)}
+    a.reuse, a.before = (fields(x) for x in (a.reuse, a.before))
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     results = {"machine": machine.describe(), "runs": []}

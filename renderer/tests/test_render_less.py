@@ -200,6 +200,45 @@ def test_reuse_is_skipped_where_rendering_is_cheaper_than_reprojecting(ms_per_ra
         assert full_frames >= 2 * Payoff.PROBE - 3 and min(rays) < K.w * K.h / 4  # the probes still reproject
 
 
+def striped_wall(k, c2w, period_px: float, calls=None):
+    """A wall at z = -4 whose colour is stripes `period_px` pixels wide as the cameras at z = 0 see it: detail
+    near the resolution's limit, which resampling blurs."""
+    o, d, axis = (a.numpy() for a in tile_rays(k, torch.from_numpy(c2w)))
+    t = (-4.0 - o[:, 2]) / d[:, 2]
+    x = o[:, 0] + d[:, 0] * t
+    phase = 2 * np.pi * x / (period_px * 4.0 / k.fl_x)
+    c = torch.from_numpy(np.stack([0.5 + 0.4 * np.sin(phase), 0.5 + 0.4 * np.cos(phase), np.full_like(x, 0.5)],
+                                  -1)).float()
+    z = torch.from_numpy(t * axis).float()
+
+    def render(idx):
+        if calls is not None:
+            calls.append(idx.clone())
+        return {"rgb": c[idx], "depth": z[idx], "opacity": torch.ones(len(idx)), "asset_weight": torch.zeros(len(idx))}
+    return render, c.reshape(k.h, k.w, 3)
+
+
+@pytest.mark.parametrize("cubic", [True, False])
+def test_reused_colour_stays_sharp_over_many_reprojections(cubic):
+    """A head drifting sideways a third of a pixel a frame: each reused pixel is resampled every frame. The
+    clamped cubic keeps stripes 10 pixels wide within 4 grey levels on average after 12 frames; bilinear, as
+    before, blurs them 16 off (the measure fails for it: the case that shows the test can fail)."""
+    cfg = reuse.ReuseConfig(refresh=64, cubic=cubic)  # the refresh would hide the blur: it renders 1/64 a frame
+    planner, full = Planner(cfg, clock=lambda: 0.0), Fovea(K.cx, K.cy, 0.0, 1.0)
+    step = 4.0 / K.fl_x / 3
+    for i in range(13):
+        c2w = pose(i * step, 0.0, 0.0, 0.0)
+        calls = []
+        render, truth = striped_wall(K, c2w, 10.0, calls)
+        out = planner.frame(0, K, Tile.full(K), c2w, full, render)
+    rendered = torch.zeros(K.h * K.w, dtype=torch.bool)
+    rendered[calls[0]] = True
+    reused = ~rendered.reshape(K.h, K.w)
+    assert reused.float().mean() > 0.8
+    err = float((out.rgb - truth).abs()[reused].mean()) * 255
+    assert (err < 6) == cubic, f"mean error {err:.1f} grey levels"
+
+
 def test_a_pose_jump_beyond_the_reuse_limit_renders_a_full_frame():
     boxes = room_with_boxes(4)
     planner, full = eager(), Fovea(K.cx, K.cy, 0.0, 1.0)
