@@ -24,7 +24,7 @@ from .camera import Intrinsics, Tile
 Render = Callable[[Tensor], dict]  # flat pixel indices [m] -> {"rgb" [m, 3], "depth" [m], "opacity" [m],
 #                                     "asset_weight" [m]}
 MAX_HISTORIES = 16  # eyes x tiles one renderer keeps a frame for (a re-shaped stream leaves old keys behind)
-MAX_HISTORY_PIXELS = 2 * 2048 * 2048  # ... and pixels in all (13 bytes each: ~109 MB); the least recently used go
+MAX_HISTORY_PIXELS = 2 * 2048 * 2048  # ... and pixels in all (14 bytes each: ~117 MB); the least recently used go
 
 
 @dataclass
@@ -80,23 +80,35 @@ class Planner:
 
     def frame(self, key, k: Intrinsics, tile: Tile, c2w: np.ndarray, fovea: foveation.Fovea, render: Render,
               asset_mask: Tensor | None = None) -> Planned:
-        """One frame of an eye's tile. asset_mask [h, w]: pixels an asset covers now (never reused)."""
+        """One frame of an eye's tile. asset_mask [h, w]: pixels an asset covers now (never reused).
+
+        A ray (the inset's pixels and the surround's lattice) is rendered unless the last frame supplies it: the
+        inset at full resolution, the surround coarse or not (ReuseConfig.accumulate). Any other pixel is taken
+        from the last frame if it can be, else interpolated from the lattice. The inset is refreshed by reuse's
+        rolling pattern, the surround's lattice where a pixel is `refresh` frames old (its other pixels are
+        interpolated again from the lattice when their sources grow too old)."""
         h, w = tile.h, tile.w
+        old = self._previous(key, k, tile, c2w)
+        number = old.number + 1 if old is not None else 0
+        accumulate = self.cfg is not None and self.cfg.accumulate
         rays, rows, cols = foveation.ray_mask(tile, fovea)
         if asset_mask is not None:
             rays = rays | asset_mask  # the assets are drawn at full resolution: so is what they are composited into
         n_rays = int(rays.sum())
-        old = self._previous(key, k, tile, c2w)
-        ok = torch.zeros(h, w, dtype=torch.bool)
-        warped = None
-        if old is not None and self.payoff.worth(h * w, n_rays, old.number + 1):
+        ok = coarse = torch.zeros(h, w, dtype=torch.bool)
+        inset, warped = foveation.inset_mask(tile, fovea), None
+        if old is not None and self.payoff.worth(h * w, n_rays, number):
             t0 = self.clock()
             warped = reuse.warp(old, k, tile, c2w, self.cfg)
-            ok = warped.ok & ~reuse.refresh_due(tile, old.number + 1, self.cfg)
+            due = reuse.refresh_due(tile, number, self.cfg)
+            if accumulate:
+                due = (due & inset) | (rays & ~inset & (warped.age >= self.cfg.refresh))
+            ok, coarse = warped.ok & ~due, warped.coarse
             if asset_mask is not None:
                 ok &= ~asset_mask
-            self.payoff.warped((self.clock() - t0) * 1e3, h * w, float((rays & ok).sum()) / max(n_rays, 1))
-        need = rays & ~ok
+        need = rays & ~(ok & ~(coarse & inset))  # the inset is drawn at full resolution: never a coarse pixel
+        if warped is not None:
+            self.payoff.warped((self.clock() - t0) * 1e3, h * w, float((rays & ~need).sum()) / max(n_rays, 1))
         idx = need.reshape(-1).nonzero()[:, 0]
         out = None
         if idx.numel():
@@ -107,7 +119,7 @@ class Planner:
         rgb, depth = torch.zeros(h * w, 3), torch.full((h * w,), torch.inf)
         opacity, reusable = torch.zeros(h * w), torch.zeros(h * w, dtype=torch.bool)
         age = torch.zeros(h * w, dtype=torch.long)
-        okf = ok.reshape(-1)
+        okf, kept_coarse = ok.reshape(-1), coarse.reshape(-1).clone()
         if warped is not None:
             rgb[okf], depth[okf] = warped.rgb.reshape(-1, 3)[okf], warped.depth.reshape(-1)[okf]
             opacity[okf] = torch.isfinite(depth[okf]).float()
@@ -116,26 +128,39 @@ class Planner:
             op = out["opacity"].float()
             cfg = self.cfg or reuse.ReuseConfig()
             solid, empty = op >= cfg.surface, op <= cfg.empty
-            rgb[idx], opacity[idx] = out["rgb"].float(), op
+            rgb[idx], opacity[idx], age[idx], kept_coarse[idx] = out["rgb"].float(), op, 0, False
             depth[idx] = torch.where(empty, torch.inf, out["depth"].float())
             reusable[idx] = (solid | empty) & (out["asset_weight"] <= 0)
         filled = ~(okf | need.reshape(-1))
         if filled.any():
             self._fill(rgb, depth, opacity, filled, rows, cols, h, w)
-        self._keep(key, k, tile, c2w, rgb, depth, reusable, age, old)
+            if accumulate:
+                reusable[filled], kept_coarse[filled] = self._smooth(depth, reusable, rows, cols, h, w)[filled], True
+        self._keep(key, k, tile, c2w, rgb, depth, reusable, age, kept_coarse, number)
+        reused = okf & ~need.reshape(-1)
         return Planned(rgb.reshape(h, w, 3), depth.reshape(h, w), opacity.reshape(h, w), int(idx.numel()),
-                       int(okf.sum()), int(filled.sum()))
+                       int(reused.sum()), int(filled.sum()))
 
     @staticmethod
     def _fill(rgb, depth, opacity, filled, rows, cols, h, w) -> None:
-        """The surround's pixels that are not rays, from the lattice's (inverse depth: linear in the image)."""
+        """The surround's pixels that are neither rays nor reused, from the lattice's (inverse depth: linear in
+        the image)."""
         inv = torch.where(torch.isfinite(depth), 1 / depth.clamp(min=1e-9), 0.0)
         stack = torch.cat([rgb, inv[:, None], opacity[:, None]], 1).reshape(h, w, 5)
         f = foveation.fill(stack, rows, cols).reshape(-1, 5)[filled]
         rgb[filled], opacity[filled] = f[:, :3], f[:, 4]
         depth[filled] = torch.where(f[:, 3] > 1e-9, 1 / f[:, 3].clamp(min=1e-9), torch.inf)
 
-    def _keep(self, key, k, tile, c2w, rgb, depth, reusable, age, old) -> None:
+    def _smooth(self, depth, reusable, rows, cols, h, w) -> Tensor:
+        """[h * w] bool: pixels whose lattice cell is one smooth surface (or empty space) of reusable rays, where
+        an interpolated pixel may be kept as a coarse source. Across an edge it is of neither side."""
+        grid = depth.reshape(h, w)[rows][:, cols]
+        bad = torch.zeros(h, w)
+        bad[rows[:, None], cols[None, :]] = (~reusable.reshape(h, w)[rows][:, cols] |
+                                            reuse.discontinuous(grid, self.cfg.tolerance)).float()
+        return foveation.fill(bad, rows, cols).reshape(-1) <= 1e-6
+
+    def _keep(self, key, k, tile, c2w, rgb, depth, reusable, age, coarse, number) -> None:
         """Keep this frame for the key's next request; the least recently used histories go past the limits."""
         if self.cfg is None:
             return
@@ -149,5 +174,4 @@ class Planner:
             return
         self.histories[key] = reuse.Frame(k, tile, np.asarray(c2w, np.float64).copy(),
                                           rgb.reshape(h, w, 3).half(), depth.reshape(h, w), reusable.reshape(h, w),
-                                          age.reshape(h, w).to(torch.int16), (old.number + 1) if old is not None
-                                          else 0)
+                                          age.reshape(h, w).to(torch.int16), number, coarse.reshape(h, w))

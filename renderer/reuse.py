@@ -52,6 +52,8 @@ class ReuseConfig:
     # instead of 1.7x, but 1.6 dB worse (their expected depth is a guess; bench-render-less --reuse surface=0.05)
     empty: float = 0.02  # at most this opaque: reusable as empty space (lego's sky); between the two: never
     cubic: bool = True  # resample the colour with a clamped Catmull-Rom cubic (False: bilinear, as before)
+    accumulate: bool = True  # keep a foveated surround's interpolated pixels and move its lattice (planner.py);
+    # False, as before: the lattice stands still and only rays are kept
 
     def in_scene_units(self, metres_to_scene: float) -> ReuseConfig:
         """The same limits for a scene whose unit is not a metre (the poses and depths reuse works in)."""
@@ -61,7 +63,8 @@ class ReuseConfig:
 @dataclass
 class Frame:
     """What is kept of a frame: the pose, colour, axis depth (inf: empty), whether each pixel may be a source,
-    and the age of each pixel's content in frames."""
+    the age of each pixel's content in frames, and which pixels are coarse (interpolated from a foveation
+    lattice, not a ray's own result: they may be reused in the surround, never as full resolution)."""
 
     k: Intrinsics
     tile: Tile
@@ -71,16 +74,19 @@ class Frame:
     reusable: Tensor  # [h, w] bool
     age: Tensor  # [h, w] int
     number: int = 0  # frames of this history so far (the refresh pattern's phase)
+    coarse: Tensor | None = None  # [h, w] bool; None: none is
 
 
 @dataclass
 class Warp:
-    """The old frame at the new pose: colour and depth where `ok`, and each pixel's age."""
+    """The old frame at the new pose: colour and depth where `ok`, each pixel's age, and whether any of its
+    sources was coarse."""
 
     rgb: Tensor
     depth: Tensor
     ok: Tensor
     age: Tensor
+    coarse: Tensor
 
 
 def moved_too_far(old: np.ndarray, new: np.ndarray, cfg: ReuseConfig) -> bool:
@@ -168,6 +174,7 @@ def warp(old: Frame, k: Intrinsics, tile: Tile, c2w_np: np.ndarray, cfg: ReuseCo
     rgb = resample(old.rgb, u, v, idx, wts, ok) if cfg.cubic else (
         old.rgb.reshape(-1, 3)[idx].float() * wts[..., None].float()).sum(1)
     age = old.age.reshape(-1)[idx].amax(1) + 1
+    coarse = (old.coarse.reshape(-1)[idx] & counts).any(1) if old.coarse is not None else torch.zeros_like(ok)
     ok &= age < 2 * cfg.refresh
     # Depth at the new pose: the old surface between the corners that count (as the test above has it) carried
     # over, so error does not build up frame on frame; a corner of no weight may be empty (inf) and is left out.
@@ -177,7 +184,7 @@ def warp(old: Frame, k: Intrinsics, tile: Tile, c2w_np: np.ndarray, cfg: ReuseCo
     x = x_cam @ torch.from_numpy(old.c2w[:3, :3]).T + torch.from_numpy(old.c2w[:3, 3])
     depth = torch.where(hit, -((x - o) @ c2w[:3, 2]), torch.inf)
     return Warp(rgb.reshape(tile.h, tile.w, 3), depth.reshape(tile.h, tile.w).float(), ok.reshape(tile.h, tile.w),
-                age.reshape(tile.h, tile.w))
+                age.reshape(tile.h, tile.w), coarse.reshape(tile.h, tile.w))
 
 
 def _catmull_rom_weights(t: Tensor) -> Tensor:

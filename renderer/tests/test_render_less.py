@@ -239,6 +239,46 @@ def test_reused_colour_stays_sharp_over_many_reprojections(cubic):
     assert (err < 6) == cubic, f"mean error {err:.1f} grey levels"
 
 
+@pytest.mark.parametrize("accumulate", [True, False])
+def test_a_foveated_surround_is_reused_coarse_but_never_inside_the_inset(accumulate):
+    """A head turning 6 pixels a frame, foveated: the surround's interpolated pixels are kept and
+    reused, so the next frame renders a fraction of the lattice again (as before, with only rays kept, nearly
+    all of it: an interpolated pixel beside each lattice ray spoils its reuse); the surround that moves into the
+    inset is rendered, so the inset is within a few grey levels of the truth (a reused ray's resampling) while
+    the surround is off by the lattice's interpolation."""
+    cfg = reuse.ReuseConfig(accumulate=accumulate)
+    planner, f = Planner(cfg, clock=lambda: 0.0), Fovea(K.cx, K.cy, 14.0, 3.0)
+    inset = foveation.inset_mask(Tile.full(K), f)
+    rays = []
+    for i in range(3):
+        c2w = pose(0.0, 0.0, 0.0, i * 6 / K.fl_x)
+        render, truth = striped_wall(K, c2w, 10.0)
+        out = planner.frame(0, K, Tile.full(K), c2w, f, render)
+        rays.append(out.rays)
+        err = (out.rgb - truth).abs().amax(-1) * 255
+        assert float(err[inset].max()) < 4, f"frame {i}: the inset is {float(err[inset].max()):.1f} grey levels off"
+    assert float(err[~inset].max()) > 8  # the surround is coarse: the check above would see a coarse pixel
+    assert (max(rays[1:]) < 0.6 * rays[0]) == accumulate, rays
+
+
+def test_a_coarse_pixel_across_an_edge_is_never_kept():
+    """Rooms of boxes, a head turning 3 pixels a frame, foveated: after 6 frames, hardly any pixel is worse than
+    a fresh foveated render's by more than a tenth (an interpolation across a box's edge, kept and moved on,
+    would be: with every interpolated pixel kept, 1.4% of them are)."""
+    worse = []
+    for seed in range(6):
+        boxes = room_with_boxes(seed)
+        planner, f = eager(), Fovea(K.cx, K.cy, 14.0, 3.0)
+        for i in range(6):
+            c2w = pose(0.0, 1.6, 0.0, i * 3 / K.fl_x)
+            out = planner.frame(0, K, Tile.full(K), c2w, f, box_renderer(boxes, K, c2w, []))
+        fresh = Planner(None).frame(0, K, Tile.full(K), c2w, f, box_renderer(boxes, K, c2w, []))
+        truth = torch.from_numpy(cast(boxes, K, c2w)[1]).float()
+        err, fresh_err = ((x.rgb - truth).abs().amax(-1) for x in (out, fresh))
+        worse.append(float((err > fresh_err + 0.1).float().mean()))
+    assert np.mean(worse) < 0.004, worse
+
+
 def test_a_pose_jump_beyond_the_reuse_limit_renders_a_full_frame():
     boxes = room_with_boxes(4)
     planner, full = eager(), Fovea(K.cx, K.cy, 0.0, 1.0)
