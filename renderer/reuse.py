@@ -36,6 +36,7 @@ import torch
 from torch import Tensor
 
 from .camera import Intrinsics, Tile, camera_directions
+from .nerf import kernels
 
 ON_SAMPLE = 0.9  # bilinear weight of a corner a ray lands on (within 0.05 px of its centre in each axis)
 
@@ -146,6 +147,15 @@ def warp(old: Frame, k: Intrinsics, tile: Tile, c2w_np: np.ndarray, cfg: ReuseCo
     c2w = torch.from_numpy(np.asarray(c2w_np, np.float64))
     z_new = splat_depth(old, k, tile, c2w)
     o, d = _rays(k, tile, c2w)
+    rgb, depth, ok, age, coarse = _warp_rays(old, o, d, z_new, c2w, cfg)
+    h, w = tile.h, tile.w
+    return Warp(rgb.reshape(h, w, 3), depth.reshape(h, w).float(), ok.reshape(h, w), age.reshape(h, w),
+                coarse.reshape(h, w))
+
+
+def _warp_rays(old: Frame, o: Tensor, d: Tensor, z_new: Tensor, c2w: Tensor, cfg: ReuseConfig):
+    """warp's steps for new rays o + t d [n, 3] whose splatted depth is z_new [n]: their colour, depth, whether
+    they are vouched for, age and coarseness."""
     old_w2c = torch.linalg.inv(torch.from_numpy(old.c2w))
     hit = torch.isfinite(z_new)
     # Surfaces: the new ray at its estimated depth, back in the old frame.
@@ -183,8 +193,7 @@ def warp(old: Frame, k: Intrinsics, tile: Tile, c2w_np: np.ndarray, cfg: ReuseCo
                          -(v + 0.5 + old.tile.y - old.k.cy) / old.k.fl_y * d_old, -d_old], -1)
     x = x_cam @ torch.from_numpy(old.c2w[:3, :3]).T + torch.from_numpy(old.c2w[:3, 3])
     depth = torch.where(hit, -((x - o) @ c2w[:3, 2]), torch.inf)
-    return Warp(rgb.reshape(tile.h, tile.w, 3), depth.reshape(tile.h, tile.w).float(), ok.reshape(tile.h, tile.w),
-                age.reshape(tile.h, tile.w), coarse.reshape(tile.h, tile.w))
+    return rgb, depth, ok, age, coarse
 
 
 def _catmull_rom_weights(t: Tensor) -> Tensor:
@@ -212,12 +221,10 @@ def resample(img: Tensor, u: Tensor, v: Tensor, idx: Tensor, wts: Tensor, ok: Te
     taps = torch.arange(-1, 3)
     cols = (u0.long()[:, None] + taps).clamp(0, w - 1)  # [m, 4]
     rows = (v0.long()[:, None] + taps).clamp(0, h - 1)
-    flat = img.reshape(-1, 3)
-    acc = torch.zeros(len(j), 3)
-    for r in range(4):
-        line = flat[rows[:, r, None] * w + cols].float()  # [m, 4, 3]
-        acc += wv[:, r, None].float() * (line * wu[..., None].float()).sum(1)
-    corners, counts = flat[idx[j]].float(), (wts[j] > 1e-6)[..., None]  # [m, 4, 3], [m, 4, 1]
+    flat = img.reshape(-1, 3).float()
+    taps16 = flat[rows[:, :, None] * w + cols[:, None, :]]  # [m, 4, 4, 3]
+    acc = torch.einsum("mr,mc,mrcx->mx", wv.float(), wu.float(), taps16)
+    corners, counts = flat[idx[j]], (wts[j] > 1e-6)[..., None]  # [m, 4, 3], [m, 4, 1]
     lo = torch.where(counts, corners, torch.inf).amin(1)
     hi = torch.where(counts, corners, -torch.inf).amax(1)
     out[j] = torch.minimum(torch.maximum(acc, lo), hi)
@@ -275,19 +282,32 @@ def seen_empty(old: Frame, o: Tensor, d: Tensor, z: Tensor, candidates: Tensor, 
     m = int(torch.nan_to_num(span, nan=64.0).clamp(max=63.0).max().ceil()) + 2
     s = torch.linspace(0, 1, m, dtype=z.dtype)
     oh, ow = old.tile.h, old.tile.w
-    about = _nearest_about(old.depth.to(z.dtype)).reshape(-1)
+    about = _nearest_about(old.depth.float()).reshape(-1)
+    # A ray's points in the old camera are a + b t: per sample only their projection is left (in single
+    # precision: a sample's place is needed to a hundredth of a pixel, not to double's).
+    a = (w2c[:3, :3] @ o + w2c[:3, 3]).float()  # the new eye, one for all rays
+    b = (d @ w2c[:3, :3].T).float()
+    cam = [old.k.fl_x, old.k.fl_y, old.k.cx - 0.5 - old.tile.x, old.k.cy - 0.5 - old.tile.y]
+    ext = kernels.cpu_ext() if kernels.enabled() else None
+    if ext is not None:  # the same test in one pass, stopping at a ray's first failing sample (csrc/reuse_cpu.cpp)
+        out[idx] = ext.seen_empty(a, b[idx], z[idx].double(), about.reshape(4, oh, ow), cam, m, cfg.min_depth,
+                                  cfg.tolerance)
+        return out
+    f = torch.tensor(cam)
     for i in range(0, len(idx), chunk):
         j = idx[i : i + chunk]
         inv = 1 / cfg.min_depth + s[None, :] * (1 / z[j, None] - 1 / cfg.min_depth)  # uniform in disparity
         t = 1 / inv.clamp(min=1e-8)
-        pts = o + d[j, None, :] * t[..., None]
-        u, v, zp = _project(old.k, old.tile, w2c, pts.reshape(-1, 3))
+        tf = t.float()
+        c = [a[q] + b[j, q, None] * tf for q in range(3)]  # [n, m] each
+        zp = -c[2]
+        zs = torch.where(zp > 1e-9, zp, torch.full_like(zp, 1e-9))
+        u, v = f[0] * c[0] / zs + f[2], -f[1] * c[1] / zs + f[3]
         inside = (u >= -0.5) & (u <= ow - 0.5) & (v >= -0.5) & (v <= oh - 0.5) & (zp > 0)
         u, v = u.clamp(0, ow - 1), v.clamp(0, oh - 1)
         u0, v0 = (u + 1e-6).floor().clamp(max=ow - 1), (v + 1e-6).floor().clamp(max=oh - 1)  # 12.9999999 is 13
         which = (u - u0 > 1e-6).long() + 2 * (v - v0 > 1e-6).long()  # the neighbours a point has weight on
-        nearest = about[which * (oh * ow) + v0.long() * ow + u0.long()].reshape(len(j), m)
-        zp, inside = zp.reshape(len(j), m), inside.reshape(len(j), m)
+        nearest = about[which * (oh * ow) + v0.long() * ow + u0.long()]
         # Each stretch between two samples (within about a pixel of the old image) must lie in front of every
         # old surface about either end: a ray that pierces a surface between samples, on its way past an edge,
         # is caught. Only the stretch reaching the ray's end may touch a surface (within tolerance): its own.

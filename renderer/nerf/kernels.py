@@ -15,7 +15,7 @@ from pathlib import Path
 import torch
 
 CSRC = Path(__file__).parent / "csrc"
-SOURCES = ("module.cpp", "hashgrid_cpu.cpp", "march_cpu.cpp", "render_cpu.cpp")
+SOURCES = ("module.cpp", "hashgrid_cpu.cpp", "march_cpu.cpp", "render_cpu.cpp", "reuse_cpu.cpp")
 
 
 @cache

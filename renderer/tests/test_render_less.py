@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 from instantxr.renderer import foveation, reuse
 from instantxr.renderer.camera import Intrinsics, Tile, look_at, tile_rays
 from instantxr.renderer.foveation import Fovea
+from instantxr.renderer.nerf import kernels
 from instantxr.renderer.planner import Payoff, Planner
 
 K = Intrinsics(60.0, 60.0, 40.0, 32.0, 80, 64)
@@ -95,6 +96,24 @@ def test_the_depth_test_never_accepts_a_pixel_whose_true_depth_differs(seed, mov
     assert rel.max(initial=0) <= cfg.tolerance, f"accepted a pixel {rel.max():.3f} off its true depth"
     if np.abs(move).max() < 0.02 and np.abs(turn).max() < 0.05:
         assert ok.mean() > 0.6
+
+
+@pytest.mark.skipif(kernels.cpu_ext() is None, reason="fused CPU kernel did not build")
+def test_the_fused_free_space_test_agrees_with_torch():
+    """csrc/reuse_cpu.cpp's seen_empty against the torch version, through warp, over rooms of boxes and head
+    moves (translations bring in what the old view did not see, which is what the test is for)."""
+    rng = np.random.default_rng(0)
+    checked = differ = 0
+    for seed in range(8):
+        boxes = room_with_boxes(seed)
+        old = frame_of(boxes, K, pose(0, 1.6, 0, 0.0))
+        c2w = pose(*rng.uniform(-0.2, 0.2, 3) + [0, 1.6, 0], rng.uniform(-0.2, 0.2), rng.uniform(-0.1, 0.1))
+        fused = reuse.warp(old, K, Tile.full(K), c2w, reuse.ReuseConfig()).ok
+        with kernels.disabled():
+            plain = reuse.warp(old, K, Tile.full(K), c2w, reuse.ReuseConfig()).ok
+        checked += int(plain.sum())
+        differ += int((fused != plain).sum())
+    assert checked > 5000 and differ <= checked * 1e-3, (differ, checked)  # a rounding at a sample's boundary
 
 
 def test_outlines_against_empty_space_keep_their_depth():

@@ -16,10 +16,13 @@ std::vector<torch::Tensor> render_rays(torch::Tensor rays_o, torch::Tensor rays_
                                        bool contract, double dt, double grow_after, torch::Tensor table, torch::Tensor res, torch::Tensor dense_levels,
                                        int64_t table_size, std::vector<torch::Tensor> mlp, torch::Tensor bg,
                                        double min_transmittance);
+torch::Tensor seen_empty(torch::Tensor a, torch::Tensor b, torch::Tensor z, torch::Tensor about,
+                         std::vector<double> cam, int64_t m, double min_depth, double tolerance);
 
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("hash_forward", &hash_encode_forward, "hash encoding forward (CPU)");
   m.def("hash_backward", &hash_encode_backward, "hash encoding backward (CPU)");
   m.def("march", &march, "occupancy-grid ray marching (CPU)");
   m.def("render_rays", &render_rays, "fused march + field + compositing, inference (CPU)");
+  m.def("seen_empty", &seen_empty, "frame-to-frame reuse's free-space test (CPU)");
 }
