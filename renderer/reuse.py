@@ -147,10 +147,24 @@ def warp(old: Frame, k: Intrinsics, tile: Tile, c2w_np: np.ndarray, cfg: ReuseCo
     c2w = torch.from_numpy(np.asarray(c2w_np, np.float64))
     z_new = splat_depth(old, k, tile, c2w)
     o, d = _rays(k, tile, c2w)
-    rgb, depth, ok, age, coarse = _warp_rays(old, o, d, z_new, c2w, cfg)
+    ext = kernels.cpu_ext() if kernels.enabled() else None
+    rgb, depth, ok, age, coarse = (_warp_rays(old, o, d, z_new, c2w, cfg) if ext is None else
+                                   _warp_fused(ext, old, o, d, z_new, c2w, cfg))
     h, w = tile.h, tile.w
     return Warp(rgb.reshape(h, w, 3), depth.reshape(h, w).float(), ok.reshape(h, w), age.reshape(h, w),
                 coarse.reshape(h, w))
+
+
+def _warp_fused(ext, old: Frame, o: Tensor, d: Tensor, z_new: Tensor, c2w: Tensor, cfg: ReuseConfig):
+    """_warp_rays in the fused CPU kernel (csrc/reuse_cpu.cpp: two passes over the pixels, each ray's free-space
+    test stopping at its first failing sample; some hundred tensor operations in the torch version)."""
+    cam = [old.k.fl_x, old.k.fl_y, old.k.cx - 0.5 - old.tile.x, old.k.cy - 0.5 - old.tile.y]
+    depth = old.depth.float()
+    coarse = old.coarse if old.coarse is not None else torch.zeros(0, dtype=torch.bool)
+    return ext.warp(o, d, z_new, torch.linalg.inv(torch.from_numpy(old.c2w)), torch.from_numpy(old.c2w),
+                    c2w[:3, 2].contiguous(), cam, depth, old.reusable, discontinuous(depth, cfg.tolerance),
+                    old.rgb.float(), old.age.to(torch.int16), coarse, _nearest_about(depth), cfg.tolerance,
+                    cfg.min_depth, cfg.refresh, bool(cfg.cubic))
 
 
 def _warp_rays(old: Frame, o: Tensor, d: Tensor, z_new: Tensor, c2w: Tensor, cfg: ReuseConfig):
@@ -288,11 +302,6 @@ def seen_empty(old: Frame, o: Tensor, d: Tensor, z: Tensor, candidates: Tensor, 
     a = (w2c[:3, :3] @ o + w2c[:3, 3]).float()  # the new eye, one for all rays
     b = (d @ w2c[:3, :3].T).float()
     cam = [old.k.fl_x, old.k.fl_y, old.k.cx - 0.5 - old.tile.x, old.k.cy - 0.5 - old.tile.y]
-    ext = kernels.cpu_ext() if kernels.enabled() else None
-    if ext is not None:  # the same test in one pass, stopping at a ray's first failing sample (csrc/reuse_cpu.cpp)
-        out[idx] = ext.seen_empty(a, b[idx], z[idx].double(), about.reshape(4, oh, ow), cam, m, cfg.min_depth,
-                                  cfg.tolerance)
-        return out
     f = torch.tensor(cam)
     for i in range(0, len(idx), chunk):
         j = idx[i : i + chunk]

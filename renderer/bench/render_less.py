@@ -60,6 +60,7 @@ def run_scene(name: str, scene: Path, a) -> dict:
     k = Intrinsics(a.side / 2, a.side / 2, a.side / 2, a.side / 2, a.side, a.side)  # 90 degrees across
     tile = Tile.full(k)
     radius, stride = LEVELS[a.foveation]
+    radius = a.inset if a.inset is not None else radius
     fovea = Fovea(k.cx, k.cy, radius * k.w, stride)
     inset = inset_mask(tile, fovea)
     path = head_path(start_view(scene, hybrid.field), a.seconds, a.hz)
@@ -100,8 +101,8 @@ def run_scene(name: str, scene: Path, a) -> dict:
               f"({summary[v]['fewer_rays']:.1f}x fewer), "
               f"{summary[v]['ms_per_stereo_frame']:6.0f} ms/stereo frame, PSNR {summary[v]['psnr_mean']:.2f} dB "
               f"(5th percentile {summary[v]['psnr_p5']:.2f}, inset {summary[v]['psnr_inset_mean']:.2f})", flush=True)
-    return {"scene": name, "side": a.side, "hz": a.hz, "foveation": a.foveation, "reuse": vars(ReuseConfig(**a.reuse)),
-            "before": a.before, "summary": summary, "frames": rows}
+    return {"scene": name, "side": a.side, "hz": a.hz, "foveation": a.foveation, "inset": radius, "stride": stride,
+            "reuse": vars(ReuseConfig(**a.reuse)), "before": a.before, "summary": summary, "frames": rows}
 
 
 def plot(results: dict, path: Path) -> None:
@@ -122,7 +123,8 @@ def plot(results: dict, path: Path) -> None:
             b.plot([r[v]["rays"] for r in run["frames"]], label=v, lw=0.8)
         a.axhline(35, color="grey", lw=0.5, ls=":")
         a.set(xscale="log", xlabel="rays per frame (one eye)", ylabel="PSNR vs the full render, 5th pct (dB; full: 60)",
-              title=f"{run['scene']} {run['side']}² at {run['hz']:g} Hz (labels: ms per stereo frame)")
+              title=f"{run['scene']} {run['side']}² at {run['hz']:g} Hz, foveation {run['foveation']} (inset "
+                    f"{run.get('inset', 0):.2f}, stride {run.get('stride', 0):g}; labels: ms per stereo frame)")
         b.set(yscale="log", xlabel="frame", ylabel="rays rendered", title="rays per frame along the head path")
         a.legend(fontsize=7)
         b.legend(fontsize=7)
@@ -142,6 +144,7 @@ def main(argv=None) -> None:
     ap.add_argument("--hz", type=float, default=5.0, help="frames per second one renderer draws")
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--foveation", default="high", choices=[n for n in LEVELS if n != "off"])
+    ap.add_argument("--inset", type=float, help="the level's inset radius instead, as a fraction of the width")
     ap.add_argument("--train-seconds", type=float, default=120.0, help="the room's training budget, untrained")
     ap.add_argument("--lego-steps", type=int, default=2000)
     ap.add_argument("--reuse", default="", metavar="K=V,...", help="ReuseConfig fields to change (tolerance=0.1)")

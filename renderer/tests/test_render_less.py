@@ -99,21 +99,33 @@ def test_the_depth_test_never_accepts_a_pixel_whose_true_depth_differs(seed, mov
 
 
 @pytest.mark.skipif(kernels.cpu_ext() is None, reason="fused CPU kernel did not build")
-def test_the_fused_free_space_test_agrees_with_torch():
-    """csrc/reuse_cpu.cpp's seen_empty against the torch version, through warp, over rooms of boxes and head
-    moves (translations bring in what the old view did not see, which is what the test is for)."""
+@pytest.mark.parametrize("cubic", [True, False])
+def test_the_fused_reprojection_agrees_with_torch(cubic):
+    """csrc/reuse_cpu.cpp's warp against the torch version, over rooms of boxes and head moves (translations
+    bring in what the old view did not see, which the free-space test is for), with coarse pixels, asset
+    pixels and ages in the old frame: the same pixels vouched for, with the same colour, depth, age."""
     rng = np.random.default_rng(0)
+    cfg = reuse.ReuseConfig(cubic=cubic)
     checked = differ = 0
     for seed in range(8):
         boxes = room_with_boxes(seed)
         old = frame_of(boxes, K, pose(0, 1.6, 0, 0.0))
+        old.reusable = torch.from_numpy(rng.uniform(size=(K.h, K.w)) > 0.05)  # some assets' pixels
+        old.age = torch.from_numpy(rng.integers(0, 2 * cfg.refresh, (K.h, K.w)))
+        old.coarse = torch.from_numpy(rng.uniform(size=(K.h, K.w)) > 0.7)
+        old.rgb = old.rgb.half()
         c2w = pose(*rng.uniform(-0.2, 0.2, 3) + [0, 1.6, 0], rng.uniform(-0.2, 0.2), rng.uniform(-0.1, 0.1))
-        fused = reuse.warp(old, K, Tile.full(K), c2w, reuse.ReuseConfig()).ok
+        fused = reuse.warp(old, K, Tile.full(K), c2w, cfg)
         with kernels.disabled():
-            plain = reuse.warp(old, K, Tile.full(K), c2w, reuse.ReuseConfig()).ok
-        checked += int(plain.sum())
-        differ += int((fused != plain).sum())
-    assert checked > 5000 and differ <= checked * 1e-3, (differ, checked)  # a rounding at a sample's boundary
+            plain = reuse.warp(old, K, Tile.full(K), c2w, cfg)
+        checked += int(plain.ok.sum())
+        differ += int((fused.ok != plain.ok).sum())
+        both = fused.ok & plain.ok
+        torch.testing.assert_close(fused.rgb[both], plain.rgb[both], atol=1e-5, rtol=0)
+        torch.testing.assert_close(fused.depth[both], plain.depth[both], atol=0, rtol=1e-5)
+        assert torch.equal(fused.age[both], plain.age[both].long()) and torch.equal(fused.coarse[both],
+                                                                                    plain.coarse[both])
+    assert checked > 3000 and differ <= checked * 1e-3, (differ, checked)  # a rounding at a sample's boundary
 
 
 def test_outlines_against_empty_space_keep_their_depth():

@@ -16,13 +16,16 @@ std::vector<torch::Tensor> render_rays(torch::Tensor rays_o, torch::Tensor rays_
                                        bool contract, double dt, double grow_after, torch::Tensor table, torch::Tensor res, torch::Tensor dense_levels,
                                        int64_t table_size, std::vector<torch::Tensor> mlp, torch::Tensor bg,
                                        double min_transmittance);
-torch::Tensor seen_empty(torch::Tensor a, torch::Tensor b, torch::Tensor z, torch::Tensor about,
-                         std::vector<double> cam, int64_t m, double min_depth, double tolerance);
+std::vector<torch::Tensor> warp(torch::Tensor o, torch::Tensor d, torch::Tensor z_new, torch::Tensor w2c,
+                                torch::Tensor c2w, torch::Tensor fwd, std::vector<double> cam, torch::Tensor depth,
+                                torch::Tensor reusable, torch::Tensor edge, torch::Tensor rgb, torch::Tensor age,
+                                torch::Tensor coarse, torch::Tensor about, double tolerance, double min_depth,
+                                int64_t refresh, bool cubic);
 
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
   m.def("hash_forward", &hash_encode_forward, "hash encoding forward (CPU)");
   m.def("hash_backward", &hash_encode_backward, "hash encoding backward (CPU)");
   m.def("march", &march, "occupancy-grid ray marching (CPU)");
   m.def("render_rays", &render_rays, "fused march + field + compositing, inference (CPU)");
-  m.def("seen_empty", &seen_empty, "frame-to-frame reuse's free-space test (CPU)");
+  m.def("warp", &warp, "frame-to-frame reuse's reprojection (CPU)");
 }
