@@ -30,6 +30,15 @@ def bounded(kind, lo: float, hi: float = math.inf, lo_open: bool = False):
     return parse
 
 
+def reuse_config(text: str):
+    from .reuse import ReuseConfig
+
+    try:
+        return ReuseConfig.parse(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def device(text: str) -> str:
     if text in ("auto", "cpu", "cuda") or re.fullmatch(r"cuda:\d{1,2}", text):
         return text
@@ -367,7 +376,7 @@ def cmd_renderer(a) -> None:
         from .artifact import read_manifest
 
         read_manifest(Path(a.scene))  # a clear error before anything starts
-        backend = SceneBackend(Path(a.scene), str(pick_device(a.device)))
+        backend = SceneBackend(Path(a.scene), str(pick_device(a.device)), reuse_config=a.reuse)
     from instantxr.encoder import protocol as p
 
     try:
@@ -586,6 +595,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--sigma", type=bounded(float, 0, 10), default=0.0,
                    help="lognormal sigma of the synthetic render time")
     s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--reuse", type=reuse_config, metavar="K=V,...",
+                   help="frame-to-frame reuse's settings to change (tolerance=0.1,refresh=32; renderer/reuse.py)")
     s.set_defaults(run=cmd_renderer)
 
     # the encoder is its own program (instantxr-encoder): `instantxr encoder ARGS` hands ARGS to it

@@ -84,8 +84,10 @@ class SceneBackend:
 
     REFRESH_S = 1.0  # how often a frame looks whether scene.json or the asset list was rewritten
 
-    def __init__(self, scene: Path, device: str = "cpu", clock=time.monotonic, reuse: bool | None = None):
+    def __init__(self, scene: Path, device: str = "cpu", clock=time.monotonic, reuse: bool | None = None,
+                 reuse_config=None):
         self.scene, self.device, self.clock = scene, device, clock
+        self.reuse_config = reuse_config  # a reuse.ReuseConfig in metres (None: the defaults)
         # Reuse's reprojection runs on the CPU: on a GPU renderer it would cost more than it saves (unmeasured),
         # so there it is off unless asked for.
         self.reuse = device == "cpu" if reuse is None else reuse
@@ -104,7 +106,7 @@ class SceneBackend:
         from .reuse import ReuseConfig
 
         self.fresh = Planner(None)
-        cfg = ReuseConfig().in_scene_units(h.manifest.metres_to_scene)
+        cfg = (self.reuse_config or ReuseConfig()).in_scene_units(h.manifest.metres_to_scene)
         self.planner = Planner(cfg, clock=self.clock) if self.reuse else self.fresh
 
     def render(self, r: p.FrameRequest) -> tuple[bytes, bytes, float, float, int]:

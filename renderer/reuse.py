@@ -56,6 +56,32 @@ class ReuseConfig:
     accumulate: bool = True  # keep a foveated surround's interpolated pixels and move its lattice (planner.py);
     # False, as before: the lattice stands still and only rays are kept
 
+    LIMITS = {"tolerance": (1e-4, 1.0), "refresh": (1, 1024), "max_move": (0.0, 100.0), "max_turn_deg": (0.0, 180.0),
+              "min_depth": (0.0, 100.0), "surface": (0.0, 1.0), "empty": (0.0, 1.0), "cubic": (0, 1),
+              "accumulate": (0, 1)}
+
+    @classmethod
+    def parse(cls, spec: str) -> ReuseConfig:
+        """'tolerance=0.1,cubic=0' -> a config with those fields changed; ValueError, said plainly, for a
+        field that is not one or a value outside its limits (a CLI value: bounded before it is used)."""
+        fields = {}
+        for item in filter(None, spec.split(",")):
+            name, _, text = item.partition("=")
+            if name not in cls.LIMITS:
+                raise ValueError(f"{name!r} is not one of {', '.join(cls.LIMITS)}")
+            lo, hi = cls.LIMITS[name]
+            try:
+                value = float(text)
+            except ValueError:
+                raise ValueError(f"{name}={text!r} is not a number") from None
+            if not lo <= value <= hi:
+                raise ValueError(f"{name}={text} is outside [{lo:g}, {hi:g}]")
+            kind = type(getattr(cls, name))  # the default's: float, int or bool
+            if kind is not float and value != int(value):
+                raise ValueError(f"{name}={text} is not a whole number")
+            fields[name] = kind(int(value)) if kind is not float else value
+        return replace(cls(), **fields)
+
     def in_scene_units(self, metres_to_scene: float) -> ReuseConfig:
         """The same limits for a scene whose unit is not a metre (the poses and depths reuse works in)."""
         return replace(self, max_move=self.max_move * metres_to_scene, min_depth=self.min_depth * metres_to_scene)

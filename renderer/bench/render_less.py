@@ -65,7 +65,7 @@ def run_scene(name: str, scene: Path, a) -> dict:
     inset = inset_mask(tile, fovea)
     path = head_path(start_view(scene, hybrid.field), a.seconds, a.hz)
     variants = list(VARIANTS) + ([v + BEFORE for v in VARIANTS if v.startswith("reuse")] if a.before else [])
-    cfgs = {v: ReuseConfig(**(a.reuse | (a.before if v.endswith(BEFORE) else {}))).in_scene_units(
+    cfgs = {v: ReuseConfig.parse(",".join([a.reuse] + ([a.before] if v.endswith(BEFORE) else []))).in_scene_units(
         hybrid.manifest.metres_to_scene) for v in variants}
     planners = {v: Planner(cfgs[v] if v.startswith("reuse") else None) for v in variants}
     full_fovea = Fovea(k.cx, k.cy, 0.0, 1.0)
@@ -102,7 +102,7 @@ def run_scene(name: str, scene: Path, a) -> dict:
               f"{summary[v]['ms_per_stereo_frame']:6.0f} ms/stereo frame, PSNR {summary[v]['psnr_mean']:.2f} dB "
               f"(5th percentile {summary[v]['psnr_p5']:.2f}, inset {summary[v]['psnr_inset_mean']:.2f})", flush=True)
     return {"scene": name, "side": a.side, "hz": a.hz, "foveation": a.foveation, "inset": radius, "stride": stride,
-            "reuse": vars(ReuseConfig(**a.reuse)), "before": a.before, "summary": summary, "frames": rows}
+            "reuse": vars(ReuseConfig.parse(a.reuse)), "before": a.before, "summary": summary, "frames": rows}
 
 
 def plot(results: dict, path: Path) -> None:
@@ -131,11 +131,6 @@ def plot(results: dict, path: Path) -> None:
     machine.save_figure(fig, results, path)
 
 
-def fields(spec: str) -> dict:
-    """'tolerance=0.1,cubic=0' -> ReuseConfig fields (numbers; 0 / 1 for the switches)."""
-    return {k: float(v) for k, v in (kv.split("=") for kv in spec.split(",") if kv)}
-
-
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--out", default="bench-out/render-less")
@@ -150,7 +145,11 @@ def main(argv=None) -> None:
     ap.add_argument("--reuse", default="", metavar="K=V,...", help="ReuseConfig fields to change (tolerance=0.1)")
     ap.add_argument("--before", default="", metavar="K=V,...", help="also run the reusing variants so (cubic=0)")
     a = ap.parse_args(argv)
-    a.reuse, a.before = (fields(x) for x in (a.reuse, a.before))
+    for spec in (a.reuse, a.before):
+        try:
+            ReuseConfig.parse(spec)
+        except ValueError as e:
+            ap.error(str(e))
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     results = {"machine": machine.describe(), "runs": []}

@@ -61,6 +61,9 @@ SCENE_VARIANTS = {
     "reuse": {},
     "reuse+foveated": {"foveation": "high"},
     "reuse+foveated+dynamic": {"foveation": "high", "dynamic_resolution": True},
+    # the same session with reuse as it was before the cubic and the coarse surround (renderer --reuse)
+    "reuse+foveated+dynamic (before)": {"foveation": "high", "dynamic_resolution": True,
+                                        "renderer_flags": ["--reuse", "cubic=0,accumulate=0"]},
 }
 
 
@@ -267,9 +270,12 @@ def main(argv=None) -> None:
         # bench-reproject's and bench-render-less's head path: walking and looking around, not a still head
         path = head_path(start_view(scene, checkpoint.load(scene / "model.pt")[0]), 2 * a.seconds + 10.0, 100.0)
         for variant in a.scene_variants.split(","):
+            session = dict(SCENE_VARIANTS[variant])
+            flags = session.pop("renderer_flags", [])
+            args = lambda i, f=flags: renderer_args(None, 0.0, scene, i) + f  # noqa: E731
             for n in (int(x) for x in a.scene_renderers.split(",")):
-                r = asyncio.run(session_run(n, lambda i: renderer_args(None, 0.0, scene, i), 256, a.scene_fps,
-                                            2 * a.seconds, warmup=10.0, path=path, **SCENE_VARIANTS[variant]))
+                r = asyncio.run(session_run(n, args, 256, a.scene_fps, 2 * a.seconds, warmup=10.0, path=path,
+                                            **session))
                 r["variant"] = variant
                 print(f"  room 256x256 stereo {variant} N={n}: {r['delivered_fps']:.2f} fps "
                       f"(target {a.scene_fps:g}), pose to packet p50 {r['pose_to_packet_ms_p50'] or float('nan'):.0f}"

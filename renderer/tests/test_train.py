@@ -231,6 +231,12 @@ def test_model_of_unknown_version_is_refused(trained_scene, tmp_path):
     (["up", "--synthetic", "5", "--fps", "0"], "argument --fps: 0 is outside (0, 240]"),
     (["up", "--synthetic", "5", "--renderers", "0"], "argument --renderers: 0 is outside [1, 64]"),
     (["train", "SCENE", "--steps", "many"], "argument --steps: 'many' is not an integer"),
+    (["renderer", "SCENE", "--encoder", "ws://127.0.0.1:9/renderers", "--reuse", "cubic=3"],
+     "argument --reuse: cubic=3 is outside [0, 1]"),
+    (["renderer", "SCENE", "--encoder", "ws://127.0.0.1:9/renderers", "--reuse", "speed=9"],
+     "argument --reuse: 'speed' is not one of tolerance"),
+    (["renderer", "SCENE", "--encoder", "ws://127.0.0.1:9/renderers", "--reuse", "refresh=2.5"],
+     "argument --reuse: refresh=2.5 is not a whole number"),
 ])
 def test_bad_values_get_one_line_errors(trained_scene, tmp_path, args, says):
     """Before: tracebacks (--width -10, --pose "1 2 3", --device gpu, example --width 0) or silent acceptance
