@@ -45,8 +45,11 @@ ON_SAMPLE = 0.9  # bilinear weight of a corner a ray lands on (within 0.05 px of
 class ReuseConfig:
     tolerance: float = 0.05  # relative depth agreement for a reused pixel (a NeRF's depth is noisy by a few %)
     refresh: int = 16  # 1/refresh of the pixels is rendered every frame; sources older than 2*refresh never reused
-    max_move: float = 0.25  # metres of translation beyond which a full frame is rendered
-    max_turn_deg: float = 30.0  # rotation beyond which a full frame is rendered
+    max_move: float = 0.5  # metres of translation beyond which a full frame is rendered
+    max_turn_deg: float = 60.0  # rotation beyond which a full frame is rendered. Every pixel is vouched for on its
+    # own, so the limits only spare a reprojection that would find little: 30 degrees and 0.25 m (before) made a
+    # renderer drawing one frame a second (2 renderers at 2 fps) render nearly every frame in full: 1.3x fewer
+    # rays on bench-render-less's head path at --hz 1, against 2.1x with these
     min_depth: float = 0.3  # metres: nothing unseen stands nearer than this to the eye (the frustum test)
     surface: float = 0.5  # a ray at least this opaque is reusable as a surface at its expected depth. A room trained
     # for 2 minutes has a fifth of its rays under 0.5 opaque (fog): at 0.05 they are reused too, 2.2x fewer rays

@@ -56,14 +56,15 @@ def renderer_args(synthetic_ms: float | None, sigma: float, scene: Path | None, 
 
 
 # The room's sessions, rendering less step by step: what each costs and what it delivers.
+BEFORE = "cubic=0,accumulate=0,max_turn_deg=30,max_move=0.25"  # reuse before the cubic, coarse surround, wider limits
 SCENE_VARIANTS = {
     "today": {"reuse": False},
     "reuse": {},
     "reuse+foveated": {"foveation": "high"},
     "reuse+foveated+dynamic": {"foveation": "high", "dynamic_resolution": True},
-    # the same session with reuse as it was before the cubic and the coarse surround (renderer --reuse)
+    # the same session with reuse as it was: bilinear, only rays kept, the old pose limits (renderer --reuse)
     "reuse+foveated+dynamic (before)": {"foveation": "high", "dynamic_resolution": True,
-                                        "renderer_flags": ["--reuse", "cubic=0,accumulate=0"]},
+                                        "renderer_flags": ["--reuse", BEFORE]},
 }
 
 
