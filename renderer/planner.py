@@ -2,10 +2,10 @@
 
 Per eye and tile, the planner keeps the last frame (reuse.py). For a new request it reprojects that frame to
 the new pose, asks the renderer for the rays nothing vouches for (only those of the foveation's inset and
-lattice: foveation.py), interpolates the surround's other pixels from the lattice, and keeps the result for next
-time. With several renderers per session each has its own planner, so each keeps the history of the frames or
-bands it renders. It reprojects only where that pays: reprojection's measured cost against the render time of
-the rays it spares (Payoff).
+lattice: foveation.py), takes the surround's other pixels from the last frame where it can (coarse ones too)
+and interpolates the rest from the lattice, and keeps the result for next time. With several renderers per
+session each has its own planner, so each keeps the history of the frames or bands it renders. It reprojects
+only where that pays: reprojection's measured cost against the render time of the rays it spares (Payoff).
 """
 
 from __future__ import annotations

@@ -1,7 +1,9 @@
 """Fused kernels, built by the project's install (`make`), with the plain torch code as fallback.
 
 `hash_encode` runs the C++/OpenMP kernel on CPU tensors when it is built and falls back
-to the reference implementation (HashGrid.reference) otherwise, saying so once.
+to the reference implementation (HashGrid.reference) otherwise, saying so once. The same extension carries the
+fused march and render (volume.py, render.py) and reuse's reprojection (renderer/reuse.py), each with its torch
+version as the fallback.
 """
 
 from __future__ import annotations
