@@ -56,8 +56,8 @@ class ReuseConfig:
     # instead of 1.7x, but 1.6 dB worse (their expected depth is a guess; bench-render-less --reuse surface=0.05)
     empty: float = 0.02  # at most this opaque: reusable as empty space (lego's sky); between the two: never
     cubic: bool = True  # resample the colour with a clamped Catmull-Rom cubic (False: bilinear, as before)
-    accumulate: bool = True  # keep a foveated surround's interpolated pixels and move its lattice (planner.py);
-    # False, as before: the lattice stands still and only rays are kept
+    accumulate: bool = True  # keep a foveated surround's interpolated pixels as coarse sources (planner.py);
+    # False, as before: only rays are kept
 
     LIMITS = {"tolerance": (1e-4, 1.0), "refresh": (1, 1024), "max_move": (0.0, 100.0), "max_turn_deg": (0.0, 180.0),
               "min_depth": (0.0, 100.0), "surface": (0.0, 1.0), "empty": (0.0, 1.0), "cubic": (0, 1),

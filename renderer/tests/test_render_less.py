@@ -252,8 +252,9 @@ def striped_wall(k, c2w, period_px: float, calls=None):
 @pytest.mark.parametrize("cubic", [True, False])
 def test_reused_colour_stays_sharp_over_many_reprojections(cubic):
     """A head drifting sideways a third of a pixel a frame: each reused pixel is resampled every frame. The
-    clamped cubic keeps stripes 10 pixels wide within 4 grey levels on average after 12 frames; bilinear, as
-    before, blurs them 16 off (the measure fails for it: the case that shows the test can fail)."""
+    clamped cubic keeps stripes 10 pixels wide under 6 grey levels off on average after 12 frames (3.7
+    measured); bilinear, as before, blurs them 16 off (the measure fails for it: the case that shows the test
+    can fail)."""
     cfg = reuse.ReuseConfig(refresh=64, cubic=cubic)  # the refresh would hide the blur: it renders 1/64 a frame
     planner, full = Planner(cfg, clock=lambda: 0.0), Fovea(K.cx, K.cy, 0.0, 1.0)
     step = 4.0 / K.fl_x / 3
@@ -424,7 +425,7 @@ def test_reuse_in_the_trained_room_is_close_to_a_fresh_render(trained_scene):
     """A small head move in the trained room: about half the pixels its last frame could vouch for (real
     surfaces or empty space, not beside a depth edge) are reused, slanted floor and table included (the rest
     land beside a pixel that depth noise marks as an edge, or are refreshed), and the frame is within a few grey
-    levels of a fresh render's (the colour is resampled, bilinear). A half see-through ray is never reused, so
+    levels of a fresh render's (the colour is resampled). A half see-through ray is never reused, so
     the share is of the rest."""
     from instantxr.renderer.daemon import SceneBackend
 
