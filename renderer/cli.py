@@ -133,6 +133,7 @@ def cmd_train(a) -> None:
     trainer.save()
     metrics = {"steps": res.steps, "train_seconds": round(res.train_seconds, 2), "val_psnr": res.val_psnr,
                "stop_reason": res.stop_reason, "samples_per_ray": res.samples_per_ray, "curve": res.curve,
+               "bake_seconds": round(trainer.bake_seconds, 2),
                "device": str(trainer.dev), "inputs_sha256": manifest.inputs_sha256, "config_sha256": config_sha}
     atomic_write_text(metrics_path, json.dumps(metrics, indent=1))
     print(f"trained {res.steps} steps in {res.train_seconds:.1f}s (stopped: {res.stop_reason}); "

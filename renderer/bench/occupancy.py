@@ -61,7 +61,7 @@ def depth_error(scene: Path, trainer: Trainer, depth_dir: Path, views) -> tuple[
     scale = read_manifest(scene).metres_to_scene
     errs, hits = [], []
     for i, name in enumerate(views.names):
-        out = render_view(trainer.field, trainer.grid, trainer.cfg.render, views.cameras[i], views.c2w[i])
+        out = render_view(trainer.field, trainer.inference_grid, trainer.cfg.render, views.cameras[i], views.c2w[i])
         gt = np.load(depth_dir / (name.rsplit("/", 1)[-1][:-4] + ".npy"))
         hit = out["opacity"].numpy() > 0.9
         hits.append(hit.mean())
@@ -70,20 +70,22 @@ def depth_error(scene: Path, trainer: Trainer, depth_dir: Path, views) -> tuple[
     return (float(np.median(rel)) if rel.size else float("nan")), float(np.mean(hits))
 
 
-def run_variant(name: str, scene: Path, overrides: dict, steps: list[int], views: int, depth_dir,
-                seed: int = 0) -> dict:
+def run_variant(name: str, scene: Path, steps: list[int], views: int, depth_dir, seed: int = 0) -> dict:
     torch.manual_seed(seed)
-    t = Trainer(scene, dataclasses.replace(TrainConfig(max_steps=max(steps), val_every=1e9, seed=seed), **overrides))
+    cfg = TrainConfig(max_steps=max(steps), val_every=1e9, seed=seed)
+    overrides = overrides_of(name)
+    t = Trainer(scene, dataclasses.replace(cfg, **overrides))
     test = load_views(scene, "test", None, views)
     rows = []
     for s in steps:
-        t.cfg.max_steps = s
         t0 = time.perf_counter()
-        t.run(on_progress=lambda _: None)
-        r = evaluate_views(t.field, t.grid, t.cfg.render, test)
+        t.run(on_progress=lambda _: None, until=s)  # one schedule: the largest budget's
+        r = evaluate_views(t.field, t.inference_grid, t.cfg.render, test)  # the finer grid baked at the end
+        coarse = evaluate_views(t.field, t.grid, t.cfg.render, test)
         row = {"steps": s, "train_seconds": round(t.train_seconds, 1), "psnr": round(r["psnr"], 2),
                "samples_per_ray": round(r["samples_per_ray"], 2), "ms_per_frame": round(r["ms_per_frame"], 1),
-               "occupied": round(float(t.grid.occupied.float().mean()), 4)}
+               "occupied": round(float(t.grid.occupied.float().mean()), 4),
+               "training_grid": {k: round(coarse[k], 2) for k in ("psnr", "samples_per_ray", "ms_per_frame")}}
         if depth_dir is not None:
             err, hit = depth_error(scene, t, depth_dir, test)
             row["depth_median_rel_error"], row["hit"] = round(err, 4), round(hit, 3)
@@ -108,22 +110,31 @@ def plot(results: dict, path: Path) -> None:
             depth = f", depth {e['depth_median_rel_error']:.2f}" if "depth_median_rel_error" in e else ""
             label = f"{v['variant']} s{v.get('seed', 0)}{depth}"
             ax.annotate(label, (e["samples_per_ray"], e["psnr"]), fontsize=7)
-        ax.set(xlabel="samples per ray (held-out views)", ylabel="PSNR (dB)", xscale="log",
+            if "training_grid" in e:  # the same model on the grid it trained with
+                g = e["training_grid"]
+                ax.scatter(g["samples_per_ray"], g["psnr"], marker="x")
+                ax.annotate(f"{label}, training grid", (g["samples_per_ray"], g["psnr"]), fontsize=7)
+        ax.set(xlabel="field samples per ray (held-out views)", ylabel="PSNR (dB)", xscale="log",
                title=f"{run['dataset']} after {run['steps'][-1]} steps")
     machine.save_figure(fig, results, path)
 
 
-def main(argv=None) -> None:
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--out", default="bench-out/occupancy")
+def parser(doc: str, out: str) -> argparse.ArgumentParser:
+    """The options every training sweep over data sets, variants and seeds takes (this one and bench-proposal)."""
+    p = argparse.ArgumentParser(description=doc)
+    p.add_argument("--out", default=out)
     p.add_argument("--datasets", default="example,lego200,fox")
-    p.add_argument("--steps", default="400,1500", help="evaluate after these training steps")
-    p.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated names of VARIANTS")
+    p.add_argument("--steps", default="400,1500", help="evaluate after these steps of one schedule (the largest)")
     p.add_argument("--views", type=int, default=4, help="first N test views")
     p.add_argument("--seeds", default="0", help="comma-separated seeds: each variant is trained once per seed "
                    "(the room's depth error differs several-fold between seeds at 1500 steps)")
     p.add_argument("--max-side", type=int, default=400, help="real sets: longest photo side in the artifact")
-    a = p.parse_args(argv)
+    return p
+
+
+def sweep(a, run_variant, plot, figure: str) -> None:
+    """Every variant of every data set, once per seed; results.json and the figure rewritten after each.
+    run_variant(name, scene, steps, views, depth_dir, seed) -> the variant's record."""
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     steps = [int(s) for s in a.steps.split(",")]
@@ -137,10 +148,17 @@ def main(argv=None) -> None:
         results["runs"].append(run)
         for name in a.variants.split(","):
             for seed in (int(x) for x in a.seeds.split(",")):
-                run["variants"].append(run_variant(name, scene, overrides_of(name), steps, a.views, depth_dir, seed))
+                run["variants"].append(run_variant(name, scene, steps, a.views, depth_dir, seed))
             (out / "results.json").write_text(json.dumps(results, indent=1))
-            plot(results, out / "occupancy.png")
-    print(f"wrote {out / 'results.json'} and {out / 'occupancy.png'}")
+            plot(results, out / figure)
+    print(f"wrote {out / 'results.json'} and {out / figure}")
+
+
+def main(argv=None) -> None:
+    p = parser(__doc__, "bench-out/occupancy")
+    p.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated names of VARIANTS")
+    a = p.parse_args(argv)
+    sweep(a, run_variant, plot, "occupancy.png")
 
 
 if __name__ == "__main__":

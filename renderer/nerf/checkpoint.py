@@ -2,7 +2,8 @@
 
 {"format": "instantxr.nerf", "version": 1, "field_config", "render_config",
  "aabb", "field" (state_dict), "grid" (occupancy state), "step", "train_seconds",
- "optimizer", "inputs_sha256", optionally "appearance" (per-photo codes: the most typical is added on load)}
+ "optimizer", "inputs_sha256", optionally "appearance" (per-photo codes: the most typical is added on load) and
+ "render_grid" (the finer occupancy grid baked when training ended: what the model renders with)}
 """
 
 from __future__ import annotations
@@ -39,8 +40,9 @@ def save(path: Path, field: RadianceField, grid: OccupancyGrid, render_cfg: Rend
 
 
 def load(path: Path, device="cpu", bake: bool = True):
-    """-> (field, grid, render_cfg, state). A model trained with per-photo appearance has the most typical
-    photo's added to its first colour layer's bias (bake; the trainer resumes without it)."""
+    """-> (field, grid, render_cfg, state). bake: the model as it renders (the trainer resumes without): a
+    model trained with per-photo appearance has the most typical photo's added to its first colour layer's bias,
+    and the grid is the finer one baked when its training ended, where there is one."""
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except FileNotFoundError as e:
@@ -58,7 +60,7 @@ def load(path: Path, device="cpu", bake: bool = True):
         look.load_state_dict(state["appearance"])
         with torch.no_grad():
             field.colour_mlp[0].bias += look.typical_look()
-    grid = OccupancyGrid.from_state(state["grid"])
+    grid = OccupancyGrid.from_state(state["render_grid" if bake and "render_grid" in state else "grid"])
     known = {f.name for f in dataclasses.fields(RenderConfig)}  # a model saved with a since-removed option loads
     rcfg = RenderConfig(**{k: v for k, v in state["render_config"].items() if k in known})
     return field.to(device).eval(), grid.to(device), rcfg, state

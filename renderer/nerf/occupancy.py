@@ -53,8 +53,35 @@ class OccupancyGrid:
         x = space.from_unit(u, self.aabb, self.contract)
         sigma = torch.cat([density_fn(x[i : i + chunk]).float() for i in range(0, len(x), chunk)])
         self.density[cells] = torch.maximum(self.density[cells] * self.decay, sigma)
-        thr = min(self.threshold / step_size, self.density.mean().item())
-        self.occupied = self.density > thr
+        self.occupied = self.density > self.cutoff(step_size)
+
+    def cutoff(self, step_size: float) -> float:
+        """The density over which a cell is occupied."""
+        return min(self.threshold / step_size, self.density.mean().item())
+
+    @torch.no_grad()
+    def refined(self, density_fn, step_size: float, factor: int = 2, points: int = 4, generator=None,
+                chunk: int = 1 << 16) -> OccupancyGrid:
+        """A grid `factor` times finer per side to render with, baked once training ends: a fine cell inside an
+        occupied cell is occupied when the densest of `points` random points in it is over this grid's cutoff.
+        A trained surface is thinner than the training grid's cells (the room's rays take 4.6 steps through a
+        64^3 cell), and training cannot afford the finer grid's refreshes."""
+        res, dev = self.res * factor, self.density.device
+        coarse = self.occupied.reshape(self.res, self.res, self.res)
+        fine = coarse.repeat_interleave(factor, 0).repeat_interleave(factor, 1).repeat_interleave(factor, 2)
+        cells = fine.reshape(-1).nonzero()[:, 0]
+        ijk = torch.stack([cells // (res * res), (cells // res) % res, cells % res], -1)
+        densest = torch.zeros(len(cells), device=dev)
+        for _ in range(points):
+            u = (ijk + torch.rand(ijk.shape, device=dev, generator=generator)) / res
+            x = space.from_unit(u, self.aabb, self.contract)
+            sigma = torch.cat([density_fn(x[i : i + chunk]).float() for i in range(0, len(x), chunk)])
+            densest = torch.maximum(densest, sigma)
+        out = OccupancyGrid(self.aabb, res, self.threshold, self.decay, self.contract).to(dev)
+        out.density[cells] = densest
+        out.occupied = torch.zeros(res**3, dtype=torch.bool, device=dev)
+        out.occupied[cells] = densest > self.cutoff(step_size)
+        return out
 
     def state_dict(self) -> dict:
         return {"res": self.res, "threshold": self.threshold, "decay": self.decay, "contract": self.contract,

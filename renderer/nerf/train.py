@@ -61,6 +61,7 @@ class TrainConfig:
     near_gradient: float = 0.5
     grid_threshold: float = 0.05  # a cell is occupied when one step through it is this opaque (occupancy.py)
     grid_decay: float = 0.95  # each refresh keeps this much of a cell's density estimate
+    render_grid_factor: int = 2  # the model renders with a grid this much finer, baked at the end (occupancy.py)
     appearance: int = 0  # dimensions of each photo's learned appearance (exposure, white balance); 0: none
     val_every: float = 20.0  # seconds of training between validations
     val_views: int = 4  # held-out views validation draws its pixels from
@@ -117,6 +118,8 @@ class Trainer:
         )
         self.spread = camera_spread(self.train_views.c2w[:, :3, 3])
         self.step, self.train_seconds, self.n_rays = 0, 0.0, cfg.init_rays
+        self.render_grid: OccupancyGrid | None = None  # baked when a run ends; None while training goes on
+        self.bake_seconds = 0.0
         self.curve: list[dict] = []
         self.model_path = self.scene / "model.pt"
         if resume and self.model_path.exists():
@@ -163,16 +166,15 @@ class Trainer:
 
     def train_step(self) -> dict:
         cfg = self.cfg
+        self.render_grid = None  # stale from here on
         if self.step % cfg.grid_every == 0:
-            frac = 1.0 if self.step < cfg.grid_warmup else 0.25
-            self.grid.update(self.field.density, step_size(self.field.aabb, cfg.render), frac, self.gen)
+            self._refresh_grid()
         o, d, bg, target, look = self._batch()
         jitter = torch.rand(o.shape[0], device=self.dev, generator=self.gen)
         opaque = cfg.opaque_weight > 0 and self.step >= cfg.opaque_after and self.train_views.opaque
         with torch.autocast(self.dev.type, dtype=torch.bfloat16, enabled=self.dev.type == "cuda"):
-            out = render_train(self.field, self.grid, o, d, cfg.render, bg, jitter, cfg.distortion_weight > 0, look,
-                               cfg.near_gradient * self.spread, cfg.opaque_from * self.spread if opaque else None)
-        loss = F.smooth_l1_loss(out.rgb, target)
+            out, extra = self._render_batch(o, d, bg, jitter, look, cfg.opaque_from * self.spread if opaque else None)
+        loss = F.smooth_l1_loss(out.rgb, target) + extra
         if out.distortion is not None:
             loss = loss + cfg.distortion_weight * out.distortion.mean()
         if out.opacity_beyond is not None:
@@ -192,6 +194,22 @@ class Trainer:
         self.step += 1
         mse = F.mse_loss(out.rgb.detach(), target).item()
         return {"loss": loss.item(), "psnr": -10 * math.log10(max(mse, 1e-10)), "rays": o.shape[0], "spr": spr}
+
+    def _refresh_grid(self) -> None:
+        frac = 1.0 if self.step < self.cfg.grid_warmup else 0.25
+        self.grid.update(self.field.density, step_size(self.field.aabb, self.cfg.render), frac, self.gen)
+
+    def _render_batch(self, o, d, bg, jitter, look, beyond):
+        """The batch's rays rendered for the loss, and any loss the sampler adds of its own (none here)."""
+        cfg = self.cfg
+        out = render_train(self.field, self.grid, o, d, cfg.render, bg, jitter, cfg.distortion_weight > 0, look,
+                           cfg.near_gradient * self.spread, beyond)
+        return out, 0.0
+
+    def _bake_rng(self) -> torch.Generator:
+        """Its own stream: a bake between runs leaves training's random numbers as they were (a run resumed from
+        a finished one draws what one longer run would have)."""
+        return torch.Generator(device=self.dev).manual_seed(self.cfg.seed + 2)
 
     def _air_opacity(self, n: int):
         """The mean opacity of one marching step at n random points of the box: what fog costs. The photos pull
@@ -215,8 +233,25 @@ class Trainer:
         o, d, target = self.val_rays
         self.field.eval()
         with self.baked():
-            out = render_infer(self.field, self.grid, o, d, self.cfg.render, torch.ones(1, 3, device=self.dev))
+            out = self.render_infer(o, d, torch.ones(1, 3, device=self.dev))
         return psnr(out.rgb.clamp(0, 1), target)
+
+    def render_infer(self, o, d, bg):
+        """Rays rendered as the trained model renders them."""
+        return render_infer(self.field, self.inference_grid, o, d, self.cfg.render, bg)
+
+    @property
+    def inference_grid(self) -> OccupancyGrid:
+        """The grid the model renders with: the finer one once a run has ended, else training's."""
+        return self.grid if self.render_grid is None else self.render_grid
+
+    def bake_render_grid(self) -> None:
+        if self.cfg.render_grid_factor > 1:
+            t0 = time.perf_counter()
+            self.field.eval()
+            self.render_grid = self.grid.refined(self.field.density, step_size(self.field.aabb, self.cfg.render),
+                                                 self.cfg.render_grid_factor, generator=self._bake_rng())
+            self.bake_seconds = time.perf_counter() - t0
 
     @contextlib.contextmanager
     def baked(self):
@@ -240,9 +275,10 @@ class Trainer:
 
     def run(self, on_progress: Callable[[str], None] | None = None,
             milestones: list[float] | None = None, on_milestone=None,
-            checkpoint_every: float = math.inf) -> TrainResult:
+            checkpoint_every: float = math.inf, until: int | None = None) -> TrainResult:
         """Train until a budget or the target is reached. Every `checkpoint_every` seconds the model is saved
-        (a preempted pod loses at most that much), and a stop request ends the run at once, saved."""
+        (a preempted pod loses at most that much), and a stop request ends the run at once, saved. until: stop at
+        this step, on the schedule of the whole budget (a benchmark scores a run part way through it)."""
         cfg = self.cfg
         last_save = time.perf_counter()
         log = on_progress or (lambda s: print(s, file=sys.stderr, flush=True))
@@ -255,7 +291,7 @@ class Trainer:
             if self.stop_requested:
                 stop = "interrupted"
                 break
-            if self.step >= cfg.max_steps:
+            if self.step >= min(cfg.max_steps, until or cfg.max_steps):
                 stop = "steps"
                 break
             if self.train_seconds >= cfg.max_seconds:
@@ -285,8 +321,11 @@ class Trainer:
         if stop == "interrupted":
             self.save()
             return TrainResult(self.step, self.train_seconds, val_psnr, stop, self.curve, spr_sum / max(n, 1))
-        if not self.curve or self.curve[-1]["step"] != self.step:
-            val_psnr = self.validate()
+        self.bake_render_grid()
+        if self.render_grid is not None or not self.curve or self.curve[-1]["step"] != self.step:
+            val_psnr = self.validate()  # the model as saved: with the grid it renders with
+            if self.curve and self.curve[-1]["step"] == self.step:
+                self.curve.pop()
             self.curve.append({"step": self.step, "seconds": round(self.train_seconds, 3), "val_psnr": val_psnr})
         return TrainResult(self.step, self.train_seconds, val_psnr, stop, self.curve, spr_sum / max(n, 1))
 
@@ -313,7 +352,8 @@ class Trainer:
 
     def save(self) -> None:
         look = {"appearance": {k: v.cpu() for k, v in self.look.state_dict().items()}} if self.look else {}
-        checkpoint.save(self.model_path, self.field, self.grid, self.cfg.render, **look,
+        baked = {} if self.render_grid is None else {"render_grid": self.render_grid.state_dict()}
+        checkpoint.save(self.model_path, self.field, self.grid, self.cfg.render, **look, **baked,
                         step=self.step, train_seconds=self.train_seconds, optimizer=self.opt.state_dict(),
                         rng=self.gen.get_state(), n_rays=self.n_rays, curve=self.curve,
                         inputs_sha256=self.inputs_sha256, train_config=json.loads(config_json(self.cfg)))

@@ -348,3 +348,21 @@ def test_an_unbounded_scene_learns_what_lies_past_its_box(example_scene, tmp_pat
         scores[unbounded] = evaluate_views(t.field, t.grid, t.cfg.render, load_views(scene, "test"))["psnr"]
     print(f"room past a small box, 150 steps: bounded {scores[False]:.2f} dB, contracted {scores[True]:.2f} dB")
     assert scores[True] > scores[False] + 2.0
+
+
+def test_the_saved_model_renders_with_a_finer_grid_baked_from_the_trained_one(trained_scene):
+    """Training ends by baking a grid twice as fine to render with, occupied only inside the training grid's
+    occupied cells: fewer samples a ray for the same picture (the room at 1500 steps, `make bench-proposal`:
+    24.3 -> 15.4 samples per ray, 24.96 -> 24.92 dB). The trainer resumes on its own grid."""
+    field, fine, rcfg, _ = checkpoint.load(trained_scene / "model.pt")
+    _, coarse, _, _ = checkpoint.load(trained_scene / "model.pt", bake=False)
+    assert fine.res == 2 * coarse.res
+    r = coarse.res
+    inside = coarse.occupied.reshape(r, r, r).repeat_interleave(2, 0).repeat_interleave(2, 1).repeat_interleave(2, 2)
+    assert not (fine.occupied & ~inside.reshape(-1)).any()
+    views = load_views(trained_scene, "test", None, 2)
+    before, after = evaluate_views(field, coarse, rcfg, views), evaluate_views(field, fine, rcfg, views)
+    print(f"training grid: {before['samples_per_ray']:.2f} samples/ray, {before['psnr']:.2f} dB; "
+          f"baked: {after['samples_per_ray']:.2f}, {after['psnr']:.2f} dB")
+    assert after["samples_per_ray"] < 0.8 * before["samples_per_ray"]
+    assert after["psnr"] > before["psnr"] - 0.1
