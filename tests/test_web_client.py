@@ -185,7 +185,9 @@ def test_thumbsticks_glide_and_snap_turn_and_the_trigger_teleports(synthetic):
     step = (glided[12:15] - start[12:15])[[0, 2]]
     g = r["glided"]
     assert abs(step @ fwd - g["speed"] * g["glidedS"]) < 0.01, "the glide is the configured speed times its time"
-    assert 0.6 < g["glidedS"] / (g["heldMs"] / 1e3) <= 1.05, f"the stick was held {g['heldMs']:.0f} ms: {g}"
+    # no more than it was held (a stalled frame counts 0.25 s at most, so on a loaded machine it may be far less:
+    # the distance above, not the wall clock, is what is checked)
+    assert 0 < g["glidedS"] <= 1.05 * g["heldMs"] / 1e3, f"the stick was held {g['heldMs']:.0f} ms: {g}"
     assert abs(fwd[0] * step[1] - fwd[1] * step[0]) < 0.05 * (step @ fwd), "it glided sideways"
     assert abs(glided[13] - start[13]) < 1e-6, "gliding keeps the head's height"
     assert np.linalg.norm(stepped[12:15] - glided[12:15]) > 0.4  # the head stepped off the rig's origin
