@@ -48,12 +48,16 @@ class OccupancyGrid:
         else:
             pick = torch.randint(0, n, (int(n * fraction),), device=dev, generator=generator)
             cells = torch.unique(torch.cat([pick, self.occupied.nonzero()[:, 0]]))
-        ijk = torch.stack([cells // (self.res * self.res), (cells // self.res) % self.res, cells % self.res], -1)
-        u = (ijk + torch.rand(ijk.shape, device=dev, generator=generator)) / self.res
-        x = space.from_unit(u, self.aabb, self.contract)
-        sigma = torch.cat([density_fn(x[i : i + chunk]).float() for i in range(0, len(x), chunk)])
+        sigma = self._probe(density_fn, cells, self.res, generator, chunk)
         self.density[cells] = torch.maximum(self.density[cells] * self.decay, sigma)
         self.occupied = self.density > self.cutoff(step_size)
+
+    def _probe(self, density_fn, cells: Tensor, res: int, generator, chunk: int) -> Tensor:
+        """The density at one random point in each of `cells` (flat indices of a res^3 grid over this box)."""
+        ijk = torch.stack([cells // (res * res), (cells // res) % res, cells % res], -1)
+        u = (ijk + torch.rand(ijk.shape, device=cells.device, generator=generator)) / res
+        x = space.from_unit(u, self.aabb, self.contract)
+        return torch.cat([density_fn(x[i : i + chunk]).float() for i in range(0, len(x), chunk)])
 
     def cutoff(self, step_size: float) -> float:
         """The density over which a cell is occupied."""
@@ -70,13 +74,9 @@ class OccupancyGrid:
         coarse = self.occupied.reshape(self.res, self.res, self.res)
         fine = coarse.repeat_interleave(factor, 0).repeat_interleave(factor, 1).repeat_interleave(factor, 2)
         cells = fine.reshape(-1).nonzero()[:, 0]
-        ijk = torch.stack([cells // (res * res), (cells // res) % res, cells % res], -1)
         densest = torch.zeros(len(cells), device=dev)
         for _ in range(points):
-            u = (ijk + torch.rand(ijk.shape, device=dev, generator=generator)) / res
-            x = space.from_unit(u, self.aabb, self.contract)
-            sigma = torch.cat([density_fn(x[i : i + chunk]).float() for i in range(0, len(x), chunk)])
-            densest = torch.maximum(densest, sigma)
+            densest = torch.maximum(densest, self._probe(density_fn, cells, res, generator, chunk))
         out = OccupancyGrid(self.aabb, res, self.threshold, self.decay, self.contract).to(dev)
         out.density[cells] = densest
         out.occupied = torch.zeros(res**3, dtype=torch.bool, device=dev)

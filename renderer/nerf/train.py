@@ -287,11 +287,12 @@ class Trainer:
         last_val = time.perf_counter()
         last_log = -math.inf  # the first step is reported at once
         val_psnr, stop, spr_sum, n = float("nan"), "steps", 0.0, 0
+        last = min(cfg.max_steps, until or cfg.max_steps)
         while True:
             if self.stop_requested:
                 stop = "interrupted"
                 break
-            if self.step >= min(cfg.max_steps, until or cfg.max_steps):
+            if self.step >= last:
                 stop = "steps"
                 break
             if self.train_seconds >= cfg.max_seconds:
