@@ -95,7 +95,7 @@ def train_config(a):
     return TrainConfig(max_steps=a.steps, max_seconds=a.seconds, target_psnr=a.target_psnr, seed=a.seed,
                        max_side=a.max_side, device=a.device, grid_res=a.grid_res, field=field,
                        render=RenderConfig(n_steps=a.march_steps), appearance=a.appearance,
-                       opaque_weight=a.opaque_weight)
+                       opaque_weight=a.opaque_weight, sampler=a.sampler)
 
 
 def cmd_train(a) -> None:
@@ -522,6 +522,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--device", type=device, default="auto", help="auto, cpu or cuda")
     s.add_argument("--grid-res", type=bounded(int, 8, 512), default=64, help="occupancy grid cells per side")
     s.add_argument("--log2-table", type=bounded(int, 10, 26), default=None, help="hash table size per level (log2)")
+    s.add_argument("--sampler", choices=["grid", "proposal"], default="grid",
+                   help="where a ray's samples go: the occupancy grid (default), or a proposal network's 16 per ray "
+                        "(real photos: sharper, see make bench-proposal; no ONNX export)")
     s.add_argument("--march-steps", type=bounded(int, 16, 8192), default=512,
                    help="marching steps across the box diagonal")
     s.add_argument("--checkpoint-seconds", type=SECONDS, default=60.0,

@@ -60,7 +60,7 @@ class HybridScene:
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
         self._stamps = self.stamps()  # before reading: a rewrite meanwhile is taken up at the next look
         self.manifest = read_manifest(self.scene)
-        self.field, self.grid, self.rcfg, _ = checkpoint.load(self.scene / "model.pt", device)
+        self.field, self.sampler, self.rcfg, _ = checkpoint.load(self.scene / "model.pt", device)
         self.dev = torch.device(device)
         self.assets: dict[str, tuple[Placement, Model]] = {}
         self.errors: dict[str, str] = {}  # assets that could not be loaded: the scene renders without them
@@ -180,7 +180,7 @@ class HybridScene:
         bg = torch.full((1, 3), 1.0 if white_bg else 0.0, device=self.dev)
         self.field.eval()
         if layer is None:
-            out = render_infer(self.field, self.grid, o, d, self.rcfg, bg)
+            out = render_infer(self.field, self.sampler, o, d, self.rcfg, bg)
             rgb, depth, opacity, weight = out.rgb, out.depth * axis, out.opacity, torch.zeros(n, device=self.dev)
         else:
             def pick(a):
@@ -191,7 +191,7 @@ class HybridScene:
             a_depth = pick(torch.from_numpy(layer.depth.reshape(-1)).to(self.dev))  # axis depth, inf uncovered
             if mode == "transmittance":
                 t_asset = a_depth / axis  # along the ray; inf where no asset, so those rays run their full length
-                out = render_infer(self.field, self.grid, o, d, self.rcfg, torch.where(cov[:, None], a_rgb, bg),
+                out = render_infer(self.field, self.sampler, o, d, self.rcfg, torch.where(cov[:, None], a_rgb, bg),
                                    t_max=t_asset)
                 weight = (1 - out.opacity) * cov
                 # Expected depth over NeRF and asset together: the NeRF part given its opacity, plus the asset.
@@ -199,7 +199,7 @@ class HybridScene:
                 opacity = out.opacity + weight
                 rgb, depth = out.rgb, t_sum / opacity.clamp(min=1e-6) * axis
             else:
-                out = render_infer(self.field, self.grid, o, d, self.rcfg, bg)
+                out = render_infer(self.field, self.sampler, o, d, self.rcfg, bg)
                 nerf_depth = torch.where(out.opacity > 0.5, out.depth * axis, torch.inf)
                 show = cov & (a_depth < nerf_depth)
                 weight = show.float()

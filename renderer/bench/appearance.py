@@ -63,7 +63,7 @@ def main(argv=None) -> None:
                 t = Trainer(scene, TrainConfig(max_seconds=a.seconds, max_steps=a.steps, val_every=1e9, appearance=dim))
                 t.run(on_progress=lambda s: None)
                 with t.baked():
-                    r = evaluate_views(t.field, t.inference_grid, t.cfg.render, views, lpips=lpips_or_none(t.dev))
+                    r = evaluate_views(t.field, t.sampler, t.cfg.render, views, lpips=lpips_or_none(t.dev))
                 rows.append({"set": name, "appearance": dim, "steps": t.step, "train_seconds": t.train_seconds,
                              **{k: r[k] for k in ("psnr", "ssim", "lpips", "ms_per_frame", "samples_per_ray")}})
                 print(json.dumps(rows[-1]), flush=True)

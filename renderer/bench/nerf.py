@@ -67,7 +67,7 @@ def render_sweep(trainer: Trainer, views, n_views: int) -> list[dict]:
             if not use_grid and n_steps > 512:
                 continue  # minutes per frame without empty-space skipping
             rcfg = RenderConfig(**{**trainer.cfg.render.__dict__, "n_steps": n_steps})
-            r = evaluate_views(trainer.field, trainer.inference_grid if use_grid else None, rcfg, views.first(n_views))
+            r = evaluate_views(trainer.field, trainer.sampler if use_grid else None, rcfg, views.first(n_views))
             row = {"occupancy_grid": use_grid, "n_steps": n_steps, **r}
             print(f"  render grid={use_grid} steps={n_steps}: {r['samples_per_ray']:.1f} samples/ray, "
                   f"{r['ms_per_frame']:.0f} ms/frame, PSNR {r['psnr']:.2f}", flush=True)
@@ -84,7 +84,7 @@ def depth_error(t: Trainer, views, depth_dir: Path) -> float:
     errs = []
     for i, name in enumerate(views.names):
         gt = np.load(depth_dir / (Path(name).stem + ".npy"))
-        d = render_view(t.field, t.inference_grid, t.cfg.render, views.cameras[i], views.c2w[i])["depth"].numpy()
+        d = render_view(t.field, t.sampler, t.cfg.render, views.cameras[i], views.c2w[i])["depth"].numpy()
         errs.append(np.abs(d - gt) / gt)
     return float(np.median(np.concatenate([e.ravel() for e in errs])))
 
@@ -99,7 +99,7 @@ def run_one(name: str, scene: Path, minutes: list[float], n_views: int, cfg: Tra
     def at(seconds, t: Trainer):
         t0 = time.perf_counter()
         t.bake_render_grid()  # the model as it would be saved now
-        r = evaluate_views(t.field, t.inference_grid, t.cfg.render, views, lpips=lpips)
+        r = evaluate_views(t.field, t.sampler, t.cfg.render, views, lpips=lpips)
         coarse = evaluate_views(t.field, t.grid, t.cfg.render, views)
         r["training_grid"] = {k: coarse[k] for k in ("psnr", "samples_per_ray", "ms_per_frame")}
         if depth_dir is not None:

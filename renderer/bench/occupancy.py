@@ -61,7 +61,7 @@ def depth_error(scene: Path, trainer: Trainer, depth_dir: Path, views) -> tuple[
     scale = read_manifest(scene).metres_to_scene
     errs, hits = [], []
     for i, name in enumerate(views.names):
-        out = render_view(trainer.field, trainer.inference_grid, trainer.cfg.render, views.cameras[i], views.c2w[i])
+        out = render_view(trainer.field, trainer.sampler, trainer.cfg.render, views.cameras[i], views.c2w[i])
         gt = np.load(depth_dir / (name.rsplit("/", 1)[-1][:-4] + ".npy"))
         hit = out["opacity"].numpy() > 0.9
         hits.append(hit.mean())
@@ -80,7 +80,7 @@ def run_variant(name: str, scene: Path, steps: list[int], views: int, depth_dir,
     for s in steps:
         t0 = time.perf_counter()
         t.run(on_progress=lambda _: None, until=s)  # one schedule: the largest budget's
-        r = evaluate_views(t.field, t.inference_grid, t.cfg.render, test)  # the finer grid baked at the end
+        r = evaluate_views(t.field, t.sampler, t.cfg.render, test)  # the finer grid baked at the end
         coarse = evaluate_views(t.field, t.grid, t.cfg.render, test)
         row = {"steps": s, "train_seconds": round(t.train_seconds, 1), "psnr": round(r["psnr"], 2),
                "samples_per_ray": round(r["samples_per_ray"], 2), "ms_per_frame": round(r["ms_per_frame"], 1),

@@ -1,13 +1,14 @@
 """`make bench-proposal`: the proposal sampler (nerf/proposal.py) against the occupancy grid, trained side by side.
 
 An occupancy grid's samples per ray follow the scene (what its occupied cells cover before a ray is opaque); a
-proposal sampler's are fixed (`fine` per ray, plus `coarse` proposal samples of a fifth of the work each). For
+proposal sampler's are at most `fine` per ray, fewer once it is opaque (plus `coarse` proposal samples of a
+small fraction of the work each). For
 each data set and variant the same scene is trained for the same step budgets (steps, not seconds: the machine
 is shared), with today's training defaults (the opaque prior, near-camera gradient scaling) either way, and the
 held-out views give PSNR, field samples per ray, proposal samples per ray, ms per frame and, for the room,
 the depth's median relative error; the grid's model is scored with the finer grid it renders with and, beside
-it, the grid it trained with. ms is not like for like: the grid renders in the fused C++ kernel, the
-proposal in torch. Writes bench-out/proposal/results.json and proposal.png.
+it, the grid it trained with. Both render as the renderer does, in their fused C++ kernels. Writes
+bench-out/proposal/results.json and proposal.png.
 """
 
 from __future__ import annotations
@@ -25,46 +26,25 @@ from ..camera import tile_rays
 from ..nerf import proposal
 from ..nerf.data import gt_on_white, load_views
 from ..nerf.metrics import psnr
+from ..nerf.render import ray_bounds
 from ..nerf.train import TrainConfig, Trainer
 from . import occupancy
 
 VARIANTS = {
     "grid": None,  # today's occupancy grid
-    "proposal 64/16": proposal.ProposalConfig(coarse=64, fine=16),
+    "proposal 64/16": proposal.ProposalConfig(coarse=64, fine=16),  # --sampler proposal (annealed, 1000 steps)
+    "proposal 32/16": proposal.ProposalConfig(coarse=32, fine=16),
+    "proposal 64/16 no anneal": proposal.ProposalConfig(coarse=64, fine=16, anneal_steps=0),
     "proposal 64/8": proposal.ProposalConfig(coarse=64, fine=8),
     "proposal 128/8": proposal.ProposalConfig(coarse=128, fine=8),
 }
-
-
-class ProposalTrainer(Trainer):
-    """The trainer with the proposal in place of the occupancy grid (which stays all occupied, unused)."""
-
-    def __init__(self, scene: Path, cfg: TrainConfig, pcfg: proposal.ProposalConfig):
-        super().__init__(scene, cfg)
-        self.proposal = proposal.ProposalNet(self.field.aabb, self.field.cfg.contract, pcfg).to(self.dev)
-        self.opt.add_param_group({"params": [self.proposal.grid.table], "weight_decay": 0.0})
-        self.opt.add_param_group({"params": list(self.proposal.mlp.parameters()), "weight_decay": 1e-6})
-
-    def _refresh_grid(self) -> None:
-        pass
-
-    def bake_render_grid(self) -> None:
-        pass
-
-    def _render_batch(self, o, d, bg, jitter, look, beyond):
-        out, inter = proposal.render(self.field, self.proposal, o, d, self.cfg.render, bg, jitter, look,
-                                     self.cfg.near_gradient * self.spread, beyond)
-        return out, self.proposal.cfg.weight * inter.mean()
-
-    def render_infer(self, o, d, bg):
-        return proposal.render_infer(self.field, self.proposal, o, d, self.cfg.render, bg)
 
 
 @torch.no_grad()
 def evaluate(trainer: Trainer, views, depth_dir: Path | None) -> dict:
     """PSNR on white, field (and proposal) samples per ray, ms per frame, and the room's depth error."""
     trainer.field.eval()
-    scores, times, samples, pixels, errs = [], [], 0, 0, []
+    scores, times, samples, pixels, hit_rays, errs = [], [], 0, 0, 0, []
     scale = read_manifest(trainer.scene).metres_to_scene
     for i, k in enumerate(views.cameras):
         o, d, axis = tile_rays(k, views.c2w[i], None)
@@ -73,13 +53,15 @@ def evaluate(trainer: Trainer, views, depth_dir: Path | None) -> dict:
         times.append(time.perf_counter() - t0)
         scores.append(psnr(out.rgb.clamp(0, 1).reshape(k.h, k.w, 3), gt_on_white(views.image(i))))
         samples, pixels = samples + out.n_samples, pixels + o.shape[0]
+        near, far = ray_bounds(trainer.field, o, d, trainer.cfg.render)
+        hit_rays += int((far > near).sum())
         if depth_dir is not None:
             gt = np.load(depth_dir / (views.names[i].rsplit("/", 1)[-1][:-4] + ".npy")).reshape(-1)
             hit = out.opacity.numpy() > 0.9
             errs.append(np.abs((out.depth * axis).numpy()[hit] / scale - gt[hit]) / gt[hit])
-    pcfg = getattr(trainer, "proposal", None)
+    pcfg = trainer.proposal.cfg if trainer.proposal is not None else None
     row = {"psnr": round(float(np.mean(scores)), 2), "samples_per_ray": round(samples / pixels, 2),
-           "proposal_samples_per_ray": round(samples / pixels * pcfg.cfg.coarse / pcfg.cfg.fine, 2) if pcfg else 0,
+           "proposal_samples_per_ray": round(hit_rays / pixels * pcfg.coarse, 2) if pcfg else 0,
            "ms_per_frame": round(1000 * float(np.median(times)), 1)}
     if errs:
         row["depth_median_rel_error"] = round(float(np.median(np.concatenate(errs))), 4)
@@ -88,9 +70,9 @@ def evaluate(trainer: Trainer, views, depth_dir: Path | None) -> dict:
 
 def run_variant(name: str, scene: Path, steps: list[int], views: int, depth_dir, seed: int) -> dict:
     torch.manual_seed(seed)
-    cfg = TrainConfig(max_steps=max(steps), val_every=1e9, seed=seed)
     pcfg = VARIANTS[name]
-    t = Trainer(scene, cfg) if pcfg is None else ProposalTrainer(scene, cfg, pcfg)
+    sampler = {"sampler": "grid"} if pcfg is None else {"sampler": "proposal", "proposal": pcfg}
+    t = Trainer(scene, TrainConfig(max_steps=max(steps), val_every=1e9, seed=seed, **sampler))
     test = load_views(scene, "test", None, views)
     rows = []
     for s in steps:
@@ -109,7 +91,7 @@ def run_variant(name: str, scene: Path, steps: list[int], views: int, depth_dir,
 
 def main(argv=None) -> None:
     p = occupancy.parser(__doc__, "bench-out/proposal")
-    p.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated names of VARIANTS")
+    p.add_argument("--variants", default="grid,proposal 64/16", help="comma-separated names of VARIANTS")
     occupancy.sweep(p.parse_args(argv), run_variant, occupancy.plot, "proposal.png")
 
 

@@ -2,8 +2,9 @@
 
 {"format": "instantxr.nerf", "version": 1, "field_config", "render_config",
  "aabb", "field" (state_dict), "grid" (occupancy state), "step", "train_seconds",
- "optimizer", "inputs_sha256", optionally "appearance" (per-photo codes: the most typical is added on load) and
- "render_grid" (the finer occupancy grid baked when training ended: what the model renders with)}
+ "optimizer", "inputs_sha256", optionally "appearance" (per-photo codes: the most typical is added on load),
+ "render_grid" (the finer occupancy grid baked when training ended: what the model renders with) and
+ "proposal" (a proposal network, ProposalNet.state: what a model trained with one renders with, no grid)}
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import torch
 from ..artifact import ArtifactError
 from .field import Appearance, FieldConfig, RadianceField
 from .occupancy import OccupancyGrid
+from .proposal import ProposalNet
 from .render import RenderConfig
 
 FORMAT = "instantxr.nerf"
@@ -40,7 +42,8 @@ def save(path: Path, field: RadianceField, grid: OccupancyGrid, render_cfg: Rend
 
 
 def load(path: Path, device="cpu", bake: bool = True):
-    """-> (field, grid, render_cfg, state). bake: the model as it renders (the trainer resumes without): a
+    """-> (field, sampler, render_cfg, state); the sampler (render.render_infer's) is the model's proposal
+    network, or else its occupancy grid. bake: the model as it renders (the trainer resumes without): a
     model trained with per-photo appearance has the most typical photo's added to its first colour layer's bias,
     and the grid is the finer one baked when its training ended, where there is one."""
     try:
@@ -60,7 +63,15 @@ def load(path: Path, device="cpu", bake: bool = True):
         look.load_state_dict(state["appearance"])
         with torch.no_grad():
             field.colour_mlp[0].bias += look.typical_look()
-    grid = OccupancyGrid.from_state(state["render_grid" if bake and "render_grid" in state else "grid"])
+    if "proposal" in state:
+        try:
+            sampler = ProposalNet.from_state(state["proposal"])
+            if not torch.equal(sampler.aabb, field.aabb) or sampler.contract != field.cfg.contract:
+                raise ValueError("its box or contraction is not the field's")
+        except Exception as e:  # noqa: BLE001 -- whatever is wrong with the file, one line says so
+            raise ArtifactError(f"{path}: its proposal network cannot be used ({e})") from e
+    else:
+        sampler = OccupancyGrid.from_state(state["render_grid" if bake and "render_grid" in state else "grid"])
     known = {f.name for f in dataclasses.fields(RenderConfig)}  # a model saved with a since-removed option loads
     rcfg = RenderConfig(**{k: v for k, v in state["render_config"].items() if k in known})
-    return field.to(device).eval(), grid.to(device), rcfg, state
+    return field.to(device).eval(), sampler.to(device), rcfg, state

@@ -17,7 +17,7 @@ from pathlib import Path
 import torch
 
 CSRC = Path(__file__).parent / "csrc"
-SOURCES = ("module.cpp", "hashgrid_cpu.cpp", "march_cpu.cpp", "render_cpu.cpp", "reuse_cpu.cpp")
+SOURCES = ("module.cpp", "hashgrid_cpu.cpp", "march_cpu.cpp", "render_cpu.cpp", "proposal_cpu.cpp", "reuse_cpu.cpp")
 
 
 @cache
@@ -61,6 +61,12 @@ class HashEncode(torch.autograd.Function):
         x, table, res, dense = ctx.saved_tensors
         grad = cpu_ext().hash_backward(g, x, table, res, dense, ctx.table_size)
         return None, grad, None, None, None
+
+
+def fused_mlp(*modules) -> list[torch.Tensor]:
+    """The Linear layers among modules as the fused kernels take them: each one's weight^T and bias."""
+    layers = [m for m in modules if isinstance(m, torch.nn.Linear)]
+    return [t for m in layers for t in (m.weight.detach().t().contiguous(), m.bias.detach().contiguous())]
 
 
 _disabled = False

@@ -17,7 +17,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..artifact import ArtifactError
 from . import checkpoint, kernels
+from .occupancy import OccupancyGrid
 
 OPSET = 18
 
@@ -40,6 +42,9 @@ def _register_integer_bitwise_ops() -> None:
 def export(scene: Path) -> Path:
     scene = Path(scene)
     field, grid, rcfg, _ = checkpoint.load(scene / "model.pt")
+    if not isinstance(grid, OccupancyGrid):
+        raise ArtifactError(f"{scene}: this model samples with a proposal network; the ONNX renderer marches an "
+                            "occupancy grid (train with --sampler grid to export)")
     graph = field.eval()
     x = torch.rand(64, 3) * (field.aabb[1] - field.aabb[0]) + field.aabb[0]
     d = torch.nn.functional.normalize(torch.randn(64, 3), dim=-1)

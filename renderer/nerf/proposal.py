@@ -14,24 +14,40 @@ occupancy grid's cost instead follows the scene. bench-proposal measures which i
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import torch
 from torch import Tensor, nn
 
-from . import space
+from . import kernels, space
+from . import render as rendering  # the module, not its names: render.render_infer dispatches back here
 from .field import FieldConfig, HashGrid, TruncExp
-from .render import RayBundle, ScaleGradient, ray_bounds, step_size
+
+MAX_COARSE, MAX_FINE = 1024, 256  # as csrc/proposal_cpu.cpp allows
 
 
 @dataclass
 class ProposalConfig:
-    coarse: int = 64  # proposal samples per ray (equal bins of the step coordinate)
+    coarse: int = 64  # proposal samples per ray (equal bins of the step coordinate); 32: fox -0.7 dB
     fine: int = 16  # radiance-field samples per ray, drawn from the proposal's weights
     levels: int = 5  # the proposal's hash grid: coarse levels only (it needs where, not what)
     max_res: int = 128
     hidden: int = 16
     weight: float = 1.0  # of the interlevel loss
+    # Training draws the field's samples from the proposal's weights raised to a power that rises from 0
+    # (evenly along the ray) to 1 over these steps (nerfacto's annealing): a proposal that is wrong early,
+    # before the field has a surface to teach it, would otherwise keep the field's samples where it is wrong.
+    anneal_steps: int = 1000
+
+    def __post_init__(self):
+        # A model file's sizes, bounded before anything is allocated by them: the fused kernel keeps a ray's bins
+        # and the encoding on its stack.
+        for name, lo, hi in (("coarse", 1, MAX_COARSE), ("fine", 1, MAX_FINE), ("levels", 1, 16),
+                             ("max_res", 16, 4096), ("hidden", 1, 128), ("anneal_steps", 0, 10**7)):
+            v = getattr(self, name)
+            if type(v) is not int or not lo <= v <= hi:
+                raise ValueError(f"proposal {name} {v!r} must be a whole number in [{lo}, {hi}]")
 
 
 class ProposalNet(nn.Module):
@@ -48,6 +64,17 @@ class ProposalNet(nn.Module):
         """x [n, 3] world -> sigma [n]"""
         log_density = self.mlp(self.grid(space.to_unit(x, self.aabb, self.contract)))[:, 0]
         return TruncExp.apply(log_density.float() - 1.0) * space.inside(x, self.aabb, self.contract)
+
+    def state(self) -> dict:
+        """What model.pt keeps of it ("proposal")."""
+        return {"config": dataclasses.asdict(self.cfg), "contract": self.contract,
+                "weights": {k: v.cpu() for k, v in self.state_dict().items()}}
+
+    @classmethod
+    def from_state(cls, s: dict) -> ProposalNet:
+        net = cls(s["weights"]["aabb"], bool(s["contract"]), ProposalConfig(**s["config"]))
+        net.load_state_dict(s["weights"])
+        return net.eval()
 
 
 def weights_of(sigma: Tensor, t_edges: Tensor) -> Tensor:
@@ -93,9 +120,18 @@ class Samples:
     s_fine: Tensor  # [r, fine + 1]
 
 
+def anneal(cfg: ProposalConfig, step: int) -> float:
+    """The power of the proposal's weights at a training step (1: as they are; mip-NeRF 360's bias curve)."""
+    if cfg.anneal_steps <= 0:
+        return 1.0
+    x, slope = min(step / cfg.anneal_steps, 1.0), 10.0
+    return slope * x / ((slope - 1) * x + 1)
+
+
 def propose(net: ProposalNet, rays_o: Tensor, rays_d: Tensor, near: Tensor, far: Tensor, step: float,
-            jitter: Tensor | None) -> Samples:
-    """Where each ray's field samples go: the proposal's bins, their weights, and the fine intervals."""
+            jitter: Tensor | None, power: float = 1.0) -> Samples:
+    """Where each ray's field samples go: the proposal's bins, their weights, and the fine intervals drawn from
+    the weights to the given power."""
     grow = space.grows(net.contract)
     r, c = rays_o.shape[0], net.cfg.coarse
     s_far = space.s_at((far - near).clamp(min=0).double(), step, grow)
@@ -104,7 +140,7 @@ def propose(net: ProposalNet, rays_o: Tensor, rays_d: Tensor, near: Tensor, far:
     t_mid = 0.5 * (t_bins[:, 1:] + t_bins[:, :-1])
     x = rays_o[:, None, :] + rays_d[:, None, :] * t_mid[..., None]
     w_prop = weights_of(net.density(x.reshape(-1, 3)).reshape(r, c), t_bins)
-    s_fine = sample_edges(s_bins.float(), w_prop.detach(), net.cfg.fine, jitter)
+    s_fine = sample_edges(s_bins.float(), w_prop.detach() ** power, net.cfg.fine, jitter)
     t_edges = near[:, None] + space.tau_at(s_fine.double(), step, grow).float()
     t_fine = 0.5 * (t_edges[:, 1:] + t_edges[:, :-1])
     x_fine = (rays_o[:, None, :] + rays_d[:, None, :] * t_fine[..., None]).reshape(-1, 3)
@@ -112,38 +148,58 @@ def propose(net: ProposalNet, rays_o: Tensor, rays_d: Tensor, near: Tensor, far:
 
 
 def render(field, net: ProposalNet, rays_o: Tensor, rays_d: Tensor, cfg, bg: Tensor, jitter: Tensor | None = None,
-           look: Tensor | None = None, near_gradient: float = 0.0, beyond: float | None = None):
+           look: Tensor | None = None, near_gradient: float = 0.0, beyond: float | None = None, bounds=None,
+           power: float = 1.0):
     """render_train's counterpart with the proposal's samples (differentiable; no grad in inference by the
-    caller). -> (RayBundle, interlevel loss [r]); the bundle's n_samples counts the field's samples."""
+    caller). bounds: each ray's (near, far), else through the box; power: anneal's. -> (RayBundle, interlevel
+    loss [r]); the bundle's n_samples counts the field's samples."""
     r, f = rays_o.shape[0], net.cfg.fine
-    near, far = ray_bounds(field, rays_o, rays_d, cfg)
-    smp = propose(net, rays_o, rays_d, near, far, step_size(field.aabb, cfg), jitter)
+    near, far = bounds or rendering.ray_bounds(field, rays_o, rays_d, cfg)
+    smp = propose(net, rays_o, rays_d, near, far, rendering.step_size(field.aabb, cfg), jitter, power)
     rep = lambda v: None if v is None else v.repeat_interleave(f, 0)  # noqa: E731
     sigma, rgb = field(smp.x, rep(rays_d), rep(look))
     t_mid = 0.5 * (smp.t_edges[:, 1:] + smp.t_edges[:, :-1])
     if near_gradient > 0:
         scale = (t_mid.reshape(-1) / near_gradient).square().clamp(max=1.0)
-        sigma, rgb = ScaleGradient.apply(sigma, scale), ScaleGradient.apply(rgb, scale)
+        sigma, rgb = rendering.ScaleGradient.apply(sigma, scale), rendering.ScaleGradient.apply(rgb, scale)
     w = weights_of(sigma.reshape(r, f), smp.t_edges)
     opacity = w.sum(1)
     colour = (w[..., None] * rgb.reshape(r, f, 3)).sum(1) + (1 - opacity[:, None]) * bg
     depth = (w * t_mid).sum(1) / opacity.clamp(min=1e-6)
     far_opacity = None if beyond is None else (w * (t_mid > beyond)).sum(1)
     hits = int((far > near).sum())  # a ray that misses the box costs nothing once rays are culled
-    bundle = RayBundle(colour, opacity, depth, hits * f, opacity_beyond=far_opacity, marched=hits * f)
+    bundle = rendering.RayBundle(colour, opacity, depth, hits * f, opacity_beyond=far_opacity, marched=hits * f)
     return bundle, interlevel_loss(smp.s_bins, smp.w_prop, smp.s_fine, w)
 
 
 @torch.no_grad()
-def render_infer(field, net: ProposalNet, rays_o: Tensor, rays_d: Tensor, cfg, bg: Tensor):
-    """Inference in chunks of rays; rays that miss a bounded scene's box are not sampled."""
+def render_infer(field, net: ProposalNet, rays_o: Tensor, rays_d: Tensor, cfg, bg: Tensor,
+                 t_max: Tensor | None = None):
+    """render.render_infer with the proposal's samples: the fused C++ kernel on CPU, else torch in chunks of rays.
+    Rays that miss a bounded scene's box are not sampled; t_max [n] ends each ray there (an asset's surface):
+    the proposal places the field's samples in front of it."""
     n = rays_o.shape[0]
+    near, far = rendering.ray_bounds(field, rays_o, rays_d, cfg)
+    if t_max is not None:
+        far = torch.minimum(far, t_max)
     bg = bg.float().expand(n, 3)
-    rgb, opacity, depth = bg.clone(), torch.zeros(n), torch.zeros(n)
-    near, far = ray_bounds(field, rays_o, rays_d, cfg)
+    if kernels.fused_available(rays_o) and not torch.is_autocast_enabled("cpu"):
+        return _render_fused(field, net, rays_o, rays_d, near, far, cfg, bg)
+    rgb, opacity, depth = bg.clone(), torch.zeros(n, device=rays_o.device), torch.zeros(n, device=rays_o.device)
     live = (far > near).nonzero()[:, 0]
     for i in range(0, live.numel(), cfg.chunk):
         j = live[i : i + cfg.chunk]
-        out, _ = render(field, net, rays_o[j], rays_d[j], cfg, bg[j])
+        out, _ = render(field, net, rays_o[j], rays_d[j], cfg, bg[j], bounds=(near[j], far[j]))
         rgb[j], opacity[j], depth[j] = out.rgb, out.opacity, out.depth
-    return RayBundle(rgb, opacity, depth, live.numel() * net.cfg.fine)
+    return rendering.RayBundle(rgb, opacity, depth, live.numel() * net.cfg.fine)
+
+
+def _render_fused(field, net: ProposalNet, rays_o, rays_d, near, far, cfg, bg):
+    g, pg = field.grid, net.grid
+    rgb, opacity, depth, samples = kernels.cpu_ext().render_proposal(
+        rays_o.contiguous(), rays_d.contiguous(), near.contiguous(), far.contiguous(), field.aabb,
+        field.cfg.contract, rendering.step_size(field.aabb, cfg), space.grows(field.cfg.contract),
+        pg.table.detach().contiguous(), pg.res, pg.dense, 2**pg.cfg.log2_table, kernels.fused_mlp(*net.mlp),
+        net.cfg.coarse, net.cfg.fine, g.table.detach().contiguous(), g.res, g.dense, 2**g.cfg.log2_table,
+        kernels.fused_mlp(*field.density_mlp, *field.colour_mlp), cfg.min_transmittance)
+    return rendering.RayBundle(rgb + (1 - opacity[:, None]) * bg, opacity, depth, int(samples.sum()))

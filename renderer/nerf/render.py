@@ -10,7 +10,7 @@ import torch
 from torch import Tensor
 
 from ..camera import Tile, tile_rays
-from . import kernels, space, triton_kernels
+from . import kernels, proposal, space, triton_kernels
 from .field import RadianceField
 from .occupancy import OccupancyGrid
 from .volume import accumulate, distortion_loss, march, render_weight_from_density
@@ -117,15 +117,19 @@ def visible_samples(field: RadianceField, ray_idx, t0, t1, t_mid, x, min_transmi
 
 
 @torch.no_grad()
-def render_infer(field: RadianceField, grid: OccupancyGrid | None, rays_o: Tensor, rays_d: Tensor,
+def render_infer(field: RadianceField, sampler, rays_o: Tensor, rays_d: Tensor,
                  cfg: RenderConfig, bg: Tensor, t_max: Tensor | None = None) -> RayBundle:
-    """Render without gradients. On CPU one fused kernel marches, evaluates and composites
-    each ray until it is opaque; on CUDA the fused Triton kernels do it in rounds of samples; elsewhere (and
-    for fields the kernels are not written for) torch in chunks of rays and rounds of samples.
+    """Render without gradients. sampler says where along the rays the field is evaluated: an OccupancyGrid,
+    a ProposalNet (proposal.render_infer) or None (everywhere). On CPU one fused kernel marches, evaluates
+    and composites each ray until it is opaque; on CUDA the fused Triton kernels do it in rounds of samples;
+    elsewhere (and for fields the kernels are not written for) torch in chunks of rays and rounds of samples.
 
     bg is one colour [1, 3] or one per ray [n, 3]. t_max [n] ends each ray there (an asset's
     surface): nothing behind it is sampled, and the ray's remaining transmittance shows bg.
     """
+    if isinstance(sampler, proposal.ProposalNet):
+        return proposal.render_infer(field, sampler, rays_o, rays_d, cfg, bg, t_max)
+    grid: OccupancyGrid | None = sampler
     near, far = ray_bounds(field, rays_o, rays_d, cfg)
     if t_max is not None:
         far = torch.minimum(far, t_max)
@@ -152,8 +156,7 @@ def occupied_cells(grid: OccupancyGrid | None, field: RadianceField, dev) -> Ten
 def _render_fused(field, grid, rays_o, rays_d, near, far, cfg: RenderConfig, bg) -> RayBundle:
     step = step_size(field.aabb, cfg)
     occupied = occupied_cells(grid, field, rays_o.device)
-    layers = [m for m in (*field.density_mlp, *field.colour_mlp) if isinstance(m, torch.nn.Linear)]
-    mlp = [t for m in layers for t in (m.weight.detach().t().contiguous(), m.bias.detach().contiguous())]
+    mlp = kernels.fused_mlp(*field.density_mlp, *field.colour_mlp)
     g = field.grid
     rgb, opacity, depth, samples = kernels.cpu_ext().render_rays(
         rays_o.contiguous(), rays_d.contiguous(), near.contiguous(), far.contiguous(), occupied.contiguous(),
@@ -206,13 +209,14 @@ def _render_chunk(field, grid, rays_o, rays_d, near, far, cfg: RenderConfig, bg)
     return RayBundle(colour + trans[:, None] * bg, opacity, depth, n_samples)
 
 
-def render_view(field, grid, rcfg: RenderConfig, k, c2w, white_bg: bool = False, tile=None) -> dict:
-    """Render one view (or a tile of it): rgb [h, w, 3] float, depth [h, w] along the axis, opacity."""
+def render_view(field, sampler, rcfg: RenderConfig, k, c2w, white_bg: bool = False, tile=None) -> dict:
+    """Render one view (or a tile of it) with a sampler (render_infer): rgb [h, w, 3] float, depth [h, w] along
+    the axis, opacity."""
     t = tile or Tile.full(k)
     dev = c2w.device
     o, d, axis = tile_rays(k, c2w, tile)
     bg = torch.full((1, 3), 1.0 if white_bg else 0.0, device=dev)
     field.eval()
-    out = render_infer(field, grid, o, d, rcfg, bg)
+    out = render_infer(field, sampler, o, d, rcfg, bg)
     return {"rgb": out.rgb.clamp(0, 1).reshape(t.h, t.w, 3), "depth": (out.depth * axis).reshape(t.h, t.w),
             "opacity": out.opacity.reshape(t.h, t.w), "samples": out.n_samples}

@@ -22,12 +22,13 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 
-from ..artifact import read_manifest
-from . import checkpoint
+from ..artifact import ArtifactError, read_manifest
+from . import checkpoint, proposal
 from .data import gt_on_white, load_views
 from .field import Appearance, FieldConfig, RadianceField
 from .metrics import psnr
 from .occupancy import OccupancyGrid
+from .proposal import ProposalConfig, ProposalNet
 from .render import RenderConfig, render_infer, render_train, step_size
 
 
@@ -62,6 +63,11 @@ class TrainConfig:
     grid_threshold: float = 0.05  # a cell is occupied when one step through it is this opaque (occupancy.py)
     grid_decay: float = 0.95  # each refresh keeps this much of a cell's density estimate
     render_grid_factor: int = 2  # the model renders with a grid this much finer, baked at the end (occupancy.py)
+    # Where a ray's samples go: "grid", the occupancy grid (what a ray crosses of occupied cells, until opaque),
+    # or "proposal", a small density network's (proposal.py: a fixed number per ray, around what it meets).
+    # bench-proposal measures both. The proposal has its own loss; distortion_weight applies to the grid only.
+    sampler: str = "grid"
+    proposal: ProposalConfig = dataclasses.field(default_factory=ProposalConfig)
     appearance: int = 0  # dimensions of each photo's learned appearance (exposure, white balance); 0: none
     val_every: float = 20.0  # seconds of training between validations
     val_views: int = 4  # held-out views validation draws its pixels from
@@ -109,9 +115,14 @@ class Trainer:
                                   contract=manifest.unbounded).to(self.dev)
         self.look = Appearance(len(self.train_views), cfg.appearance, cfg.field.hidden).to(self.dev) \
             if cfg.appearance else None
-        grid_params = [self.field.grid.table]
+        if cfg.sampler not in ("grid", "proposal"):
+            raise ValueError(f"sampler {cfg.sampler!r}: expected grid or proposal")
+        self.proposal = ProposalNet(aabb, manifest.unbounded, cfg.proposal).to(self.dev) \
+            if cfg.sampler == "proposal" else None
+        grid_params = [self.field.grid.table] + ([self.proposal.grid.table] if self.proposal else [])
         mlp_params = [p for n, p in self.field.named_parameters() if not n.startswith("grid.")]
         mlp_params += list(self.look.parameters()) if self.look else []
+        mlp_params += list(self.proposal.mlp.parameters()) if self.proposal else []
         self.opt = torch.optim.Adam(
             [{"params": grid_params, "weight_decay": 0.0}, {"params": mlp_params, "weight_decay": 1e-6}],
             lr=cfg.lr, betas=(0.9, 0.99), eps=1e-15,
@@ -127,11 +138,17 @@ class Trainer:
         self.inputs_sha256 = manifest.inputs_sha256
 
     def _resume(self) -> None:
-        field, grid, _, state = checkpoint.load(self.model_path, self.dev, bake=False)
+        field, sampler, _, state = checkpoint.load(self.model_path, self.dev, bake=False)
+        if isinstance(sampler, ProposalNet) != (self.proposal is not None):
+            raise ArtifactError(f"{self.model_path}: trained with the {'grid' if self.proposal else 'proposal'} "
+                                f"sampler; resume it with that one, or train afresh")
         self.field.load_state_dict(field.state_dict())
         if self.look is not None and "appearance" in state:
             self.look.load_state_dict(state["appearance"])
-        self.grid = grid
+        if self.proposal is not None:
+            self.proposal.load_state_dict(sampler.state_dict())
+        else:
+            self.grid = sampler
         self.opt.load_state_dict(state["optimizer"])
         self.step, self.train_seconds = state["step"], state["train_seconds"]
         self.curve = state.get("curve", [])
@@ -196,12 +213,19 @@ class Trainer:
         return {"loss": loss.item(), "psnr": -10 * math.log10(max(mse, 1e-10)), "rays": o.shape[0], "spr": spr}
 
     def _refresh_grid(self) -> None:
+        if self.proposal is not None:
+            return  # the proposal samples; the grid is never used
         frac = 1.0 if self.step < self.cfg.grid_warmup else 0.25
         self.grid.update(self.field.density, step_size(self.field.aabb, self.cfg.render), frac, self.gen)
 
     def _render_batch(self, o, d, bg, jitter, look, beyond):
-        """The batch's rays rendered for the loss, and any loss the sampler adds of its own (none here)."""
+        """The batch's rays rendered for the loss, and any loss the sampler adds of its own (the proposal's)."""
         cfg = self.cfg
+        if self.proposal is not None:
+            out, inter = proposal.render(self.field, self.proposal, o, d, cfg.render, bg, jitter, look,
+                                         cfg.near_gradient * self.spread, beyond,
+                                         power=proposal.anneal(cfg.proposal, self.step))
+            return out, self.proposal.cfg.weight * inter.mean()
         out = render_train(self.field, self.grid, o, d, cfg.render, bg, jitter, cfg.distortion_weight > 0, look,
                            cfg.near_gradient * self.spread, beyond)
         return out, 0.0
@@ -238,15 +262,17 @@ class Trainer:
 
     def render_infer(self, o, d, bg):
         """Rays rendered as the trained model renders them."""
-        return render_infer(self.field, self.inference_grid, o, d, self.cfg.render, bg)
+        return render_infer(self.field, self.sampler, o, d, self.cfg.render, bg)
 
     @property
-    def inference_grid(self) -> OccupancyGrid:
-        """The grid the model renders with: the finer one once a run has ended, else training's."""
+    def sampler(self) -> OccupancyGrid | ProposalNet:
+        """What the model renders with: the proposal, or the finer grid once a run has ended, else training's."""
+        if self.proposal is not None:
+            return self.proposal
         return self.grid if self.render_grid is None else self.render_grid
 
     def bake_render_grid(self) -> None:
-        if self.cfg.render_grid_factor > 1:
+        if self.cfg.render_grid_factor > 1 and self.proposal is None:
             t0 = time.perf_counter()
             self.field.eval()
             self.render_grid = self.grid.refined(self.field.density, step_size(self.field.aabb, self.cfg.render),
@@ -354,6 +380,7 @@ class Trainer:
     def save(self) -> None:
         look = {"appearance": {k: v.cpu() for k, v in self.look.state_dict().items()}} if self.look else {}
         baked = {} if self.render_grid is None else {"render_grid": self.render_grid.state_dict()}
+        baked |= {} if self.proposal is None else {"proposal": self.proposal.state()}
         checkpoint.save(self.model_path, self.field, self.grid, self.cfg.render, **look, **baked,
                         step=self.step, train_seconds=self.train_seconds, optimizer=self.opt.state_dict(),
                         rng=self.gen.get_state(), n_rays=self.n_rays, curve=self.curve,
@@ -373,9 +400,11 @@ def config_json(cfg: TrainConfig) -> str:
     # trained then is still "already trained" and its interrupted run still resumes. contract is the scene's
     # (the trainer takes it from the manifest), never a training option.
     d["field"].pop("contract", None)
-    for k, v in (("sparsity_weight", 0.0), ("grid_decay", 0.95)):
+    for k, v in (("sparsity_weight", 0.0), ("grid_decay", 0.95), ("sampler", "grid")):
         if d[k] == v:
             d.pop(k)
+    if "sampler" not in d:
+        d.pop("proposal")
     if d["render"].get("train_early_stop") is None:
         d["render"].pop("train_early_stop", None)
     d["render"].pop("triton", None)  # how inference runs on a GPU, not what is trained

@@ -1,10 +1,15 @@
-"""The proposal sampler's pieces: inverse transform sampling and the interlevel bound (property-based)."""
+"""The proposal sampler's pieces: inverse transform sampling and the interlevel bound (property-based), and its
+fused CPU kernel against torch."""
 
+import pytest
 import torch
 from hypothesis import given
 from hypothesis import strategies as st
 
-from instantxr.renderer.nerf.proposal import interlevel_loss, sample_edges, weights_of
+from instantxr.renderer.nerf import kernels
+from instantxr.renderer.nerf.field import FieldConfig, RadianceField
+from instantxr.renderer.nerf.proposal import ProposalConfig, ProposalNet, interlevel_loss, sample_edges, weights_of
+from instantxr.renderer.nerf.render import RenderConfig, ray_bounds, render_infer
 
 
 @given(bin_=st.integers(0, 31), fine=st.integers(2, 32), jitter=st.floats(0, 0.999))
@@ -55,3 +60,67 @@ def test_weights_of_an_opaque_interval_are_one_and_stop_the_ray():
     t = torch.tensor([[0.0, 1, 2, 3]])
     w = weights_of(torch.tensor([[0.0, 1e4, 1.0]]), t)
     torch.testing.assert_close(w, torch.tensor([[0.0, 1.0, 0.0]]))
+
+
+@pytest.mark.skipif(kernels.cpu_ext() is None, reason="fused CPU kernel did not build")
+@pytest.mark.parametrize("min_transmittance", [0.0, 1e-2])
+@pytest.mark.parametrize("contract", [False, True])
+def test_the_fused_proposal_render_equals_the_torch_one(monkeypatch, min_transmittance, contract):
+    """Random fields and rays: ones that start inside the box, miss it, run along an axis, and end at an asset
+    (t_max) in front of the box or inside it."""
+    torch.manual_seed(0)
+    aabb = torch.tensor([[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]])
+    field = RadianceField(aabb, FieldConfig(log2_table=12, levels=6, max_res=64, contract=contract))
+    net = ProposalNet(aabb, contract, ProposalConfig(coarse=48, fine=12))
+    with torch.no_grad():
+        field.grid.table.uniform_(-2, 2)
+        field.density_mlp[-1].bias[0] = 2.0  # dense enough that rays terminate early
+        net.grid.table.uniform_(-3, 3)
+        net.mlp[-1].bias[0] = 1.0
+    n = 400
+    o = torch.randn(n, 3) * 0.3 + torch.tensor([0.0, 0.0, -2.5])
+    o[:20] = torch.tensor([0.1, 0.2, 0.3])  # inside the box
+    d = torch.nn.functional.normalize(torch.tensor([0.0, 0.0, 1.0]) + 0.4 * torch.randn(n, 3), dim=-1)
+    d[20:40] = torch.tensor([0.0, 0.0, 1.0])  # along an axis
+    d[40:60] = torch.tensor([0.0, 1.0, 0.0])  # beside the box: misses it unless contracted
+    t_max = torch.full((n,), torch.inf)
+    t_max[60:80], t_max[80:100] = 0.5, 2.2  # an asset in front of the box, and one inside it
+    cfg = RenderConfig(n_steps=200, min_transmittance=min_transmittance)
+    bg = torch.rand(n, 3)
+    fused = render_infer(field, net, o, d, cfg, bg, t_max)
+    monkeypatch.setattr(kernels, "fused_available", lambda x: False)
+    ref = render_infer(field, net, o, d, cfg, bg, t_max)
+    tol = 2e-4 + min_transmittance  # the kernel stops each ray once it is opaque; torch takes every sample
+    torch.testing.assert_close(fused.rgb, ref.rgb, atol=tol, rtol=0)
+    torch.testing.assert_close(fused.opacity, ref.opacity, atol=tol, rtol=0)
+    hit = ref.opacity > 0.5
+    assert hit.float().mean() > 0.3
+    # What the kernel leaves behind an opaque ray (transmittance < min_transmittance) lies at most at the far end.
+    bound = 2e-3 + 2 * min_transmittance * ray_bounds(field, o, d, cfg)[1][hit]
+    assert ((fused.depth[hit] - ref.depth[hit]).abs() <= bound).all()
+    assert fused.n_samples <= ref.n_samples
+    if min_transmittance == 0:
+        assert fused.n_samples == ref.n_samples
+
+
+@pytest.mark.parametrize("change, says", [
+    ({"config": {"coarse": 10**6}}, "coarse 1000000 must be"), ({"config": {"fine": 0}}, "fine 0 must be"),
+    ({"config": {"coarse": 64.0}}, "coarse 64.0 must be"), ({"config": {"hidden": 4096}}, "hidden 4096 must be"),
+    ({"config": {"levels_x": 3}}, "unexpected keyword"), ({"contract": True}, "box or contraction"),
+    ({"weights": torch.zeros(3)}, "cannot be used")])
+def test_a_model_whose_proposal_is_out_of_bounds_is_refused_in_one_line(tmp_path, change, says):
+    """model.pt comes from a training Job's storage: its proposal's sizes are checked before anything is
+    allocated by them (the fused kernel sizes a ray's stack arrays by them), and it must be the field's."""
+    from instantxr.renderer.artifact import ArtifactError
+    from instantxr.renderer.nerf import checkpoint
+    from instantxr.renderer.nerf.occupancy import OccupancyGrid
+
+    aabb = torch.tensor([[-1.0] * 3, [1.0] * 3])
+    field, net = RadianceField(aabb, FieldConfig(log2_table=10, levels=4)), ProposalNet(aabb, False, ProposalConfig())
+    state = net.state()
+    for k, v in change.items():
+        state[k] = state[k] | v if isinstance(v, dict) else v
+    checkpoint.save(tmp_path / "model.pt", field, OccupancyGrid(aabb, 8), RenderConfig(), proposal=state)
+    with pytest.raises(ArtifactError, match=says) as e:
+        checkpoint.load(tmp_path / "model.pt")
+    assert "\n" not in str(e.value)

@@ -173,6 +173,62 @@ def test_appearance_codes_resume_exactly_and_the_saved_model_renders_the_typical
     assert (plain - want).abs().max() > 2e-5, "the look changes the render (its projection starts at zero)"
 
 
+def test_a_proposal_model_resumes_exactly_and_renders_with_its_proposal(example_scene, tmp_path):
+    """--sampler proposal: the proposal network trains with the field, resumes with it (a preempted training Job
+    draws what one run would have), and is what model.pt renders with; an asset's surface (t_max) ends its
+    rays with the proposal's samples in front of it."""
+    import shutil
+
+    from instantxr.renderer.nerf.proposal import ProposalNet
+    from instantxr.renderer.nerf.render import render_infer
+
+    scene = tmp_path / "scene"
+    shutil.copytree(example_scene, scene, ignore=shutil.ignore_patterns("model.pt", "metrics.json"))
+    cfg = lambda: TrainConfig(max_steps=20, sampler="proposal", **SMALL)  # noqa: E731
+    straight = Trainer(scene, cfg())
+    straight.run(on_progress=lambda s: None)
+    first = Trainer(scene, cfg())
+    first.run(on_progress=lambda s: None, until=10)
+    first.save()
+    resumed = Trainer(scene, cfg(), resume=True)
+    resumed.run(on_progress=lambda s: None)
+    torch.testing.assert_close(weights(resumed), weights(straight), atol=1e-6, rtol=0)
+    proposal_weights = lambda t: torch.cat([p.detach().flatten() for p in t.proposal.parameters()])  # noqa: E731
+    torch.testing.assert_close(proposal_weights(resumed), proposal_weights(straight), atol=1e-6, rtol=0)
+    assert (proposal_weights(resumed) - proposal_weights(first)).abs().max() > 0  # it trained after the resume
+    resumed.save()
+    field, sampler, rcfg, state = checkpoint.load(scene / "model.pt")
+    assert isinstance(sampler, ProposalNet) and "render_grid" not in state
+    views = load_views(scene, "test", None, 1)
+    got = render_view(field, sampler, rcfg, views.cameras[0], views.c2w[0])
+    want = render_view(resumed.field, resumed.proposal, rcfg, views.cameras[0], views.c2w[0])
+    torch.testing.assert_close(got["rgb"], want["rgb"], atol=1e-6, rtol=0)
+    from instantxr.renderer.camera import tile_rays
+
+    o, d, _ = tile_rays(views.cameras[0], views.c2w[0], None)
+    full = render_infer(field, sampler, o, d, rcfg, torch.zeros(1, 3))
+    t_max = 0.5 * full.depth
+    asset = torch.tensor([[0.0, 1.0, 0.0]])
+    cut = render_infer(field, sampler, o, d, rcfg, asset, t_max=t_max)
+    assert (cut.depth <= t_max + 1e-4).all()
+    assert (cut.opacity <= full.opacity + 1e-4).float().mean() > 0.99  # what lies behind the asset is not seen
+
+
+def test_cli_trains_a_proposal_model_that_renders_and_that_onnx_export_refuses(example_scene, tmp_path):
+    out = tmp_path / "trained"
+    r = cli("train", str(example_scene), str(out), "--steps", "20", "--sampler", "proposal")
+    assert r.returncode == 0, r.stderr
+    assert "proposal" in torch.load(out / "model.pt", weights_only=True)
+    r = cli("render", str(out), "--view", "1", "--width", "48", "--out", str(tmp_path / "r"))
+    assert r.returncode == 0, r.stderr
+    assert np.isfinite(np.load(tmp_path / "r" / "depth.npy")).all()
+    r = cli("export", str(out))
+    assert r.returncode != 0 and "proposal network" in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    r = cli("train", str(example_scene), str(out), "--steps", "25", "--resume")  # the grid, by default
+    assert r.returncode != 0 and "trained with the proposal sampler" in r.stderr and "Traceback" not in r.stderr
+
+
 def test_stops_on_target_psnr_and_time(example_scene):
     t = Trainer(example_scene, TrainConfig(max_steps=10_000, target_psnr=5.0, val_every=0.0, grid_warmup=8))
     res = t.run(on_progress=lambda s: None)

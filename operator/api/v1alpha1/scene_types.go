@@ -123,6 +123,12 @@ type TrainingBudget struct {
 	// +kubebuilder:validation:Maximum=80
 	// +optional
 	TargetPSNR *float64 `json:"targetPSNR,omitempty"`
+	// Sampler is where a ray's samples go: "grid", the occupancy grid (the default: what a ray crosses of
+	// occupied space), or "proposal", a small density network's 16 per ray (sharper on real photos, see the
+	// README's make bench-proposal; renders on the CPU kernel and torch, not Triton or ONNX).
+	// +kubebuilder:validation:Enum=grid;proposal
+	// +optional
+	Sampler string `json:"sampler,omitempty"`
 	// Deadline bounds the train stage's Job (its activeDeadlineSeconds), loading and saving included: past it
 	// the pod is stopped and the Scene fails with DeadlineExceeded. Default: duration plus 30 minutes, else
 	// 24 hours. Changing it does not retrain a trained scene.

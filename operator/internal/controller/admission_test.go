@@ -31,6 +31,8 @@ spec: {photos: {url: "https://x/y.tar", sha256: abc}}`, "spec.photos.sha256"},
 spec: {photos: {url: "https://x/y.tar", sha256: ` + testSHA + `}, training: {steps: -5}}`, "spec.training.steps"},
 		{"negative duration", `kind: Scene
 spec: {photos: {url: "https://x/y.tar", sha256: ` + testSHA + `}, training: {duration: "-10m"}}`, "duration must be positive"},
+		{"unknown sampler", `kind: Scene
+spec: {photos: {url: "https://x/y.tar", sha256: ` + testSHA + `}, training: {steps: 10, sampler: fast}}`, `spec.training.sampler: Unsupported value: "fast"`},
 		{"empty budget", `kind: Scene
 spec: {photos: {url: "https://x/y.tar", sha256: ` + testSHA + `}, training: {}}`, "give at least one of steps, duration or targetPSNR"},
 		{"path escaping the volume", `kind: Scene

@@ -90,6 +90,15 @@ func TestStageJobs(t *testing.T) {
 	if len(train.Spec.Template.Spec.InitContainers) != 0 {
 		t.Error("no pose import when SfM made the poses")
 	}
+	before := plan[2].Hash
+	s.Spec.Training.Sampler = "proposal"
+	proposal := Plan(s)
+	if a := strings.Join(StageJob(s, proposal, 2, cfg).Spec.Template.Spec.Containers[0].Args, " "); !strings.Contains(a, "--seconds 600 --sampler proposal ") {
+		t.Errorf("train args %q: the sampler is passed on", a)
+	}
+	if proposal[2].Hash == before {
+		t.Error("another sampler is another model: the scene retrains")
+	}
 }
 
 func TestPhotosOnAVolumeAreMountedReadOnly(t *testing.T) {

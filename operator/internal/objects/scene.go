@@ -52,6 +52,9 @@ func Plan(s *v1.Scene) []Stage {
 	recon := digest("reconstruct/1", fetch, ph.HasPoses)
 	budget := s.Spec.Training
 	budget.Deadline = nil // bounds the Job, not what it makes: a new deadline retrains nothing
+	if budget.Sampler == "grid" {
+		budget.Sampler = "" // the default said out loud is the same model
+	}
 	train := digest("train/1", recon, budget)
 	assets := digest("assets/1", train, s.Spec.Assets, s.Spec.Alignment)
 	return []Stage{
@@ -281,6 +284,9 @@ func trainArgs(b v1.TrainingBudget) []string {
 	}
 	if b.TargetPSNR != nil {
 		a = append(a, "--target-psnr", strconv.FormatFloat(*b.TargetPSNR, 'f', -1, 64))
+	}
+	if b.Sampler != "" {
+		a = append(a, "--sampler", b.Sampler)
 	}
 	return a
 }

@@ -77,6 +77,16 @@ inline float s_at(float tau, float dt, float grow_after) {
   if (tau <= knee) return tau / dt;
   return grow_after * (1.0f + std::log(tau / knee));
 }
+// The same in double, as the proposal sampler's step coordinates are (proposal.py).
+inline double tau_at(double s, double dt, double grow_after) {
+  if (s <= grow_after) return s * dt;
+  return grow_after * dt * std::exp(s / grow_after - 1.0);
+}
+inline double s_at(double tau, double dt, double grow_after) {
+  const double knee = grow_after * dt;
+  if (tau <= knee) return tau / dt;
+  return grow_after * (1.0 + std::log(tau / knee));
+}
 
 struct Grid {
   const bool* occ;
