@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
-from . import kernels, space
+from . import kernels, space, triton_kernels
 from . import render as rendering  # the module, not its names: render.render_infer dispatches back here
 from .field import FieldConfig, HashGrid, TruncExp
 
@@ -72,6 +72,8 @@ class ProposalNet(nn.Module):
 
     @classmethod
     def from_state(cls, s: dict) -> ProposalNet:
+        if not (isinstance(s, dict) and isinstance(s.get("weights"), dict) and isinstance(s.get("config"), dict)):
+            raise ValueError("not a proposal network's state (config, contract, weights)")
         net = cls(s["weights"]["aabb"], bool(s["contract"]), ProposalConfig(**s["config"]))
         net.load_state_dict(s["weights"])
         return net.eval()
@@ -175,7 +177,8 @@ def render(field, net: ProposalNet, rays_o: Tensor, rays_d: Tensor, cfg, bg: Ten
 @torch.no_grad()
 def render_infer(field, net: ProposalNet, rays_o: Tensor, rays_d: Tensor, cfg, bg: Tensor,
                  t_max: Tensor | None = None):
-    """render.render_infer with the proposal's samples: the fused C++ kernel on CPU, else torch in chunks of rays.
+    """render.render_infer with the proposal's samples: the fused C++ kernel on CPU; on CUDA the proposal in
+    torch and the field in the fused Triton kernel (where the field fits it); else torch, in chunks of rays.
     Rays that miss a bounded scene's box are not sampled; t_max [n] ends each ray there (an asset's surface):
     the proposal places the field's samples in front of it."""
     n = rays_o.shape[0]
@@ -185,13 +188,26 @@ def render_infer(field, net: ProposalNet, rays_o: Tensor, rays_d: Tensor, cfg, b
     bg = bg.float().expand(n, 3)
     if kernels.fused_available(rays_o) and not torch.is_autocast_enabled("cpu"):
         return _render_fused(field, net, rays_o, rays_d, near, far, cfg, bg)
+    triton = cfg.triton and rays_o.is_cuda and kernels.enabled() and triton_kernels.available(rays_o) and \
+        triton_kernels.supported(field)
     rgb, opacity, depth = bg.clone(), torch.zeros(n, device=rays_o.device), torch.zeros(n, device=rays_o.device)
     live = (far > near).nonzero()[:, 0]
+    samples = 0
     for i in range(0, live.numel(), cfg.chunk):
         j = live[i : i + cfg.chunk]
-        out, _ = render(field, net, rays_o[j], rays_d[j], cfg, bg[j], bounds=(near[j], far[j]))
-        rgb[j], opacity[j], depth[j] = out.rgb, out.opacity, out.depth
-    return rendering.RayBundle(rgb, opacity, depth, live.numel() * net.cfg.fine)
+        if triton:
+            out = _render_triton(field, net, rays_o[j], rays_d[j], near[j], far[j], cfg, bg[j])
+        else:
+            out, _ = render(field, net, rays_o[j], rays_d[j], cfg, bg[j], bounds=(near[j], far[j]))
+        rgb[j], opacity[j], depth[j], samples = out.rgb, out.opacity, out.depth, samples + out.n_samples
+    return rendering.RayBundle(rgb, opacity, depth, samples)
+
+
+def _render_triton(field, net: ProposalNet, rays_o, rays_d, near, far, cfg, bg):
+    smp = propose(net, rays_o, rays_d, near, far, rendering.step_size(field.aabb, cfg), None)
+    rgb, opacity, depth, samples = triton_kernels.shade_intervals(field, rays_o, rays_d, smp.t_edges,
+                                                                  cfg.min_transmittance)
+    return rendering.RayBundle(rgb + (1 - opacity[:, None]) * bg, opacity, depth, int(samples.sum()))
 
 
 def _render_fused(field, net: ProposalNet, rays_o, rays_d, near, far, cfg, bg):

@@ -380,3 +380,34 @@ def render_rays(field, occupied: torch.Tensor, rays_o, rays_d, near, far, step: 
     depth = (t_sum / opacity.clamp(min=1e-6)).clamp(min=0)
     depth = torch.minimum(torch.maximum(depth, near), torch.maximum(far, near))
     return rgb, opacity, depth, samples
+
+
+def shade_intervals(field, rays_o, rays_d, t_edges, min_transmittance: float):
+    """-> (rgb [n, 3] before the background, opacity [n], depth [n], samples [n]): the field over each ray's
+    intervals t_edges [n, k + 1] (the proposal's, proposal.py), composited front to back by _shade in rounds of
+    ROUND intervals; a ray opaque after a round takes no more."""
+    n, k, dev = rays_o.shape[0], t_edges.shape[1] - 1, rays_o.device
+    g = field.grid
+    aabb = field.aabb.detach().float().cpu().tolist()
+    if n * ROUND >= 2**31:
+        raise ValueError(f"{n} rays at once: the kernels index samples in 32 bits; render in chunks")
+    rays_o, rays_d = rays_o.contiguous().float(), rays_d.contiguous().float()
+    table, dense8 = g.table.detach().float().contiguous(), g.dense.to(torch.int8)
+    rgb, trans, t_sum = torch.zeros(n, 3, device=dev), torch.ones(n, device=dev), torch.zeros(n, device=dev)
+    samples = torch.zeros(n, dtype=torch.int32, device=dev)
+    alive = torch.arange(n, dtype=torch.int32, device=dev)
+    for first in range(0, k, ROUND):
+        if not alive.numel():
+            break
+        m, take = alive.numel(), min(ROUND, k - first)
+        rows = t_edges[alive.long(), first : first + take + 1].float()
+        lo, hi = torch.zeros(m, ROUND, device=dev), torch.zeros(m, ROUND, device=dev)
+        lo[:, :take], hi[:, :take] = rows[:, :-1], rows[:, 1:]
+        count = torch.full((m,), take, dtype=torch.int32, device=dev)
+        _shade[(triton.cdiv(m, BLOCK_RAYS),)](alive, m, rays_o, rays_d, lo.reshape(-1), hi.reshape(-1), count,
+                                              table, g.res, dense8, *_padded(field), rgb, trans, t_sum, samples,
+                                              *aabb[0], *aabb[1], bool(field.cfg.contract), 2**g.cfg.log2_table,
+                                              g.res.numel(), ROUND, BLOCK_RAYS, HIDDEN)
+        alive = alive[trans[alive.long()] > min_transmittance]
+    opacity = 1 - trans
+    return rgb, opacity, t_sum / opacity.clamp(min=1e-6), samples

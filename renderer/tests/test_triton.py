@@ -96,3 +96,31 @@ def test_fused_render_matches_the_torch_reference(tk, contract):
     torch.testing.assert_close(depth[hit], ref.depth[hit], atol=1e-4 * float(far.max()), rtol=1e-4)
     if not contract:  # the rays that miss the box stay empty (contracted space has no box to miss)
         assert opacity[10:13].abs().max() == 0
+
+
+@pytest.mark.parametrize("contract, fine", [(False, 16), (True, 20)])
+def test_a_proposal_models_field_is_shaded_in_the_fused_kernel_as_in_torch(tk, contract, fine):
+    """A proposal model on CUDA: the proposal's intervals (torch) shaded by _shade in rounds of 16 (20: a second,
+    partial round) give proposal.render's RGB, opacity and depth within 1e-4, the same tricky rays."""
+    from instantxr.renderer.nerf.proposal import ProposalConfig, ProposalNet, propose, render
+
+    f = trained_like(contract)
+    f.eval()
+    net = ProposalNet(f.aabb, contract, ProposalConfig(coarse=24, fine=fine))
+    with torch.no_grad():
+        net.grid.table.uniform_(-3.0, 3.0)
+    cfg = RenderConfig(n_steps=96)
+    o, d = tricky_rays(40)
+    near, far = ray_bounds(f, o, d, cfg)
+    live = far > near
+    o, d, near, far = o[live], d[live], near[live], far[live]
+    with torch.no_grad():
+        ref, _ = render(f, net, o, d, cfg, torch.zeros(1, 3), bounds=(near, far))
+        edges = propose(net, o, d, near, far, step_size(f.aabb, cfg), None).t_edges
+        rgb, opacity, depth, samples = tk.shade_intervals(f, o, d, edges, 0.0)
+    assert int(samples.sum()) == ref.n_samples == o.shape[0] * fine
+    torch.testing.assert_close(rgb, ref.rgb, atol=1e-4, rtol=0)
+    torch.testing.assert_close(opacity, ref.opacity, atol=1e-4, rtol=0)
+    hit = ref.opacity > 1e-3
+    assert hit.float().mean() > 0.3
+    torch.testing.assert_close(depth[hit], ref.depth[hit], atol=1e-4 * float(far.max()), rtol=1e-4)

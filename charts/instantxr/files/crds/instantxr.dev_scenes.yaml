@@ -337,7 +337,7 @@ spec:
                     description: |-
                       Sampler is where a ray's samples go: "grid", the occupancy grid (the default: what a ray crosses of
                       occupied space), or "proposal", a small density network's 16 per ray (sharper on real photos, see the
-                      README's make bench-proposal; renders on the CPU kernel and torch, not Triton or ONNX).
+                      README's make bench-proposal; instantxr export's ONNX does not take it).
                     enum:
                     - grid
                     - proposal
