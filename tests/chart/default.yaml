@@ -446,6 +446,15 @@ spec:
                     x-kubernetes-validations:
                     - message: duration must be positive
                       rule: duration(self) > duration('0s')
+                  sampler:
+                    description: |-
+                      Sampler is where a ray's samples go: "grid", the occupancy grid (the default: what a ray crosses of
+                      occupied space), or "proposal", a small density network's 16 per ray (sharper on real photos, see the
+                      README's make bench-proposal; instantxr export's ONNX does not take it).
+                    enum:
+                    - grid
+                    - proposal
+                    type: string
                   steps:
                     description: Steps is the most optimiser steps to take (each a
                       batch of rays).

@@ -68,24 +68,17 @@ struct Space {
 
 // The step rule (space.py): distance past the near plane of step coordinate s, uniform steps of dt up to
 // s = grow_after, then growing by 1/grow_after per step; and its inverse. grow_after = inf: uniform.
-inline float tau_at(float s, float dt, float grow_after) {
+// In float for the march, in double for the proposal sampler's step coordinates (proposal.py).
+template <typename T>
+inline T tau_at(T s, T dt, T grow_after) {
   if (s <= grow_after) return s * dt;
-  return grow_after * dt * std::exp(s / grow_after - 1.0f);
+  return grow_after * dt * std::exp(s / grow_after - T(1));
 }
-inline float s_at(float tau, float dt, float grow_after) {
-  const float knee = grow_after * dt;
+template <typename T>
+inline T s_at(T tau, T dt, T grow_after) {
+  const T knee = grow_after * dt;
   if (tau <= knee) return tau / dt;
-  return grow_after * (1.0f + std::log(tau / knee));
-}
-// The same in double, as the proposal sampler's step coordinates are (proposal.py).
-inline double tau_at(double s, double dt, double grow_after) {
-  if (s <= grow_after) return s * dt;
-  return grow_after * dt * std::exp(s / grow_after - 1.0);
-}
-inline double s_at(double tau, double dt, double grow_after) {
-  const double knee = grow_after * dt;
-  if (tau <= knee) return tau / dt;
-  return grow_after * (1.0 + std::log(tau / knee));
+  return grow_after * (T(1) + std::log(tau / knee));
 }
 
 struct Grid {
