@@ -17,6 +17,7 @@ import torch
 from torch import Tensor
 
 from .camera import Tile
+from .reuse import catmull_rom_weights
 
 
 @dataclass(frozen=True)
@@ -56,23 +57,31 @@ def ray_mask(tile: Tile, f: Fovea) -> tuple[Tensor, Tensor, Tensor]:
     return on | inset_mask(tile, f), rows, cols
 
 
-def _interp_axis(values: Tensor, at: Tensor, n: int, dim: int) -> Tensor:
-    """Linear interpolation along `dim` from samples at integer positions `at` to all of 0..n-1."""
+def _interp_axis(values: Tensor, at: Tensor, n: int, dim: int, cubic: bool = False) -> Tensor:
+    """Interpolation along `dim` from samples at integer positions `at` to all of 0..n-1: linear, or a
+    Catmull-Rom cubic clamped to the two samples either side (so it never overshoots across an edge)."""
+    m = len(at)
+    if m == 1:
+        return values.index_select(dim, torch.zeros(n, dtype=torch.long))
     x = torch.arange(n, dtype=torch.float64)
-    j = torch.searchsorted(at.double(), x, right=True).clamp(1, len(at) - 1) if len(at) > 1 else torch.zeros(
-        n, dtype=torch.long)
-    if len(at) == 1:
-        return values.index_select(dim, j)
+    j = torch.searchsorted(at.double(), x, right=True).clamp(1, m - 1)
     a, b = at[j - 1].double(), at[j].double()
-    t = ((x - a) / (b - a)).clamp(0, 1).to(values.dtype)
+    t = ((x - a) / (b - a)).clamp(0, 1)
+    lo, hi = values.index_select(dim, j - 1), values.index_select(dim, j)
     shape = [1] * values.dim()
     shape[dim] = n
-    lo, hi = values.index_select(dim, j - 1), values.index_select(dim, j)
-    return lo + (hi - lo) * t.reshape(shape)
+    if not cubic:
+        return lo + (hi - lo) * t.to(values.dtype).reshape(shape)
+    w = catmull_rom_weights(t).to(values.dtype)
+    taps = [values.index_select(dim, (j - 2).clamp(min=0)), lo, hi, values.index_select(dim, (j + 1).clamp(max=m - 1))]
+    acc = sum(tap * w[:, q].reshape(shape) for q, tap in enumerate(taps))
+    return torch.minimum(torch.maximum(acc, torch.minimum(lo, hi)), torch.maximum(lo, hi))
 
 
-def fill(img: Tensor, rows: Tensor, cols: Tensor) -> Tensor:
-    """The image interpolated from its lattice pixels only.  img [h, w, ...] -> same shape."""
+def fill(img: Tensor, rows: Tensor, cols: Tensor, cubic: bool = False) -> Tensor:
+    """The image interpolated from its lattice pixels only.  img [h, w, ...] -> same shape. Linear (what depth
+    and masks want: inverse depth is linear across a plane's image) or, for colour, a clamped cubic: on the
+    trained room 0.6-0.8 dB closer to the full render at strides 2 and 3 (bench-render-less)."""
     h, w = img.shape[:2]
     coarse = img[rows][:, cols]
-    return _interp_axis(_interp_axis(coarse, rows, h, 0), cols, w, 1)
+    return _interp_axis(_interp_axis(coarse, rows, h, 0, cubic), cols, w, 1, cubic)

@@ -71,6 +71,7 @@ class Planner:
     histories: dict = field(default_factory=dict)
     clock: Callable[[], float] = time.perf_counter
     payoff: Payoff = field(default_factory=Payoff)
+    cubic_fill: bool = True  # the surround's colour from the lattice by a clamped cubic (False: linear, as before)
 
     def _previous(self, key, k: Intrinsics, tile: Tile, c2w: np.ndarray) -> reuse.Frame | None:
         old = self.histories.get(key) if self.cfg is not None else None
@@ -133,7 +134,7 @@ class Planner:
             reusable[idx] = (solid | empty) & (out["asset_weight"] <= 0)
         filled = ~(okf | need.reshape(-1))
         if filled.any():
-            self._fill(rgb, depth, opacity, filled, rows, cols, h, w)
+            self._fill(rgb, depth, opacity, filled, rows, cols, h, w, self.cubic_fill)
             if accumulate:
                 reusable[filled], kept_coarse[filled] = self._smooth(depth, reusable, rows, cols, h, w)[filled], True
         self._keep(key, k, tile, c2w, rgb, depth, reusable, age, kept_coarse, number)
@@ -142,14 +143,15 @@ class Planner:
                        int(reused.sum()), int(filled.sum()))
 
     @staticmethod
-    def _fill(rgb, depth, opacity, filled, rows, cols, h, w) -> None:
-        """The surround's pixels that are neither rays nor reused, from the lattice's (inverse depth: linear in
-        the image)."""
+    def _fill(rgb, depth, opacity, filled, rows, cols, h, w, cubic: bool) -> None:
+        """The surround's pixels that are neither rays nor reused, from the lattice's: colour by the cubic (or
+        linearly), inverse depth and opacity linearly (inverse depth is linear across a plane's image)."""
         inv = torch.where(torch.isfinite(depth), 1 / depth.clamp(min=1e-9), 0.0)
-        stack = torch.cat([rgb, inv[:, None], opacity[:, None]], 1).reshape(h, w, 5)
-        f = foveation.fill(stack, rows, cols).reshape(-1, 5)[filled]
-        rgb[filled], opacity[filled] = f[:, :3], f[:, 4]
-        depth[filled] = torch.where(f[:, 3] > 1e-9, 1 / f[:, 3].clamp(min=1e-9), torch.inf)
+        stack = torch.cat([inv[:, None], opacity[:, None]], 1).reshape(h, w, 2)
+        f = foveation.fill(stack, rows, cols).reshape(-1, 2)[filled]
+        rgb[filled] = foveation.fill(rgb.reshape(h, w, 3), rows, cols, cubic).reshape(-1, 3)[filled]
+        opacity[filled] = f[:, 1]
+        depth[filled] = torch.where(f[:, 0] > 1e-9, 1 / f[:, 0].clamp(min=1e-9), torch.inf)
 
     def _smooth(self, depth, reusable, rows, cols, h, w) -> Tensor:
         """[h * w] bool: pixels whose lattice cell is one smooth surface (or empty space) of reusable rays, where

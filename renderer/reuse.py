@@ -239,7 +239,7 @@ def _warp_rays(old: Frame, o: Tensor, d: Tensor, z_new: Tensor, c2w: Tensor, cfg
     return rgb, depth, ok, age, coarse
 
 
-def _catmull_rom_weights(t: Tensor) -> Tensor:
+def catmull_rom_weights(t: Tensor) -> Tensor:
     """[n, 4]: the cubic's weights of the taps at -1, 0, 1, 2 for a point t in [0, 1) past tap 0."""
     t2, t3 = t * t, t * t * t
     return torch.stack([-0.5 * t3 + t2 - 0.5 * t, 1.5 * t3 - 2.5 * t2 + 1, -1.5 * t3 + 2 * t2 + 0.5 * t,
@@ -260,7 +260,7 @@ def resample(img: Tensor, u: Tensor, v: Tensor, idx: Tensor, wts: Tensor, ok: Te
         return out
     uj, vj = u[j], v[j]
     u0, v0 = uj.floor(), vj.floor()
-    wu, wv = _catmull_rom_weights(uj - u0), _catmull_rom_weights(vj - v0)
+    wu, wv = catmull_rom_weights(uj - u0), catmull_rom_weights(vj - v0)
     taps = torch.arange(-1, 3)
     cols = (u0.long()[:, None] + taps).clamp(0, w - 1)  # [m, 4]
     rows = (v0.long()[:, None] + taps).clamp(0, h - 1)

@@ -64,10 +64,13 @@ def run_scene(name: str, scene: Path, a) -> dict:
     fovea = Fovea(k.cx, k.cy, radius * k.w, stride)
     inset = inset_mask(tile, fovea)
     path = head_path(start_view(scene, hybrid.field), a.seconds, a.hz)
-    variants = list(VARIANTS) + ([v + BEFORE for v in VARIANTS if v.startswith("reuse")] if a.before else [])
+    variants = list(VARIANTS) + [v + BEFORE for v in VARIANTS[1:] if (a.before and v.startswith("reuse")) or
+                                 (a.before_fill and "foveated" in v)]
     cfgs = {v: ReuseConfig.parse(",".join([a.reuse] + ([a.before] if v.endswith(BEFORE) else []))).in_scene_units(
         hybrid.manifest.metres_to_scene) for v in variants}
-    planners = {v: Planner(cfgs[v] if v.startswith("reuse") else None) for v in variants}
+    fill = {v: (a.before_fill or "cubic") if v.endswith(BEFORE) else "cubic" for v in variants}
+    planners = {v: Planner(cfgs[v] if v.startswith("reuse") else None, cubic_fill=fill[v] == "cubic")
+                for v in variants}
     full_fovea = Fovea(k.cx, k.cy, 0.0, 1.0)
     rows = []
     for i, c2w_xr in enumerate(path):
@@ -102,7 +105,8 @@ def run_scene(name: str, scene: Path, a) -> dict:
               f"{summary[v]['ms_per_stereo_frame']:6.0f} ms/stereo frame, PSNR {summary[v]['psnr_mean']:.2f} dB "
               f"(5th percentile {summary[v]['psnr_p5']:.2f}, inset {summary[v]['psnr_inset_mean']:.2f})", flush=True)
     return {"scene": name, "side": a.side, "hz": a.hz, "foveation": a.foveation, "inset": radius, "stride": stride,
-            "reuse": vars(ReuseConfig.parse(a.reuse)), "before": a.before, "summary": summary, "frames": rows}
+            "reuse": vars(ReuseConfig.parse(a.reuse)), "before": a.before, "before_fill": a.before_fill,
+            "room_steps": a.room_steps, "summary": summary, "frames": rows}
 
 
 def plot(results: dict, path: Path) -> None:
@@ -123,7 +127,7 @@ def plot(results: dict, path: Path) -> None:
             b.plot([r[v]["rays"] for r in run["frames"]], label=v, lw=0.8)
         a.axhline(35, color="grey", lw=0.5, ls=":")
         a.set(xscale="log", xlabel="rays per frame (one eye)", ylabel="PSNR vs the full render, 5th pct (dB; full: 60)",
-              title=f"{run['scene']} {run['side']}² at {run['hz']:g} Hz, foveation {run['foveation']} (inset "
+              title=f"{run['scene']} {run['side']}² at {run['hz']:g} Hz, foveation {run['foveation']}\n(inset "
                     f"{run.get('inset', 0):.2f}, stride {run.get('stride', 0):g}; labels: ms per stereo frame)")
         b.set(yscale="log", xlabel="frame", ylabel="rays rendered", title="rays per frame along the head path")
         a.legend(fontsize=7)
@@ -140,10 +144,13 @@ def main(argv=None) -> None:
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--foveation", default="high", choices=[n for n in LEVELS if n != "off"])
     ap.add_argument("--inset", type=float, help="the level's inset radius instead, as a fraction of the width")
-    ap.add_argument("--train-seconds", type=float, default=120.0, help="the room's training budget, untrained")
+    ap.add_argument("--room-steps", type=int, default=1500,
+                    help="the room's training budget, untrained (steps, not seconds: the same model on any machine)")
     ap.add_argument("--lego-steps", type=int, default=2000)
     ap.add_argument("--reuse", default="", metavar="K=V,...", help="ReuseConfig fields to change (tolerance=0.1)")
     ap.add_argument("--before", default="", metavar="K=V,...", help="also run the reusing variants so (cubic=0)")
+    ap.add_argument("--before-fill", choices=["cubic", "linear"],
+                    help="also run the foveated variants with the surround filled so (and --before's, if given)")
     a = ap.parse_args(argv)
     for spec in (a.reuse, a.before):
         try:
@@ -154,7 +161,7 @@ def main(argv=None) -> None:
     out.mkdir(parents=True, exist_ok=True)
     results = {"machine": machine.describe(), "runs": []}
     for name in a.scenes.split(","):
-        scene = trained_room(out, a.train_seconds) if name == "room" else lego(out, a.lego_steps)
+        scene = trained_room(out, steps=a.room_steps) if name == "room" else lego(out, a.lego_steps)
         if scene is None:
             continue
         results["runs"].append(run_scene(name, scene, a))

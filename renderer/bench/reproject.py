@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import re
 import subprocess
 import time
@@ -372,13 +373,15 @@ def rendered(out: Path, render, k: Intrinsics, stream_poses: list, truth_poses: 
     return frames, truths
 
 
-def trained_room(out: Path, seconds: float) -> Path:
+def trained_room(out: Path, seconds: float = math.inf, steps: int | None = None) -> Path:
+    """The example room, trained for a budget (whichever of seconds and steps runs out first) unless it was."""
     from ..nerf.train import TrainConfig, Trainer
 
     scene = prepare("example", out / "scenes")
     if not (scene / "model.pt").exists():
-        print(f"training the room for {seconds:g} s", flush=True)
-        t = Trainer(scene, TrainConfig(max_seconds=seconds, val_every=1e9))
+        cfg = TrainConfig(max_seconds=seconds, max_steps=steps or TrainConfig.max_steps, val_every=1e9)
+        print(f"training the room for {cfg.max_seconds:g} s or {cfg.max_steps} steps", flush=True)
+        t = Trainer(scene, cfg)
         t.run(on_progress=lambda s: None)
         t.save()
     return scene

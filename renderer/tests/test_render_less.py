@@ -332,9 +332,26 @@ def test_foveated_frame_inset_is_exact_and_the_surround_is_the_lattice_interpola
     assert out.rays == int(rays.sum()) < K.w * K.h / 2
     assert torch.equal(out.rgb[inset], torch.from_numpy(rgb).float()[inset])  # bit for bit
     assert torch.equal(out.rgb[rays], torch.from_numpy(rgb).float()[rays])
-    # The rest is exactly the lattice's linear interpolation: no error but the resolution's.
-    lattice_only = foveation.fill(torch.from_numpy(rgb).float(), rows, cols)
+    # The rest is exactly the lattice's interpolation (the clamped cubic): no error but the resolution's.
+    lattice_only = foveation.fill(torch.from_numpy(rgb).float(), rows, cols, cubic=True)
     np.testing.assert_allclose(out.rgb[~rays].numpy(), lattice_only[~rays].numpy(), atol=1e-6)
+
+
+@pytest.mark.parametrize("stride", [2.0, 3.0, 2.7])
+def test_the_cubic_fill_is_closer_on_curves_exact_on_ramps_and_never_overshoots_an_edge(stride):
+    rows = cols = foveation.lattice(0, 64, stride)
+    y, x = torch.meshgrid(torch.arange(64.0), torch.arange(64.0), indexing="ij")
+    curved = torch.stack([torch.sin(x / 5) * torch.cos(y / 7), (x - 30) ** 2 / 900, torch.cos((x + y) / 6)], -1)
+    err = {c: float((foveation.fill(curved, rows, cols, cubic=c) - curved).pow(2).mean()) for c in (False, True)}
+    assert err[True] < 0.6 * err[False], err
+    ramp = (0.01 * x + 0.02 * y)[..., None]
+    inner = slice(int(2 * stride) + 1, 64 - int(2 * stride) - 1)  # the end taps repeat: a ramp bends there
+    if stride == int(stride):  # evenly spaced lattice: the cubic reproduces a linear function
+        np.testing.assert_allclose(foveation.fill(ramp, rows, cols, cubic=True)[inner, inner], ramp[inner, inner],
+                                   atol=1e-5)
+    step = (x >= 31.5).float()[..., None].expand(64, 64, 3).contiguous()
+    filled = foveation.fill(step, rows, cols, cubic=True)
+    assert float(filled.min()) >= 0.0 and float(filled.max()) <= 1.0  # clamped: no ringing past either side
 
 
 def test_a_fractional_stride_lattice_covers_tile_edges_and_bands_agree():
