@@ -48,6 +48,11 @@ def lego(out: Path, steps: int) -> Path | None:
     return scene
 
 
+def room(out: Path, a) -> Path:
+    """The room trained for --room-steps, or for --train-seconds where given (how the bench was run before)."""
+    return trained_room(out, a.train_seconds) if a.train_seconds else trained_room(out, steps=a.room_steps)
+
+
 def psnr(a: torch.Tensor, b: torch.Tensor, mask: torch.Tensor | None = None) -> float:
     d = (a - b) ** 2
     mse = float(d[mask].mean() if mask is not None else d.mean())
@@ -106,7 +111,7 @@ def run_scene(name: str, scene: Path, a) -> dict:
               f"(5th percentile {summary[v]['psnr_p5']:.2f}, inset {summary[v]['psnr_inset_mean']:.2f})", flush=True)
     return {"scene": name, "side": a.side, "hz": a.hz, "foveation": a.foveation, "inset": radius, "stride": stride,
             "reuse": vars(ReuseConfig.parse(a.reuse)), "before": a.before, "before_fill": a.before_fill,
-            "room_steps": a.room_steps, "summary": summary, "frames": rows}
+            "room_steps": a.room_steps, "train_seconds": a.train_seconds, "summary": summary, "frames": rows}
 
 
 def plot(results: dict, path: Path) -> None:
@@ -146,6 +151,7 @@ def main(argv=None) -> None:
     ap.add_argument("--inset", type=float, help="the level's inset radius instead, as a fraction of the width")
     ap.add_argument("--room-steps", type=int, default=1500,
                     help="the room's training budget, untrained (steps, not seconds: the same model on any machine)")
+    ap.add_argument("--train-seconds", type=float, help="a time budget for the room instead (as before: 120)")
     ap.add_argument("--lego-steps", type=int, default=2000)
     ap.add_argument("--reuse", default="", metavar="K=V,...", help="ReuseConfig fields to change (tolerance=0.1)")
     ap.add_argument("--before", default="", metavar="K=V,...", help="also run the reusing variants so (cubic=0)")
@@ -161,7 +167,7 @@ def main(argv=None) -> None:
     out.mkdir(parents=True, exist_ok=True)
     results = {"machine": machine.describe(), "runs": []}
     for name in a.scenes.split(","):
-        scene = trained_room(out, steps=a.room_steps) if name == "room" else lego(out, a.lego_steps)
+        scene = room(out, a) if name == "room" else lego(out, a.lego_steps)
         if scene is None:
             continue
         results["runs"].append(run_scene(name, scene, a))
