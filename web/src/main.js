@@ -87,7 +87,9 @@ function waiting() {
   const r = app.renderers;
   const of = r?.expected ? ` of ${r.expected}` : '';
   let text = '';
-  if (!app.config || app.state === 'connecting') text = 'Connecting to the session…';
+  // A retry after a lost link says so: 'Connecting to the session…' between two retries read as a fresh start.
+  if (app.state === 'connecting' && app.config) text = 'Connection lost; reconnecting…';
+  else if (!app.config || app.state === 'connecting') text = 'Connecting to the session…';
   else if (r && r.joined === 0) {
     text = `Waiting for renderers: 0${of} joined. They are started when a viewer arrives; a cold start ` +
       'can take a minute.';
