@@ -81,7 +81,7 @@ def _interp_axis(values: Tensor, at: Tensor, n: int, dim: int, cubic: bool = Fal
 def fill(img: Tensor, rows: Tensor, cols: Tensor, cubic: bool = False) -> Tensor:
     """The image interpolated from its lattice pixels only.  img [h, w, ...] -> same shape. Linear (what depth
     and masks want: inverse depth is linear across a plane's image) or, for colour, a clamped cubic: on the
-    trained room 0.4 dB closer to the full render at strides 2 and 3 (bench-render-less --before-fill linear)."""
+    trained room 0.4-0.6 dB closer to the full render at strides 2 and 3 (bench-render-less --before-linear-fill)."""
     h, w = img.shape[:2]
     coarse = img[rows][:, cols]
     return _interp_axis(_interp_axis(coarse, rows, h, 0, cubic), cols, w, 1, cubic)

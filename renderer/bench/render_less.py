@@ -70,12 +70,11 @@ def run_scene(name: str, scene: Path, a) -> dict:
     inset = inset_mask(tile, fovea)
     path = head_path(start_view(scene, hybrid.field), a.seconds, a.hz)
     variants = list(VARIANTS) + [v + BEFORE for v in VARIANTS[1:] if (a.before and v.startswith("reuse")) or
-                                 (a.before_fill and "foveated" in v)]
+                                 (a.before_linear_fill and "foveated" in v)]
     cfgs = {v: ReuseConfig.parse(",".join([a.reuse] + ([a.before] if v.endswith(BEFORE) else []))).in_scene_units(
         hybrid.manifest.metres_to_scene) for v in variants}
-    fill = {v: (a.before_fill or "cubic") if v.endswith(BEFORE) else "cubic" for v in variants}
-    planners = {v: Planner(cfgs[v] if v.startswith("reuse") else None, cubic_fill=fill[v] == "cubic")
-                for v in variants}
+    planners = {v: Planner(cfgs[v] if v.startswith("reuse") else None,
+                           cubic_fill=not (a.before_linear_fill and v.endswith(BEFORE))) for v in variants}
     full_fovea = Fovea(k.cx, k.cy, 0.0, 1.0)
     rows = []
     for i, c2w_xr in enumerate(path):
@@ -110,7 +109,7 @@ def run_scene(name: str, scene: Path, a) -> dict:
               f"{summary[v]['ms_per_stereo_frame']:6.0f} ms/stereo frame, PSNR {summary[v]['psnr_mean']:.2f} dB "
               f"(5th percentile {summary[v]['psnr_p5']:.2f}, inset {summary[v]['psnr_inset_mean']:.2f})", flush=True)
     return {"scene": name, "side": a.side, "hz": a.hz, "foveation": a.foveation, "inset": radius, "stride": stride,
-            "reuse": vars(ReuseConfig.parse(a.reuse)), "before": a.before, "before_fill": a.before_fill,
+            "reuse": vars(ReuseConfig.parse(a.reuse)), "before": a.before, "before_linear_fill": a.before_linear_fill,
             "room_steps": a.room_steps, "train_seconds": a.train_seconds, "summary": summary, "frames": rows}
 
 
@@ -155,8 +154,9 @@ def main(argv=None) -> None:
     ap.add_argument("--lego-steps", type=int, default=2000)
     ap.add_argument("--reuse", default="", metavar="K=V,...", help="ReuseConfig fields to change (tolerance=0.1)")
     ap.add_argument("--before", default="", metavar="K=V,...", help="also run the reusing variants so (cubic=0)")
-    ap.add_argument("--before-fill", choices=["cubic", "linear"],
-                    help="also run the foveated variants with the surround filled so (and --before's, if given)")
+    ap.add_argument("--before-linear-fill", action="store_true",
+                    help="also run the foveated variants with the surround's colour filled linearly, as before (and "
+                         "--before's variants so, if given)")
     a = ap.parse_args(argv)
     for spec in (a.reuse, a.before):
         try:
