@@ -86,26 +86,32 @@ class Up:
 
 @pytest.fixture(scope="module")
 def synthetic():
-    """Synthetic renderers (renderer/pattern.py's world after 20 ms), 320 pixels per eye at 15 fps: each
-    ray-casts its frames with numpy, and at 30 fps two of them took a core from Chromium and the encoder on a
-    2-core machine (poses then arrived in bursts past the rate limit)."""
-    up = Up("--synthetic", "20", "--renderers", "2", "--eye-width", "320", "--fps", "15")
+    """Synthetic renderers (renderer/pattern.py's world after 20 ms), 320 pixels per eye at 10 fps: each
+    ray-casts its frames with numpy. At 30 fps two of them took a core from Chromium and the encoder on a
+    2-core machine (poses then arrived in bursts past the rate limit); at 15 fps the test kept the machine's two
+    cores busy, and on a slow day (CI, 2026-12-25; here, under a 1.3-core CPU quota) the VR tests ran out of time."""
+    up = Up("--synthetic", "20", "--renderers", "2", "--eye-width", "320", "--fps", "10")
     yield up
     up.stop()
 
 
-def drive(url: str | Up, scenario: str, *extra: str, timeout: float = 120, netns: str | None = None) -> dict:
+def drive(url: str | Up, scenario: str, *extra: str, timeout: float = 180, netns: str | None = None) -> dict:
     out = OUT / scenario
     out.mkdir(parents=True, exist_ok=True)
     target = url.url if isinstance(url, Up) else url
     cmd = ["node", str(DRIVER), "--url", target, "--scenario", scenario, "--out", str(out), *extra]
     if netns:
         cmd = ["nsenter", f"--net=/run/netns/{netns}", *cmd]
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT / "web")
+    try:
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT / "web")
+    except subprocess.TimeoutExpired as e:  # the driver's steps so far say where the time went
+        steps = e.stdout.decode() if isinstance(e.stdout, bytes) else e.stdout
+        session = url.diagnose() if isinstance(url, Up) else ""
+        pytest.fail(f"the {scenario} driver ran past {timeout} s; its steps:\n{steps}\n{session}")
     result = json.loads((out / "result.json").read_text())
     if r.returncode != 0 or not result["ok"]:
         session = url.diagnose() if isinstance(url, Up) else ""
-        pytest.fail(f"{result.get('failure')}\n{r.stderr}\n{result.get('console')}\n{session}")
+        pytest.fail(f"{result.get('failure')}\n{r.stdout}{r.stderr}\n{result.get('console')}\n{session}")
     return result
 
 

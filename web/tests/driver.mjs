@@ -11,7 +11,7 @@
 
 import { mkdirSync, readFileSync, writeFileSync } from 'node:fs';
 import { createRequire } from 'node:module';
-import { join } from 'node:path';
+import { basename, join } from 'node:path';
 import { parseArgs } from 'node:util';
 import { chromium } from 'playwright-core';
 
@@ -23,6 +23,9 @@ const { values: args } = parseArgs({ options: {
   'trust-spki': { type: 'string' }, // base64 SHA-256 of a certificate's public key to accept (up --lan's own)
 } });
 const phase = (name) => console.log(`phase: ${name}`);
+const T0 = Date.now();
+// Each wait's cost, as it ends: a driver killed for running long still says where its time went.
+const step = (what, since) => console.log(`step: ${what} in ${Date.now() - since} ms (${Date.now() - T0} ms in)`);
 const require = createRequire(import.meta.url);
 const IWER = readFileSync(require.resolve('iwer/build/iwer.min.js'), 'utf8');
 const IPD = 0.063;
@@ -35,9 +38,17 @@ const FLAGS = ['--no-sandbox', '--disable-gpu', '--enable-unsafe-swiftshader', '
 
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 
+async function screenshot(page, path) {
+  const t = Date.now();
+  await page.screenshot({ path });
+  step(`capture ${basename(path)}`, t);
+}
+
 async function until(page, predicate, arg, timeoutMs, what) {
+  const t = Date.now();
   try {
     await page.waitForFunction(predicate, arg, { timeout: timeoutMs, polling: 50 });
+    step(what, t);
   } catch (e) {
     const s = await page.evaluate(() => ({ state: window.instantxr?.state, error: window.instantxr?.error,
       shown: window.instantxr?.stats.shown, message: document.getElementById('message')?.textContent }));
@@ -81,6 +92,16 @@ const frames = (page, n) => page.evaluate((k) => new Promise((resolve) => {
   raf(step);
 }), n);
 
+/** A screenshot of the picture as it stands: the stream frozen first (its last frame stays up). On a loaded
+ * 2-core machine, Chromium 156 could leave a capture of a streaming immersive page unanswered for 30 s (CI,
+ * 2026-12-25); frozen, the same captures take 1-3 s. */
+async function stillShot(page, path) {
+  await page.evaluate(() => window.instantxr.freeze(true));
+  await sleep(200); // frames already decoding still land
+  await frames(page, 3);
+  await screenshot(page, path);
+}
+
 const shownAtLeast = (page, n, what, ms = 30000) =>
   until(page, (k) => window.instantxr.stats.shown >= k, n, ms, what);
 const shownCount = (page) => page.evaluate(() => window.instantxr.stats.shown);
@@ -96,14 +117,14 @@ const scenarios = {
   async still(page, out) {
     await shownAtLeast(page, +args.frames, 'frames', +args.seconds * 1000);
     await sleep(300);
-    await page.screenshot({ path: join(out, 'still.png') });
+    await screenshot(page, join(out, 'still.png'));
     return snapshot(page);
   },
 
   async waiting(page, out) { // the encoder starts with no renderer; the test starts one after 'phase: waiting'
     await until(page, () => window.instantxr.renderers?.joined === 0, null, 30000, 'the renderers count');
     const waitingMessage = await page.textContent('#message');
-    await page.screenshot({ path: join(out, 'waiting.png') });
+    await screenshot(page, join(out, 'waiting.png'));
     phase('waiting');
     await shownAtLeast(page, 3, 'frames once a renderer joined', 60000);
     return { waitingMessage, streamingMessage: await page.textContent('#message'), ...(await snapshot(page)) };
@@ -114,31 +135,31 @@ const scenarios = {
     phase('streaming');
     await until(page, () => window.instantxr.state === 'reconnecting', null, 30000, 'the client to notice');
     const message = await page.textContent('#message');
-    await page.screenshot({ path: join(out, 'reconnecting.png') });
+    await screenshot(page, join(out, 'reconnecting.png'));
     phase('reconnecting');
     await shownAtLeast(page, (await shownCount(page)) + 3, 'frames after reconnecting', 60000);
     phase('resumed');
     await until(page, () => window.instantxr.state === 'ended', null, 30000, 'the session to end');
-    await page.screenshot({ path: join(out, 'ended.png') });
+    await screenshot(page, join(out, 'ended.png'));
     return { reconnectingMessage: message, ...(await snapshot(page)) };
   },
 
   async insecure(page, out) { // a plain-http page that is not localhost: it must say why it shows nothing
     await until(page, () => window.instantxr.error?.code === 'insecure-context', null, 15000, 'the page to say so');
-    await page.screenshot({ path: join(out, 'insecure.png') });
+    await screenshot(page, join(out, 'insecure.png'));
     return snapshot(page);
   },
 
   async refused(page, out) {
     await until(page, () => ['refused', 'ended'].includes(window.instantxr.state), null, 15000, 'a final error');
     await sleep(1500); // long enough for a reconnect attempt, which must not happen
-    await page.screenshot({ path: join(out, 'refused.png') });
+    await screenshot(page, join(out, 'refused.png'));
     return snapshot(page);
   },
 
   async nocodec(page, out) {
     await until(page, () => window.instantxr.error?.code === 'codec-unsupported', null, 15000, 'the codec error');
-    await page.screenshot({ path: join(out, 'nocodec.png') });
+    await screenshot(page, join(out, 'nocodec.png'));
     return snapshot(page);
   },
 
@@ -165,7 +186,7 @@ const scenarios = {
     const before = await snapshot(page);
     const n = before.summary.shown;
     await until(page, (k) => window.instantxr.stats.shown >= k + 3, n, 30000, 'frames after walking');
-    await page.screenshot({ path: join(out, 'desktop.png') });
+    await screenshot(page, join(out, 'desktop.png'));
     const shown = await snapshot(page);
     await page.keyboard.press('KeyH');
     await sleep(400); // the HUD redraws at 4 Hz
@@ -181,7 +202,7 @@ const scenarios = {
     await turnHead(page, 20);
     const n = (await snapshot(page)).summary.shown;
     await until(page, (k) => window.instantxr.stats.shown >= k + 4, n, 30000, 'frames after moving');
-    await page.screenshot({ path: join(out, 'xr.png') });
+    await stillShot(page, join(out, 'xr.png'));
     const s = await snapshot(page);
     return { ...s, ipd: IPD };
   },
@@ -262,19 +283,18 @@ const scenarios = {
     await page.evaluate(() => window.instantxr.freeze(true));
     await sleep(200); // frames already decoding still land
     await frames(page, 3);
-    await page.screenshot({ path: join(out, 'before.png') });
+    await screenshot(page, join(out, 'before.png'));
     await page.evaluate(() => { window.__xrDevice.position.x -= 0.1; });
     await turnHead(page, 10);
     await frames(page, 3);
-    await page.screenshot({ path: join(out, 'depth.png') });
+    await screenshot(page, join(out, 'depth.png'));
     await page.evaluate(() => { window.instantxr.display.reprojection = 'rotation'; });
     await frames(page, 3);
-    await page.screenshot({ path: join(out, 'rotation.png') });
+    await screenshot(page, join(out, 'rotation.png'));
     await page.evaluate(() => { window.instantxr.display.reprojection = 'depth'; });
     await page.evaluate(() => window.instantxr.freeze(false));
     await stereoFrames(page, 8, 30000);
-    await frames(page, 3);
-    await page.screenshot({ path: join(out, 'fresh.png') });
+    await stillShot(page, join(out, 'fresh.png'));
     const s = await snapshot(page);
     const views = await page.evaluate(() => window.instantxr.display.renderer.xr.getCamera().cameras.map((c) => ({
       projection: Array.from(c.projectionMatrix.elements), viewport: c.viewport.toArray() })));
@@ -292,7 +312,7 @@ const scenarios = {
       await turnHead(page, 1);
       await sleep(50);
     }
-    await page.screenshot({ path: join(out, 'bench.png') });
+    await screenshot(page, join(out, 'bench.png'));
     return snapshot(page);
   },
 };
@@ -301,8 +321,10 @@ const out = args.out;
 mkdirSync(out, { recursive: true });
 // As a person does on a headset's certificate warning: this one certificate accepted, no other.
 const trust = args['trust-spki'] ? [`--ignore-certificate-errors-spki-list=${args['trust-spki']}`] : [];
+const launched = Date.now();
 const browser = await chromium.launch({ executablePath: process.env.CHROMIUM ?? '/usr/bin/chromium',
   args: [...FLAGS, ...trust] });
+step('browser launch', launched);
 const console_ = [];
 const requests = []; // every URL the page asked for: all must be the page's own origin
 let result;
@@ -328,7 +350,9 @@ try {
       IWER.XRReferenceSpace.prototype.getOffsetReferenceSpace = function (t) { return offset.call(this, t.matrix); };
       window.__xrDevice = device;`);
   }
+  const loading = Date.now();
   await page.goto(args.url);
+  step('page load', loading);
   if (args['no-hud']) await page.keyboard.press('KeyH');
   result = { ok: true, ...(await scenarios[args.scenario](page, out)) };
 } catch (e) {
