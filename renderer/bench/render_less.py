@@ -30,7 +30,7 @@ from ..planner import Planner
 from ..reuse import ReuseConfig
 from . import machine
 from .nerf import prepare
-from .reproject import head_path, trained_room
+from .reproject import head_path, room
 
 VARIANTS = ("full", "foveated", "reuse", "reuse+foveated")
 BEFORE = " (before)"
@@ -46,11 +46,6 @@ def lego(out: Path, steps: int) -> Path | None:
         t.run(on_progress=lambda s: None)
         t.save()
     return scene
-
-
-def room(out: Path, a) -> Path:
-    """The room trained for --room-steps, or for --train-seconds where given (how the bench was run before)."""
-    return trained_room(out, a.train_seconds) if a.train_seconds else trained_room(out, steps=a.room_steps)
 
 
 def psnr(a: torch.Tensor, b: torch.Tensor, mask: torch.Tensor | None = None) -> float:

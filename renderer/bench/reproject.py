@@ -387,6 +387,11 @@ def trained_room(out: Path, seconds: float = math.inf, steps: int | None = None)
     return scene
 
 
+def room(out: Path, a) -> Path:
+    """The room trained for --room-steps, or for --train-seconds where given (how the benches ran before)."""
+    return trained_room(out, a.train_seconds) if a.train_seconds else trained_room(out, steps=a.room_steps)
+
+
 def plot(results: dict, path: Path) -> None:
     import matplotlib
 

@@ -233,6 +233,10 @@ def main(argv=None) -> None:
     ap.add_argument("--scene-renderers", default="1,2,4")
     ap.add_argument("--scene-variants", default=",".join(SCENE_VARIANTS))
     ap.add_argument("--scene-fps", type=float, default=10.0, help="the room's sessions' target frame rate")
+    ap.add_argument("--room-steps", type=int, default=1500,
+                    help="train the room for this many steps (bench-render-less's budget; a time budget moved "
+                         "the figures with the machine's speed)")
+    ap.add_argument("--train-seconds", type=float, help="a time budget for the room instead (as before: 120)")
     ap.add_argument("--presets", default="ultrafast,superfast,veryfast,medium")
     ap.add_argument("--parts", default="synthetic,large,scene,encoding")
     a = ap.parse_args(argv)
@@ -265,9 +269,9 @@ def main(argv=None) -> None:
     if "scene" in parts:
         from ..daemon import start_view
         from ..nerf import checkpoint
-        from .reproject import head_path, trained_room
+        from .reproject import head_path, room
 
-        scene = trained_room(out, 120.0)
+        scene = room(out, a)
         # bench-reproject's and bench-render-less's head path: walking and looking around, not a still head
         path = head_path(start_view(scene, checkpoint.load(scene / "model.pt")[0]), 2 * a.seconds + 10.0, 100.0)
         for variant in a.scene_variants.split(","):
