@@ -102,16 +102,15 @@ def drive(url: str | Up, scenario: str, *extra: str, timeout: float = 180, netns
     cmd = ["node", str(DRIVER), "--url", target, "--scenario", scenario, "--out", str(out), *extra]
     if netns:
         cmd = ["nsenter", f"--net=/run/netns/{netns}", *cmd]
+    session = url.diagnose if isinstance(url, Up) else (lambda: "")  # what the session says, on failure
     try:
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT / "web")
     except subprocess.TimeoutExpired as e:  # the driver's steps so far say where the time went
         steps = e.stdout.decode() if isinstance(e.stdout, bytes) else e.stdout
-        session = url.diagnose() if isinstance(url, Up) else ""
-        pytest.fail(f"the {scenario} driver ran past {timeout} s; its steps:\n{steps}\n{session}")
+        pytest.fail(f"the {scenario} driver ran past {timeout} s; its steps:\n{steps}\n{session()}")
     result = json.loads((out / "result.json").read_text())
     if r.returncode != 0 or not result["ok"]:
-        session = url.diagnose() if isinstance(url, Up) else ""
-        pytest.fail(f"{result.get('failure')}\n{r.stdout}{r.stderr}\n{result.get('console')}\n{session}")
+        pytest.fail(f"{result.get('failure')}\n{r.stdout}{r.stderr}\n{result.get('console')}\n{session()}")
     return result
 
 

@@ -88,8 +88,8 @@ const frames = (page, n) => page.evaluate((k) => new Promise((resolve) => {
   const s = window.instantxr.display.renderer.xr.getSession?.();
   const raf = s ? (f) => s.requestAnimationFrame(f) : requestAnimationFrame;
   let left = k;
-  const step = () => (--left <= 0 ? resolve() : raf(step));
-  raf(step);
+  const tick = () => (--left <= 0 ? resolve() : raf(tick));
+  raf(tick);
 }), n);
 
 /** A screenshot of the picture as it stands: the stream frozen first (its last frame stays up). On a loaded
@@ -280,10 +280,7 @@ const scenarios = {
     await enterVR(page);
     await until(page, () => window.instantxr.config?.eyes === 2, null, 15000, 'a stereo stream');
     await stereoFrames(page, +args.frames, 30000);
-    await page.evaluate(() => window.instantxr.freeze(true));
-    await sleep(200); // frames already decoding still land
-    await frames(page, 3);
-    await screenshot(page, join(out, 'before.png'));
+    await stillShot(page, join(out, 'before.png'));
     await page.evaluate(() => { window.__xrDevice.position.x -= 0.1; });
     await turnHead(page, 10);
     await frames(page, 3);
